@@ -1,0 +1,91 @@
+"""Hard-finger grasp: the grasp matrix G and the external wrench, in the object frame.
+
+The force of contact i is f_i = [ft1, ft2, fn] in its contact frame C_i (columns
+[t1, t2, n], n the inward normal). Equilibrium of the object is G f + w_ext = 0 with
+wrenches [force; torque about the centre of mass]. All functions are generic over
+float and AutoDiffXd (object arrays).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def skew(p: np.ndarray) -> np.ndarray:
+    """The matrix [p]× with [p]× a = p × a."""
+    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+
+
+def grasp_matrix(p_OC: np.ndarray, R_OC: np.ndarray, p_OCm=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """G (6 × 3nc): column block i maps f_i (frame C_i) to the wrench about the COM.
+
+    ``p_OC`` (nc, 3) contact positions, ``R_OC`` (nc, 3, 3) contact frames, ``p_OCm``
+    the centre of mass, all in the object frame O.
+    """
+    p_OCm = np.asarray(p_OCm)
+    blocks = [np.vstack([R, skew(p - p_OCm) @ R]) for p, R in zip(p_OC, R_OC, strict=True)]
+    return np.hstack(blocks)
+
+
+def external_wrench(mass: float, gravity) -> np.ndarray:
+    """w_ext = [m g; 0]: gravity acts at the centre of mass, so it has no torque there."""
+    return np.concatenate([mass * np.asarray(gravity, dtype=float), np.zeros(3)])
+
+
+def frame_from_normal(normal) -> np.ndarray:
+    """A right-handed contact frame [t1, t2, n] for a unit inward normal n (float).
+
+    t1 is the projection onto the tangent plane of the coordinate axis least aligned
+    with n, so the basis is a smooth function of n away from ties.
+    """
+    n = np.asarray(normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    axis = np.zeros(3)
+    axis[np.argmin(np.abs(n))] = 1.0
+    t1 = axis - n * (axis @ n)
+    t1 /= np.linalg.norm(t1)
+    return np.column_stack([t1, np.cross(n, t1), n])
+
+
+@dataclass
+class Grasp:
+    """A grasp in the object frame O (SI units).
+
+    ``p_OC`` (nc, 3) contact positions, ``R_OC`` (nc, 3, 3) contact frames [t1, t2, n],
+    ``mass`` [kg], ``gravity`` [m/s²] (3,), ``p_OCm`` centre of mass (3,),
+    ``friction`` the Coulomb coefficient, one value or one per contact.
+    """
+
+    p_OC: np.ndarray
+    R_OC: np.ndarray
+    mass: float
+    gravity: np.ndarray
+    friction: float | np.ndarray
+    p_OCm: np.ndarray = None
+
+    def __post_init__(self):
+        self.p_OC = np.asarray(self.p_OC, dtype=float).reshape(-1, 3)
+        self.R_OC = np.asarray(self.R_OC, dtype=float).reshape(-1, 3, 3)
+        self.gravity = np.asarray(self.gravity, dtype=float)
+        self.p_OCm = np.zeros(3) if self.p_OCm is None else np.asarray(self.p_OCm, float)
+        self.friction = np.broadcast_to(
+            np.asarray(self.friction, dtype=float), (self.num_contacts,)
+        ).copy()
+
+    @classmethod
+    def from_normals(cls, positions, normals, **kwargs) -> Grasp:
+        """A grasp from contact positions and inward normals (tangents chosen for you)."""
+        R_OC = np.array([frame_from_normal(n) for n in normals])
+        return cls(p_OC=positions, R_OC=R_OC, **kwargs)
+
+    @property
+    def num_contacts(self) -> int:
+        return self.p_OC.shape[0]
+
+    def G(self) -> np.ndarray:
+        return grasp_matrix(self.p_OC, self.R_OC, self.p_OCm)
+
+    def w_ext(self) -> np.ndarray:
+        return external_wrench(self.mass, self.gravity)

@@ -1,0 +1,65 @@
+"""Load the hand and the grasped objects into a MultibodyPlant, offline.
+
+The models ship in ``models/`` (a ROS-style package named ``sgi_drake``), so
+``package://sgi_drake/sdf/<file>.sdf`` resolves without network access.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+FINGERS = ("thumb", "index", "middle", "ring", "little")
+HAND_MODEL = "package://sgi_drake/sdf/dlr_hit_hand_ii.sdf"
+OBJECT_MODELS = {
+    "cylinder": "package://sgi_drake/sdf/cylinder.sdf",
+    "sphere": "package://sgi_drake/sdf/sphere.sdf",
+}
+# The spherical fingertip surface (see the SDF's header and models/sdf/generate_hand.py).
+FINGERTIP_RADIUS = 0.0105
+
+
+def models_dir() -> Path:
+    """The folder holding ``package.xml`` of the ``sgi_drake`` model package."""
+    override = os.environ.get("SGI_DRAKE_MODELS")
+    path = Path(override) if override else Path(__file__).resolve().parents[1] / "models"
+    if not (path / "package.xml").is_file():
+        raise FileNotFoundError(
+            f"sgi_drake models not found: {path / 'package.xml'} is missing "
+            "(set SGI_DRAKE_MODELS to the models/ folder of an sgi-drake checkout)"
+        )
+    return path
+
+
+def make_parser(plant):
+    """A ``Parser`` for ``plant`` that resolves ``package://sgi_drake`` locally."""
+    from pydrake.multibody.parsing import Parser
+
+    parser = Parser(plant)
+    parser.package_map().Add("sgi_drake", str(models_dir()))
+    return parser
+
+
+def add_hand(plant, parser=None, name: str | None = None):
+    """Add the DLR/HIT Hand II to ``plant``; returns its model instance.
+
+    The palm is left free: weld the frame ``hand`` (or give it a wrist) as needed.
+    """
+    parser = parser or make_parser(plant)
+    if name:
+        parser.SetAutoRenaming(True)
+    (instance,) = parser.AddModels(url=HAND_MODEL)
+    if name:
+        plant.RenameModelInstance(instance, name)
+    return instance
+
+
+def add_object(plant, object_name: str, parser=None):
+    """Add ``cylinder`` or ``sphere`` (200 g, body frame at the COM); returns its instance."""
+    if object_name not in OBJECT_MODELS:
+        raise ValueError(
+            f"unknown object {object_name!r}: expected one of {sorted(OBJECT_MODELS)}"
+        )
+    parser = parser or make_parser(plant)
+    (instance,) = parser.AddModels(url=OBJECT_MODELS[object_name])
+    return instance

@@ -1,0 +1,47 @@
+"""Shared helpers: random grasps on random convex shapes, and the cvxpy oracle."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def random_convex_grasp(rng: np.random.Generator, num_contacts: int):
+    """Contacts on a random ellipsoid (a convex shape), inward normals, random load."""
+    from sgi_drake.grasp import Grasp
+
+    axes = rng.uniform(0.02, 0.08, size=3)
+    directions = rng.normal(size=(num_contacts, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    # Point on the ellipsoid x²/a² + … = 1 along each direction; normal ∝ ∇ = x/a².
+    scale = 1.0 / np.sqrt(np.sum((directions / axes) ** 2, axis=1))
+    positions = directions * scale[:, None]
+    normals = -positions / axes**2
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    gravity = rng.normal(size=3)
+    gravity *= 9.81 / np.linalg.norm(gravity)
+    return Grasp.from_normals(
+        positions, normals, mass=rng.uniform(0.05, 1.0), gravity=gravity,
+        friction=rng.uniform(0.3, 1.2), p_OCm=rng.normal(scale=0.005, size=3),
+    )
+
+
+def cvxpy_gfo(G: np.ndarray, w_ext: np.ndarray, friction: np.ndarray):
+    """The same GFO in cvxpy + Clarabel: (status, F, f (nc, 3), λ, μ)."""
+    import cvxpy as cp
+
+    nc = G.shape[1] // 3
+    f = cp.Variable((nc, 3))
+    equilibrium = G @ cp.reshape(f, (3 * nc,), order="C") + w_ext == 0
+    cones = [cp.SOC(friction[i] * f[i, 2], f[i, :2]) for i in range(nc)]
+    problem = cp.Problem(cp.Minimize(cp.norm(f[:, 2])), [equilibrium, *cones])
+    problem.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    if problem.status not in ("optimal", "optimal_inaccurate"):
+        return problem.status, None, None, None, None
+    mu = np.array([float(np.ravel(c.dual_value[0])[0]) for c in cones])
+    return "optimal", problem.value, f.value, np.asarray(equilibrium.dual_value), mu
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261212)
