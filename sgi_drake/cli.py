@@ -86,6 +86,64 @@ def cmd_gfo(args) -> int:
     return EXIT_OK
 
 
+def _load_scenario(path: str):
+    from .scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(path)
+    except ScenarioError as err:
+        raise InputError(str(err)) from None
+
+
+def _parse_p(text: str | None, scenario):
+    import numpy as np
+
+    from .scenario import NUM_PARAMETERS
+
+    if text is None:
+        return scenario.initial_parameters
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"--p: expected {NUM_PARAMETERS} comma-separated numbers") from None
+    if len(values) != NUM_PARAMETERS or not all(np.isfinite(values)):
+        raise InputError(f"--p: expected {NUM_PARAMETERS} finite numbers, got {len(values)}")
+    return np.array(values)
+
+
+def cmd_sensitivity(args) -> int:
+    from .evaluation import GfoInfeasibleError
+    from .kinematics import IkError
+    from .sensitivities import sensitivity
+
+    scenario = _load_scenario(args.scenario)
+    p = _parse_p(args.p, scenario)
+    try:
+        s = sensitivity(scenario, p)
+    except (GfoInfeasibleError, IkError) as err:
+        raise InputError(f"--p: no valid grasp there: {err}") from None
+    ev = s.evaluation
+    if args.json:
+        out = {"scenario": scenario.name, "parameters": scenario.parameter_names(),
+               "p": ev.p.tolist(), "z": ev.z, "F": ev.F,
+               "inv_manipulability": ev.inv_manipulability,
+               "joint_limit_measure": ev.joint_limit_measure, "q": ev.q.tolist(),
+               "forces_local": ev.forces_local.tolist(), "lambda": ev.lam.tolist(),
+               "mu": ev.mu.tolist(), "contacts": list(ev.gfo.contacts), **s.to_json()}
+        print(json.dumps(out))
+        return EXIT_OK
+    w = scenario.weights
+    print(f"{scenario.name}: z = {ev.z:.6g} = {w.w1:g}·F({ev.F:.6g} N) + {w.w2:.3g}/M({ev.manipulability:.3g})"
+          f" + {w.w3:g}·Q({ev.joint_limit_measure:.6g})")
+    print(f"{'parameter':>14s} {'value':>12s} {'dz/dp':>12s} {'dF/dp':>12s} {'d(1/M)/dp':>12s} {'dQ/dp':>12s}")
+    for name, *vals in zip(scenario.parameter_names(), ev.p, s.dz_dp, s.dF_dp,
+                           s.dinv_manipulability_dp, s.djoint_limit_measure_dp, strict=True):
+        print(f"{name:>14s} " + " ".join(f"{v:12.5g}" for v in vals))
+    for warning in s.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sgi-drake",
@@ -107,6 +165,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     gfo.add_argument("file", metavar="FILE")
     gfo.set_defaults(func=cmd_gfo)
+
+    sens = sub.add_parser(
+        "sensitivity",
+        help="z(p), its three terms and all derivatives at a grasp of a scenario",
+        description="Evaluate z = w1·F + w2/M + w3·Q at p (default: the scenario's initial "
+        "grasp) and its derivatives with respect to all 16 parameters (contacts' surface "
+        "coordinates in finger order thumb…little, then the wrist pose X_OH as x, y, z [m], "
+        "roll, pitch, yaw [rad]).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sens.add_argument("scenario", metavar="SCENARIO", help="scenario YAML, e.g. diagrams/cylinder.yaml")
+    sens.add_argument("--p", metavar="V1,V2,...", help="the 16 parameters, comma separated")
+    sens.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    sens.set_defaults(func=cmd_sensitivity)
     return parser
 
 

@@ -1,0 +1,109 @@
+"""Collision checks with real geometry: SceneGraph signed distances between the hand's
+links and between hand and object, with the hand frame H as the world frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .models import FINGERS, add_hand, add_object, make_parser
+
+
+@dataclass
+class CollisionReport:
+    """``min_distance`` [m] over the checked pairs (hand–hand between different fingers
+    or finger–palm, and hand–object except each touching fingertip), the closest
+    ``pair`` (geometry names), and ``tip_penetration`` [m], the deepest overlap of a
+    distal link with the object (≈ 0 for a fingertip touching on its sphere)."""
+
+    min_distance: float
+    pair: tuple[str, str]
+    tip_penetration: float
+
+    def collides(self, margin: float) -> bool:
+        return self.min_distance < margin or self.tip_penetration > 1e-6
+
+
+class CollisionChecker:
+    """Hand (palm welded at the world = H) and a free object posed at X_HO."""
+
+    def __init__(self, object_name: str, query_distance: float = 0.05):
+        from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+        from pydrake.systems.framework import DiagramBuilder
+
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+        parser = make_parser(plant)
+        add_hand(plant, parser)
+        self.object_instance = add_object(plant, object_name, parser)
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("hand"))
+        plant.Finalize()
+        self.plant, self.scene_graph = plant, scene_graph
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.plant_context = plant.GetMyContextFromRoot(self.context)
+        self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
+        self.object_body = plant.GetBodyByName(object_name)
+        inspector = scene_graph.model_inspector()
+        self._body_of = {}
+        for geometry in inspector.GetAllGeometryIds():
+            body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
+            self._body_of[geometry] = body.name()
+        self._finger_of = {name: next((f for f in FINGERS if name.startswith(f + "_")), "palm")
+                           for name in set(self._body_of.values())}
+        self.query_distance = query_distance
+        from .kinematics import COUPLING
+
+        self._coupling = COUPLING
+        self._index = np.array(
+            [[plant.GetJointByName(f"{f}_j{k}").position_start() for k in range(4)] for f in FINGERS]
+        )
+
+    def set_state(self, q: np.ndarray, X_HO) -> None:
+        q_plant = self.plant.GetPositions(self.plant_context)
+        q_plant[self._index] = np.reshape(q, (5, 3)) @ self._coupling.T
+        self.plant.SetPositions(self.plant_context, q_plant)
+        self.plant.SetFreeBodyPose(self.plant_context, self.object_body, X_HO)
+
+    def check(self, q: np.ndarray, X_HO) -> CollisionReport:
+        """Signed distances at joints q (15,) with the object at X_HO (RigidTransform)."""
+        self.set_state(q, X_HO)
+        query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
+        inspector = query.inspector()
+        best = (self.query_distance, ("", ""))
+        tip_penetration = 0.0
+        obj = self.object_body.name()
+        for id_A, id_B, distance in self._distances(query):
+            a, b = self._body_of[id_A], self._body_of[id_B]
+            if obj in (a, b):
+                link = b if a == obj else a
+                if link.endswith("_distal"):
+                    tip_penetration = max(tip_penetration, -distance)
+                    continue
+            elif self._finger_of[a] == self._finger_of[b]:
+                continue  # within one finger: adjacent links overlap at the joints
+            if distance < best[0]:
+                best = (distance, (inspector.GetName(id_A), inspector.GetName(id_B)))
+        return CollisionReport(best[0], best[1], tip_penetration)
+
+    def _distances(self, query):
+        """(id_A, id_B, signed distance) of the pairs closer than the query distance.
+
+        Drake's batch query throws for some deeply penetrating pairs (capsule–cylinder
+        in libccd); then each pair is asked alone, and a pair that still throws counts
+        as penetrating by the query distance (conservative)."""
+        try:
+            return [(p.id_A, p.id_B, p.distance)
+                    for p in query.ComputeSignedDistancePairwiseClosestPoints(self.query_distance)]
+        except RuntimeError:
+            pass
+        out = []
+        for id_A, id_B in query.inspector().GetCollisionCandidates():
+            try:
+                distance = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
+            except RuntimeError:
+                distance = -self.query_distance
+            if distance < self.query_distance:
+                out.append((id_A, id_B, distance))
+        return out

@@ -1,0 +1,147 @@
+"""The grasp objective z(p) = w1·F(f*) + w2/M(q) + w3·Q(q) (eq. 16) at a parameter vector.
+
+p = [u_1, v_1, …, u_5, v_5, x, y, z, roll, pitch, yaw]: surface coordinates of each
+finger's contact (finger order thumb … little) and the pose X_OH of the hand frame H in
+the object frame O. The object is fixed; gravity is constant in O. The geometry
+functions here are generic over float and AutoDiffXd.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .gfo import GfoResult, GfoSolver
+from .grasp import external_wrench, grasp_matrix
+from .kinematics import FingerJacobians, HandKinematics, manipulability
+from .models import FINGERS
+from .surfaces import surface_frames
+
+
+class GfoInfeasibleError(RuntimeError):
+    """The contacts at p cannot hold the object (or the solver failed)."""
+
+
+def rpy_matrix(roll, pitch, yaw) -> np.ndarray:
+    """R = Rz(yaw)·Ry(pitch)·Rx(roll), Drake's RollPitchYaw convention (generic scalar)."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def split_parameters(p):
+    """(uv (5, 2), p_OH (3,), rpy (3,)) from p (16,)."""
+    n = 2 * len(FINGERS)
+    return np.reshape(p[:n], (len(FINGERS), 2)), p[n : n + 3], p[n + 3 : n + 6]
+
+
+def fingertip_targets(surface, p, radius: float):
+    """Sphere-centre targets t_H (5, 3) and contact directions d_H (5, 3) in H.
+
+    The fingertip sphere touches the surface at x_i when its centre is
+    x_i + r·n_out = x_i − r·n_i (n_i the inward normal); d_H = R_HO n_i points from the
+    centre to the contact.
+    """
+    uv, p_OH, rpy = split_parameters(p)
+    p_OC, R_OC = surface_frames(surface, uv)
+    n_O = R_OC[:, :, 2]
+    R_OH = rpy_matrix(*rpy)
+    t_H = (p_OC - radius * n_O - p_OH) @ R_OH  # rows: R_OHᵀ (x − p_OH)
+    d_H = n_O @ R_OH
+    return t_H, d_H
+
+
+@dataclass
+class Evaluation:
+    """z and its parts at p (SI units, radians), with what sensitivities reuse.
+
+    ``q`` (15,) joint angles; ``forces_local`` (5, 3) [ft1, ft2, fn] in C_i;
+    ``forces_world`` (5, 3) in O; ``lam`` (6,), ``mu`` (5,) the GFO multipliers.
+    """
+
+    p: np.ndarray
+    q: np.ndarray
+    z: float
+    F: float
+    manipulability: float
+    inv_manipulability: float
+    joint_limit_measure: float
+    gfo: GfoResult
+    G: np.ndarray
+    directions: np.ndarray
+    jacobians: FingerJacobians
+
+    @property
+    def forces_local(self) -> np.ndarray:
+        return self.gfo.forces_local
+
+    @property
+    def forces_world(self) -> np.ndarray:
+        return self.gfo.forces_world
+
+    @property
+    def lam(self) -> np.ndarray:
+        return self.gfo.lam
+
+    @property
+    def mu(self) -> np.ndarray:
+        return self.gfo.mu
+
+
+class GraspProblem:
+    """The numerical model of a scenario: one GFO program, the hand kinematics and the
+    last joint angles (IK warm start)."""
+
+    def __init__(self, scenario):
+        self.scenario = scenario
+        self.surface = scenario.surface
+        self.weights = scenario.weights
+        self.friction = np.full(len(FINGERS), scenario.object.friction)
+        self.w_ext = external_wrench(scenario.object.mass, scenario.gravity)
+        self.gfo = GfoSolver(len(FINGERS), self.friction)
+        self.kinematics = HandKinematics()
+        q0 = scenario.initial_q or np.tile([0.0, 0.6, 0.6], 5)
+        self.q_guess = np.array(q0, dtype=float)
+
+    def grasp_matrix(self, p) -> np.ndarray:
+        uv, _, _ = split_parameters(p)
+        return grasp_matrix(*surface_frames(self.surface, uv))
+
+    def solve_gfo(self, p) -> tuple[GfoResult, np.ndarray]:
+        G = self.grasp_matrix(p)
+        result = self.gfo.solve(G, self.w_ext)
+        if not result.optimal:
+            raise GfoInfeasibleError(f"GFO {result.status}: {result.reason}")
+        return result, G
+
+    def solve_ik(self, p, q_guess=None) -> tuple[np.ndarray, np.ndarray]:
+        """q = T(p) and the contact directions d_H."""
+        targets, directions = fingertip_targets(self.surface, np.asarray(p, float),
+                                                self.kinematics.radius)
+        q = self.kinematics.solve_ik(targets, self.q_guess if q_guess is None else q_guess)
+        return q, directions
+
+    def evaluate(self, p, q_guess=None) -> Evaluation:
+        p = np.asarray(p, dtype=float)
+        gfo, G = self.solve_gfo(p)
+        q, directions = self.solve_ik(p, q_guess)
+        self.q_guess = q
+        jac = self.kinematics.jacobians(q, directions)
+        M = manipulability(jac.J_contact)
+        Q = self.kinematics.joint_limit_measure(q)
+        w = self.weights
+        inv_M = 1.0 / M if M > 0 else float("inf")
+        z = w.w1 * gfo.F + w.w2 * inv_M + w.w3 * Q
+        return Evaluation(p, q, z, gfo.F, M, inv_M, Q, gfo, G, directions, jac)
+
+
+def evaluate(scenario, p=None, q_guess=None) -> Evaluation:
+    """z(p) and its parts for ``scenario`` (default p: the scenario's initial grasp)."""
+    p = scenario.initial_parameters if p is None else p
+    return scenario.problem().evaluate(p, q_guess)

@@ -1,0 +1,277 @@
+"""The Sequential Grasp Improvement loop (paper Alg. 1 and 2).
+
+``paper`` mode is Alg. 1 as written: after the initial GFO the optimal state
+var = (f*, λ*, μ*, z*) is only propagated, var ← var + D·dp, with dp_i = −ε_i·sign(∂z/∂p_i)
+(Alg. 2); it stops when the predicted decrease is below δ, a joint limit is violated or
+a collision is detected. ``corrected`` mode (the default) takes the same sensitivity-
+driven direction but re-solves the optimal state at every step (warm-started IK, reused
+GFO program, Newton-polished KKT), halves the step until the true z decreases, and
+shortens steps that would leave the joint limits (with margin) or collide.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .collision import CollisionChecker
+from .evaluation import Evaluation, GfoInfeasibleError, rpy_matrix, split_parameters
+from .kinematics import IkError
+from .sensitivities import gfo_sensitivity, kinematic_sensitivity, sensitivity_at
+
+MODES = ("paper", "corrected")
+TERMINATIONS = ("converged", "joint_limit", "collision", "ik_failure", "solver_failure", "max_iterations")
+# corrected mode: halvings of the step before giving up, and the Armijo constant.
+MAX_HALVINGS = 6
+# corrected mode: how often a blocked direction may hold more of its parameters.
+MAX_MASKINGS = 8
+ARMIJO = 1e-4
+
+
+@dataclass
+class IterationRecord:
+    """One SGI iteration (SI units, radians). ``z``, ``F``, the forces and multipliers are
+    the state in use (propagated in paper mode); ``z_true`` is z re-solved at p."""
+
+    iteration: int
+    p: np.ndarray
+    q: np.ndarray
+    forces: np.ndarray
+    lam: np.ndarray
+    mu: np.ndarray
+    z: float
+    F: float
+    inv_manipulability: float
+    joint_limit_measure: float
+    z_true: float
+    step: np.ndarray
+    dz_predicted: float
+    dz_realised: float
+    equilibrium_residual: float
+    min_joint_margin: float
+    min_collision_distance: float
+    wall_time_s: float
+
+
+@dataclass
+class SgiResult:
+    scenario: str
+    mode: str
+    termination: str
+    records: list[IterationRecord]
+    initial: Evaluation
+    final: Evaluation
+    wall_time_s: float
+    detail: str = ""
+    min_joint_margin: float = float("inf")
+    min_collision_distance: float = float("inf")
+    max_equilibrium_residual: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def iterations(self) -> int:
+        return len(self.records) - 1
+
+
+def object_pose_in_hand(p):
+    """X_HO (RigidTransform) from the wrist part of p (X_OH)."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    _, p_OH, rpy = split_parameters(np.asarray(p, dtype=float))
+    return RigidTransform(RotationMatrix(rpy_matrix(*rpy)), p_OH).inverse()
+
+
+class Sgi:
+    """Runs SGI on a scenario; ``progress(i, record)`` is called after each iteration."""
+
+    def __init__(self, scenario, mode: str = "corrected", max_iterations: int | None = None,
+                 progress=None):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        self.scenario = scenario
+        self.mode = mode
+        self.problem = scenario.problem()
+        self.max_iterations = max_iterations or scenario.sgi.max_iterations
+        self.progress = progress
+        self.checker = CollisionChecker(scenario.object.shape)
+        self.epsilon = scenario.epsilon
+        self.delta = scenario.sgi.delta
+        self.joint_margin = scenario.sgi.joint_margin
+        self.collision_margin = scenario.sgi.collision_margin
+
+    # --- checks -----------------------------------------------------------------------
+    def clearance(self, p, q) -> float:
+        report = self.checker.check(q, object_pose_in_hand(p))
+        return report.min_distance if report.tip_penetration <= 1e-6 else -report.tip_penetration
+
+    def margin(self, q) -> float:
+        return float(self.problem.kinematics.limit_margin(q).min())
+
+    def _record(self, i, ev, state, step, dz_pred, dz_real, clearance, t0) -> IterationRecord:
+        f, lam, mu, z = state
+        F = float(np.linalg.norm(np.reshape(f, (-1, 3))[:, 2]))
+        residual = float(np.linalg.norm(self.problem.grasp_matrix(ev.p) @ np.ravel(f) + self.problem.w_ext))
+        return IterationRecord(i, ev.p.copy(), ev.q.copy(), np.reshape(f, (-1, 3)).copy(), np.array(lam),
+                               np.array(mu), float(z), F, ev.inv_manipulability, ev.joint_limit_measure,
+                               ev.z, step.copy(), dz_pred, dz_real, residual, self.margin(ev.q), clearance,
+                               time.perf_counter() - t0)
+
+    # --- the loop ---------------------------------------------------------------------
+    def run(self, p0=None) -> SgiResult:
+        t_start = time.perf_counter()
+        p0 = self.scenario.initial_parameters if p0 is None else np.asarray(p0, float)
+        ev = self.problem.evaluate(p0)
+        initial = ev
+        self._active_set = ev.gfo.active_set
+        state = (ev.forces_local.reshape(-1), ev.lam, ev.mu, ev.z)
+        records = [self._record(0, ev, state, np.zeros_like(p0), 0.0, 0.0, self.clearance(ev.p, ev.q),
+                                t_start)]
+        if self.progress:
+            self.progress(0, records[-1])
+        step_fn = self._paper_step if self.mode == "paper" else self._corrected_step
+        termination, detail = "max_iterations", ""
+        for i in range(1, self.max_iterations + 1):
+            t0 = time.perf_counter()
+            outcome = step_fn(ev, state)
+            if isinstance(outcome, tuple) and isinstance(outcome[0], str):
+                termination, detail = outcome
+                break
+            ev_new, state_new, step, dz_pred, clearance, stop = outcome
+            records.append(self._record(i, ev_new, state_new, step, dz_pred, ev_new.z - ev.z, clearance, t0))
+            ev, state = ev_new, state_new
+            if self.progress:
+                self.progress(i, records[-1])
+            if stop:
+                termination, detail = stop
+                break
+        final = self.problem.evaluate(ev.p, ev.q) if self.mode == "paper" else ev
+        return SgiResult(
+            scenario=self.scenario.name, mode=self.mode, termination=termination, records=records,
+            initial=initial, final=final, wall_time_s=time.perf_counter() - t_start, detail=detail,
+            min_joint_margin=min(r.min_joint_margin for r in records),
+            min_collision_distance=min(r.min_collision_distance for r in records),
+            max_equilibrium_residual=max(r.equilibrium_residual for r in records),
+        )
+
+    def _direction(self, dz_dp: np.ndarray) -> np.ndarray:
+        """Alg. 2: dp_i = −ε_i if ∂z/∂p_i > 0 else +ε_i (a zero derivative does not move)."""
+        return -self.epsilon * np.sign(dz_dp)
+
+    def _paper_step(self, ev: Evaluation, state):
+        f, lam, mu, z = state
+        # The active set of the initial GFO is held: the state is never re-solved.
+        df, dlam, dmu, _, _ = gfo_sensitivity(self.problem, ev.p, f, lam, mu, self._active_set)
+        n = ev.p.size
+        pad = np.zeros((1, n - df.shape[1]))
+        df, dlam, dmu = (np.hstack([d, np.repeat(pad, d.shape[0], axis=0)]) for d in (df, dlam, dmu))
+        fn = np.reshape(f, (-1, 3))[:, 2]
+        dF = (fn / np.linalg.norm(fn)) @ df[2::3]
+        _, dinvM, dQ = kinematic_sensitivity(self.problem, ev)
+        w = self.scenario.weights
+        dz_dp = w.w1 * dF + w.w2 * dinvM + w.w3 * dQ
+        dp = self._direction(dz_dp)
+        dz = float(dz_dp @ dp)
+        p_new = ev.p + dp
+        try:
+            q_new, directions = self.problem.solve_ik(p_new, ev.q)
+        except IkError as err:
+            return "ik_failure", str(err)
+        if self.margin(q_new) < 0:
+            return "joint_limit", f"a joint would leave its limits at p = {p_new.tolist()}"
+        clearance = self.clearance(p_new, q_new)
+        if clearance < self.collision_margin:
+            return "collision", f"clearance {clearance * 1000:.3f} mm below the margin"
+        try:
+            ev_new = self.problem.evaluate(p_new, ev.q)  # true state, for the trace only
+        except GfoInfeasibleError as err:
+            return "solver_failure", str(err)
+        state_new = (f + df @ dp, lam + dlam @ dp, mu + dmu @ dp, z + dz)
+        stop = None if dz < -self.delta else ("converged", f"predicted decrease {-dz:.3g} below δ")
+        return ev_new, state_new, dp, dz, clearance, stop
+
+    def _corrected_step(self, ev: Evaluation, state):
+        s = sensitivity_at(self.problem, ev)
+        direction = self._direction(s.dz_dp)
+        for _ in range(MAX_MASKINGS):
+            predicted = float(s.dz_dp @ direction)
+            if -predicted < self.delta:
+                return "converged", f"predicted decrease {-predicted:.3g} below δ"
+            outcome, blocking_q = self._line_search(ev, direction, predicted)
+            if not isinstance(outcome[0], str) or outcome[0] not in ("joint_limit", "collision"):
+                return outcome
+            if outcome[0] == "joint_limit":
+                pushes = self._toward_joint_limits(s, direction, blocking_q)
+                if not pushes.any():
+                    return outcome
+                # Hold the parameters that push into the limit; move the others.
+                direction = np.where(pushes, 0.0, direction)
+            else:
+                # Slide along the collision margin: drop the direction's component that
+                # lowers the clearance, and lean slightly away from the obstacle.
+                g = self._clearance_gradient(ev)
+                gg = g @ (g * self.epsilon**2)
+                if gg <= 0:
+                    return outcome
+                along = min(0.0, g @ direction) / gg
+                direction = direction - (along - 0.1 / np.sqrt(gg)) * g * self.epsilon**2
+        return outcome
+
+    def _toward_joint_limits(self, s, direction, q_blocked) -> np.ndarray:
+        """Parameters whose step drives a joint at its margin further toward its limit."""
+        kin = self.problem.kinematics
+        near = np.flatnonzero(kin.limit_margin(q_blocked) < self.joint_margin)
+        toward = np.sign(q_blocked - (kin.upper + kin.lower) / 2)
+        return (s.dq_dp[near] * direction * toward[near, None] > 0).any(axis=0)
+
+    def _clearance_gradient(self, ev: Evaluation) -> np.ndarray:
+        """∂(clearance)/∂p by forward differences of re-solved IK (only when blocked)."""
+        base = self.clearance(ev.p, ev.q)
+        gradient = np.zeros(ev.p.size)
+        for i in range(ev.p.size):
+            h = 0.05 * self.epsilon[i] or 1e-6
+            p_i = ev.p.copy()
+            p_i[i] += h
+            try:
+                q_i, _ = self.problem.solve_ik(p_i, ev.q)
+            except IkError:
+                continue
+            gradient[i] = (self.clearance(p_i, q_i) - base) / h
+        return gradient
+
+    def _line_search(self, ev: Evaluation, direction, predicted):
+        """Halve the step until it keeps the margins and lowers z (Armijo)."""
+        reasons = []
+        alpha = 1.0
+        q_trial = ev.q
+        for _ in range(MAX_HALVINGS + 1):
+            dp = alpha * direction
+            p_new = ev.p + dp
+            try:
+                ev_new = self.problem.evaluate(p_new, ev.q)
+            except IkError as err:
+                reasons.append(("ik_failure", str(err)))
+            except GfoInfeasibleError as err:
+                reasons.append(("solver_failure", str(err)))
+            else:
+                q_trial = ev_new.q
+                clearance = self.clearance(p_new, ev_new.q)
+                if self.margin(ev_new.q) < self.joint_margin:
+                    reasons.append(("joint_limit", "every shortened step leaves the joint-limit margin"))
+                elif clearance < self.collision_margin:
+                    reasons.append(("collision", "every shortened step breaks the collision margin"))
+                elif ev_new.z <= ev.z + ARMIJO * alpha * predicted:
+                    state_new = (ev_new.forces_local.reshape(-1), ev_new.lam, ev_new.mu, ev_new.z)
+                    return (ev_new, state_new, dp, alpha * predicted, clearance, None), q_trial
+                else:
+                    reasons.append(("converged", "no shortened step lowers z"))
+            alpha /= 2
+        # The shortest step's obstacle names the end: a limit or collision that no
+        # shortening avoids, or (converged) no step that lowers z.
+        return reasons[-1], q_trial
+
+
+def run_sgi(scenario, mode: str = "corrected", max_iterations: int | None = None, progress=None) -> SgiResult:
+    """Run SGI on ``scenario`` from its initial grasp."""
+    return Sgi(scenario, mode, max_iterations, progress).run()

@@ -1,0 +1,156 @@
+"""Sensitivities against central finite differences of re-solved GFO and IK.
+
+Central differences with Richardson extrapolation, (4·D(h/2) − D(h))/3, h = 1e-5 (rad
+for angles, m for lengths): the re-solves are exact to ~1e-14 (Newton-polished KKT, IK
+to 1e-13 m), so the error is ~h⁴·|f⁽⁵⁾| + 1e-14/h. Plain central differences at this h
+were off by up to 7e-4 where a nearly straight finger makes q(p) strongly curved; that
+error fell as h², which is how we know the analytic side is right.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sgi_drake.kkt import ACTIVE, INACTIVE, ZERO_FORCE
+from sgi_drake.scenario import load_scenario
+from sgi_drake.sensitivities import sensitivity_at
+
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+H = 1e-5
+
+
+def finite_differences(problem, p, q, h=H):
+    """Richardson-extrapolated central differences of every quantity, by full re-solves."""
+    coarse, fine = central_differences(problem, p, q, h), central_differences(problem, p, q, h / 2)
+    return {k: (4 * fine[k] - coarse[k]) / 3 for k in coarse}
+
+
+def central_differences(problem, p, q, h):
+    """Central differences of every quantity the sensitivity gives, by full re-solves."""
+    keys = ("F", "z", "inv_manipulability", "joint_limit_measure")
+    out = {k: np.zeros(p.size) for k in keys}
+    out.update(f=np.zeros((15, p.size)), lam=np.zeros((6, p.size)), mu=np.zeros((5, p.size)),
+               q=np.zeros((15, p.size)))
+    states = None
+    for j in range(p.size):
+        e = np.zeros(p.size)
+        e[j] = h
+        plus, minus = problem.evaluate(p + e, q), problem.evaluate(p - e, q)
+        states = states or plus.gfo.contacts
+        assert plus.gfo.contacts == minus.gfo.contacts == states, "active set changed within ±h"
+        for k in keys:
+            out[k][j] = (getattr(plus, k) - getattr(minus, k)) / (2 * h)
+        out["f"][:, j] = (plus.forces_local - minus.forces_local).reshape(-1) / (2 * h)
+        out["lam"][:, j] = (plus.lam - minus.lam) / (2 * h)
+        out["mu"][:, j] = (plus.mu - minus.mu) / (2 * h)
+        out["q"][:, j] = (plus.q - minus.q) / (2 * h)
+    return out
+
+
+def assert_close(ours, fd, name, rel=1e-5):
+    scale = max(np.abs(fd).max(), 1e-12)
+    err = np.abs(ours - fd).max() / scale
+    assert err <= rel, f"{name}: relative error {err:.2e} > {rel:.0e}"
+
+
+def check_against_fd(scenario, p):
+    problem = scenario.problem()
+    ev = problem.evaluate(p)
+    s = sensitivity_at(problem, ev)
+    fd = finite_differences(problem, p, ev.q)
+    assert_close(s.dF_dp, fd["F"], "dF/dp")
+    assert_close(s.dz_dp, fd["z"], "dz/dp")
+    assert_close(s.dinv_manipulability_dp, fd["inv_manipulability"], "d(1/M)/dp")
+    assert_close(s.djoint_limit_measure_dp, fd["joint_limit_measure"], "dQ/dp")
+    assert_close(s.df_dp, fd["f"], "df/dp")
+    assert_close(s.dlam_dp, fd["lam"], "dλ/dp")
+    assert_close(s.dmu_dp, fd["mu"], "dμ/dp")
+    assert_close(s.dq_dp, fd["q"], "dq/dp")
+    return s
+
+
+@pytest.fixture(scope="module", params=["cylinder", "sphere"])
+def scenario(request):
+    return load_scenario(DIAGRAMS / f"{request.param}.yaml")
+
+
+def test_initial_grasp_against_finite_differences(scenario):
+    s = check_against_fd(scenario, scenario.initial_parameters)
+    assert not s.least_squares
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_perturbed_grasps_against_finite_differences(scenario, seed):
+    # Random perturbations of a few SGI steps, kept where the grasp exists (every
+    # fingertip reaches and the GFO holds).
+    from sgi_drake.evaluation import GfoInfeasibleError
+    from sgi_drake.kinematics import IkError
+
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        p = scenario.initial_parameters + rng.normal(scale=3.0, size=16) * scenario.epsilon
+        try:
+            scenario.problem().evaluate(p)
+            break
+        except (IkError, GfoInfeasibleError):
+            continue
+    else:
+        pytest.fail("no reachable perturbed grasp in 50 draws")
+    check_against_fd(scenario, p)
+
+
+def test_envelope_theorem(scenario):
+    # dF*/dp = λᵀ ∂(G f + w_ext)/∂p at fixed f*: an independent route to dF/dp.
+    problem = scenario.problem()
+    ev = problem.evaluate(scenario.initial_parameters)
+    s = sensitivity_at(problem, ev)
+    f = ev.forces_local.reshape(-1)
+    envelope = np.zeros(16)
+    for j in range(10):
+        e = np.zeros(16)
+        e[j] = H
+        dG = (problem.grasp_matrix(ev.p + e) - problem.grasp_matrix(ev.p - e)) / (2 * H)
+        envelope[j] = ev.lam @ dG @ f
+    np.testing.assert_allclose(s.dF_dp, envelope, rtol=1e-6, atol=1e-7 * np.abs(envelope).max())
+    np.testing.assert_array_equal(s.dF_dp[10:], 0.0)  # the wrist does not enter the GFO
+
+
+def test_paper_D_stacks_the_sensitivities(scenario):
+    problem = scenario.problem()
+    s = sensitivity_at(problem, problem.evaluate(scenario.initial_parameters))
+    assert s.D.shape == (27, 16)
+    np.testing.assert_array_equal(s.D[-1], s.dz_dp)
+
+
+def _find_grasp_with_state(scenario, state, seeds=range(200)):
+    problem = scenario.problem()
+    p0 = scenario.initial_parameters
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        p = p0.copy()
+        p[:10] += rng.normal(scale=0.25, size=10) * np.tile([1.0, 0.01], 5)
+        try:
+            ev = problem.evaluate(p)
+        except Exception:
+            continue
+        if state in ev.gfo.contacts:
+            return p
+    pytest.skip(f"no perturbed grasp with a {state} contact found")
+
+
+@pytest.mark.parametrize("state", [INACTIVE, ZERO_FORCE])
+def test_degenerate_contact_states_against_finite_differences(state):
+    scenario = load_scenario(DIAGRAMS / "cylinder.yaml")
+    p = _find_grasp_with_state(scenario, state)
+    s = check_against_fd(scenario, p)
+    states = s.evaluation.gfo.contacts
+    assert state in states
+    for i, st in enumerate(states):
+        if st == ZERO_FORCE:
+            np.testing.assert_array_equal(s.df_dp[3 * i : 3 * i + 3], 0.0)
+        if st == INACTIVE:
+            np.testing.assert_array_equal(s.dmu_dp[i], 0.0)
+    assert ACTIVE in states
