@@ -3,7 +3,8 @@
 #
 # The initial grasp was found by diagrams/find_initial_grasps.py (`... cylinder`): every
 # fingertip reaches its contact on its pad with each joint ≥ 0.05 rad from its limits,
-# the links keep ≥ 2 mm from each other, the palm and the object, and the GFO holds.
+# the links keep ≥ 2 mm from each other, the palm and the object, J1 and J2 of every
+# finger are flexed (≈ 0.2 rad: a straight finger is singular), and the GFO holds.
 # p = contacts (θ [rad], z [m]) in finger order, then the wrist pose X_OH.
 #
 # Weights: the paper normalises the three terms; here each is 1 at the initial grasp,
@@ -11,17 +12,17 @@
 # m^15, hence the small w2).
 name: cylinder
 object: {shape: cylinder, radius: 0.03, height: 0.15, mass: 0.2, friction: 0.8}
-# z parts at w = 1: F = 4.02513 N, 1/M = 4.50574e+19, Q = 1.14103; clearance 2.53 mm
+# z parts at w = 1: F = 2.37745 N, 1/M = 1.29529e+18, Q = 1.25627; clearance 2.26 mm
 contacts:
-  thumb: [-0.2401751742, -0.006480484756]
-  index: [0.8209400884, 0.02902138259]
-  middle: [1.592307276, 0.03834362315]
-  ring: [1.917292916, 0.006003811867]
-  little: [1.885633525, -0.0412599899]
-wrist_xyz: [0.09104255641, 0.1553852323, -0.1082339255]
-wrist_rpy: [0.5269208684, 0.44597868, -1.593478211]
-initial_q: [-0.2001694065, 0.06790491204, 0.0727146193, -0.0753843093, 0.5918844903, 0.09377989244, -0.05598526447, 0.4364869773, 0.1094952978, -0.01356070162, 0.5521808701, 0.2744748991, 0.02406099523, 0.845122212, 0.233960036]
-weights: {w1: 0.248439, w2: 2.21939e-20, w3: 0.876401}
+  thumb: [-0.5444602356, 0.01422948338]
+  index: [1.336040797, 0.04369790782]
+  middle: [1.796860155, 0.02321157146]
+  ring: [1.808256578, -0.008546984747]
+  little: [1.595489818, -0.04240907684]
+wrist_xyz: [0.172570608, 0.09228957483, -0.06514875351]
+wrist_rpy: [1.087492497, 0.2646001284, -1.592015052]
+initial_q: [-0.1931459352, 0.1849863022, 0.1884912894, 0.03872727286, 0.1921169875, 0.1976425704, 0.05990435656, 0.2363633931, 0.2493830378, 0.1197884089, 0.2010708962, 0.4946846008, 0.1658321051, 0.2248598674, 0.5449620368]
+weights: {w1: 0.420619, w2: 7.72028e-19, w3: 0.796007}
 sgi:
   epsilon_contact: [0.004, 0.0004]           # θ [rad], z [m]
   epsilon_wrist: [0.0004, 0.0004, 0.0004, 0.004, 0.004, 0.004]   # x, y, z [m], roll, pitch, yaw [rad]

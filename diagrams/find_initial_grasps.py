@@ -27,17 +27,19 @@ from sgi_drake.models import FINGERS
 from sgi_drake.surfaces import Cylinder, Sphere
 
 JOINT_MARGIN = 0.08  # rad, the search's target
-COLLISION_MARGIN = 0.004  # m, the search's target
 ACCEPT_MARGIN = 0.05  # rad: what a found grasp must keep from every joint limit
-ACCEPT_CLEARANCE = 0.002  # m: between fingers, palm and object
 SEARCH_PAD_ANGLE = np.radians(45.0)  # stricter than PAD_HALF_ANGLE while proposing poses
 STARTS = [np.tile(g, 5) for g in ([0.0, 0.3, 0.3], [0.0, 0.8, 0.8], [0.0, 1.3, 0.5], [0.0, 0.5, 1.1])]
 
 OBJECTS = {
     # min_flexion [rad]: J1 and J2 of each finger (a straight finger is singular);
     # min_load_share: fn_i / F of every contact at the GFO optimum.
-    "cylinder": dict(surface=Cylinder(0.03, 0.15), min_flexion=0.0, min_load_share=0.0),
-    "sphere": dict(surface=Sphere(0.02), min_flexion=0.15, min_load_share=0.0),
+    # clearance [m]: the search's target between links (the accepted grasp keeps half),
+    # collision_weight: the penalty's weight on a clearance shortfall.
+    "cylinder": dict(surface=Cylinder(0.03, 0.15), min_flexion=0.2, min_load_share=0.0, clearance=0.004,
+                     collision_weight=100.0),
+    "sphere": dict(surface=Sphere(0.02), min_flexion=0.15, min_load_share=0.0, clearance=0.002,
+                   collision_weight=1e4),
 }
 
 
@@ -165,6 +167,7 @@ class Repair:
     def __init__(self, kin, checker, gfo, spec, R_HO, p_HO, q0):
         self.kin, self.checker, self.gfo, self.surface = kin, checker, gfo, spec["surface"]
         self.min_flexion, self.min_load_share = spec["min_flexion"], spec["min_load_share"]
+        self.clearance, self.collision_weight = spec["clearance"], spec["collision_weight"]
         self.R_HO, self.p_HO, self.q = R_HO, p_HO, q0
         self.w_ext = external_wrench(0.2, [0, 0, -9.81])
 
@@ -194,8 +197,8 @@ class Repair:
         from pydrake.math import RigidTransform, RotationMatrix
 
         report = self.checker.check(q, RigidTransform(RotationMatrix(R_HO), p_HO))
-        cost += 100 * max(0.0, COLLISION_MARGIN - report.min_distance) ** 2
-        cost += 100 * report.tip_penetration**2
+        cost += self.collision_weight * max(0.0, self.clearance - report.min_distance) ** 2
+        cost += self.collision_weight * report.tip_penetration**2
         G = grasp_matrix(np.array([p for p, _ in frames]), np.array([R for _, R in frames]))
         result = self.gfo.solve(G, self.w_ext)
         if not result.optimal:
@@ -224,9 +227,9 @@ def search(name: str, weights=(1.0, 1.0, 1.0)):
         uv0 = np.array([nearest_coordinates(surface, c) for c in c_O])
         repair = Repair(kin, checker, gfo, OBJECTS[name], R_HO, p_HO, q0)
         x0 = np.concatenate([uv0.reshape(-1), np.zeros(6)])
-        result = minimize(repair, x0, method="Powell", options={"maxfev": 4000, "xtol": 1e-4, "ftol": 1e-10})
-        print(f"pose {np.round(p_HO, 3)} axis {np.round(R_HO[:, 2], 3)}: penalty {result.fun:.3g}",
-              file=sys.stderr)
+        result = minimize(repair, x0, method="Powell", options={"maxfev": 2500, "xtol": 1e-4, "ftol": 1e-10})
+        print(f"pose {np.round(p_HO, 3)} axis {np.round(R_HO[:, 2], 3)}: penalty {result.fun:.3g} "
+              f"after {result.nfev} evaluations", file=sys.stderr)
         if result.fun > 1e-3:
             continue
         R_HO, p_HO, frames = repair.grasp(result.x)
@@ -241,7 +244,7 @@ def search(name: str, weights=(1.0, 1.0, 1.0)):
         # The final checks, looser than the penalty's targets.
         if (err.max() > 1e-12 or kin.limit_margin(q).min() < ACCEPT_MARGIN
                 or kin.pad_angles(q, d_H).max() > PAD_HALF_ANGLE or not gfo_result.optimal
-                or report.collides(ACCEPT_CLEARANCE)):
+                or report.collides(OBJECTS[name]["clearance"] / 2)):
             print("   rejected by the final checks", file=sys.stderr)
             continue
         M = manipulability(kin.jacobians(q, d_H).J_contact)

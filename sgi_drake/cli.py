@@ -133,14 +133,93 @@ def cmd_sensitivity(args) -> int:
         print(json.dumps(out))
         return EXIT_OK
     w = scenario.weights
-    print(f"{scenario.name}: z = {ev.z:.6g} = {w.w1:g}·F({ev.F:.6g} N) + {w.w2:.3g}/M({ev.manipulability:.3g})"
-          f" + {w.w3:g}·Q({ev.joint_limit_measure:.6g})")
-    print(f"{'parameter':>14s} {'value':>12s} {'dz/dp':>12s} {'dF/dp':>12s} {'d(1/M)/dp':>12s} {'dQ/dp':>12s}")
+    print(f"{scenario.name}: z = {ev.z:.6g} = {w.w1:g}·F({ev.F:.6g} N)"
+          f" + {w.w2:.3g}/M({ev.manipulability:.3g}) + {w.w3:g}·Q({ev.joint_limit_measure:.6g})")
+    header = ("parameter", "value", "dz/dp", "dF/dp", "d(1/M)/dp", "dQ/dp")
+    print(f"{header[0]:>14s} " + " ".join(f"{h:>12s}" for h in header[1:]))
     for name, *vals in zip(scenario.parameter_names(), ev.p, s.dz_dp, s.dF_dp,
                            s.dinv_manipulability_dp, s.djoint_limit_measure_dp, strict=True):
         print(f"{name:>14s} " + " ".join(f"{v:12.5g}" for v in vals))
     for warning in s.warnings:
         print(f"warning: {warning}", file=sys.stderr)
+    return EXIT_OK
+
+
+class Progress:
+    """A one-line progress bar on stderr (only on a terminal)."""
+
+    def __init__(self, total: int, label: str, enabled: bool):
+        self.total, self.label = total, label
+        self.enabled = enabled and sys.stderr.isatty()
+
+    def __call__(self, i: int, record) -> None:
+        if not self.enabled:
+            return
+        done = int(30 * i / self.total)
+        sys.stderr.write(f"\r{self.label} [{'#' * done}{'.' * (30 - done)}] {i}/{self.total} z={record.z:.5g}")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def run_one(scenario, mode: str, out_dir, quiet: bool, max_iterations: int | None = None):
+    from .report import verify_final, write_outputs
+    from .sgi import Sgi
+
+    total = max_iterations or scenario.sgi.max_iterations
+    progress = Progress(total, f"{scenario.name} ({mode})", not quiet)
+    try:
+        result = Sgi(scenario, mode, max_iterations, progress).run()
+    finally:
+        progress.close()
+    verification = verify_final(scenario, result)
+    files = write_outputs(out_dir, scenario, result, verification)
+    return result, files
+
+
+def _print_result(result, files) -> None:
+    i, f = result.initial, result.final
+    print(f"{result.scenario} ({result.mode}): {result.termination} after {result.iterations} iterations "
+          f"in {result.wall_time_s:.2f} s; z {i.z:.5g} -> {f.z:.5g}, F {i.F:.4g} -> {f.F:.4g} N, "
+          f"1/M {i.inv_manipulability:.4g} -> {f.inv_manipulability:.4g}, "
+          f"Q {i.joint_limit_measure:.4g} -> {f.joint_limit_measure:.4g}; "
+          f"wrote {files['summary'].parent}/")
+
+
+def _on_sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+def cmd_run(args) -> int:
+    import signal
+    from pathlib import Path
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    scenario = _load_scenario(args.scenario)
+    if args.max_iterations is not None and args.max_iterations < 1:
+        raise InputError("--max-iterations: must be >= 1")
+    out = Path(args.out) if args.out else Path("results") / scenario.name
+    result, files = run_one(scenario, args.mode, out, args.quiet, args.max_iterations)
+    _print_result(result, files)
+    return EXIT_OK
+
+
+def cmd_demo(args) -> int:
+    import signal
+    from pathlib import Path
+
+    from .scenario import load_scenario
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    root = Path(__file__).resolve().parents[1] / "diagrams"
+    for name in ("cylinder", "sphere"):
+        for mode in ("corrected", "paper"):
+            scenario = load_scenario(root / f"{name}.yaml")
+            out = Path(args.out) / (name if mode == "corrected" else f"{name}-paper")
+            result, files = run_one(scenario, mode, out, args.quiet)
+            _print_result(result, files)
     return EXIT_OK
 
 
@@ -180,6 +259,29 @@ def build_parser() -> argparse.ArgumentParser:
     sens.add_argument("--p", metavar="V1,V2,...", help="the 16 parameters, comma separated")
     sens.add_argument("--json", action="store_true", help="print JSON instead of a table")
     sens.set_defaults(func=cmd_sensitivity)
+
+    run = sub.add_parser(
+        "run",
+        help="run Sequential Grasp Improvement on a scenario",
+        description="Run SGI from the scenario's initial grasp and write trace.csv, summary.json, "
+        "costs.png and hand.png to --out (default results/<name>/). `paper` mode is the paper's "
+        "Alg. 1 (first-order propagation of the optimal state); `corrected` mode re-solves the "
+        "state at every step and controls the step against the true z.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    run.add_argument("scenario", metavar="SCENARIO")
+    run.add_argument("--mode", choices=("paper", "corrected"), default="corrected")
+    run.add_argument("--out", metavar="DIR")
+    run.add_argument("--max-iterations", type=int, metavar="N", help="override the scenario's cap")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=cmd_run)
+
+    demo = sub.add_parser("demo", help="the main job: SGI on the paper's cylinder and sphere, both modes",
+                          epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    demo.add_argument("--out", metavar="DIR", default="results")
+    demo.add_argument("--quiet", action="store_true")
+    demo.set_defaults(func=cmd_demo)
     return parser
 
 

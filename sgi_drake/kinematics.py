@@ -205,6 +205,24 @@ class HandKinematics:
             angles.append(np.arccos(np.clip((R_DH @ directions[f]) @ PAD_NORMAL, -1, 1)))
         return np.array(angles)
 
+    def finger_chains(self, q: np.ndarray) -> list[np.ndarray]:
+        """Per finger, the points base → J1 → J2 → J3 → fingertip centre in H (for drawing)."""
+        self.set(q)
+        plant, ctx, H = self.plant, self.context, self.hand_frame
+        chains = []
+        for finger, center in zip(FINGERS, self.center_frames, strict=True):
+            links = [f"{finger}_{name}" for name in ("knuckle", "proximal", "medial", "distal")]
+            pts = [plant.GetFrameByName(n).CalcPose(ctx, H).translation() for n in links]
+            pts.append(center.CalcPose(ctx, H).translation())
+            chains.append(np.array(pts))
+        return chains
+
+    @staticmethod
+    def palm_outline() -> np.ndarray:
+        """The palm box's palmar face as a closed polyline in H (spec §6)."""
+        x, y0, y1, z1 = 0.033, -0.056, 0.048, 0.095
+        return np.array([[x, y0, 0], [x, y1, 0], [x, y1, z1], [x, y0, z1], [x, y0, 0]])
+
     # --- quality measures -----------------------------------------------------------
     def limit_margin(self, q: np.ndarray) -> np.ndarray:
         """Distance of each joint to its nearer limit [rad] (negative: violated)."""

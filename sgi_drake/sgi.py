@@ -132,7 +132,14 @@ class Sgi:
             self.progress(0, records[-1])
         step_fn = self._paper_step if self.mode == "paper" else self._corrected_step
         termination, detail = "max_iterations", ""
+        first = records[0]
+        if first.min_joint_margin < self.joint_margin:
+            termination, detail = "joint_limit", "the initial grasp is already within the joint margin"
+        elif first.min_collision_distance < self.collision_margin:
+            termination, detail = "collision", "the initial grasp already breaks the collision margin"
         for i in range(1, self.max_iterations + 1):
+            if termination != "max_iterations":
+                break
             t0 = time.perf_counter()
             outcome = step_fn(ev, state)
             if isinstance(outcome, tuple) and isinstance(outcome[0], str):
@@ -178,8 +185,8 @@ class Sgi:
             q_new, directions = self.problem.solve_ik(p_new, ev.q)
         except IkError as err:
             return "ik_failure", str(err)
-        if self.margin(q_new) < 0:
-            return "joint_limit", f"a joint would leave its limits at p = {p_new.tolist()}"
+        if self.margin(q_new) < self.joint_margin:
+            return "joint_limit", "the next step would bring a joint within its margin of a limit"
         clearance = self.clearance(p_new, q_new)
         if clearance < self.collision_margin:
             return "collision", f"clearance {clearance * 1000:.3f} mm below the margin"
@@ -194,10 +201,11 @@ class Sgi:
     def _corrected_step(self, ev: Evaluation, state):
         s = sensitivity_at(self.problem, ev)
         direction = self._direction(s.dz_dp)
-        for _ in range(MAX_MASKINGS):
+        for held in range(MAX_MASKINGS):
             predicted = float(s.dz_dp @ direction)
             if -predicted < self.delta:
-                return "converged", f"predicted decrease {-predicted:.3g} below δ"
+                return "converged", (f"predicted decrease {-predicted:.3g} below δ" if held == 0 else
+                                     "no descent direction keeps the joint-limit and collision margins")
             outcome, blocking_q = self._line_search(ev, direction, predicted)
             if not isinstance(outcome[0], str) or outcome[0] not in ("joint_limit", "collision"):
                 return outcome

@@ -1,0 +1,136 @@
+"""The SGI loop: descent, limits, termination reasons and its output files."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sgi_drake.scenario import load_scenario
+from sgi_drake.sgi import TERMINATIONS, Sgi
+
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+
+
+def _scenario(name, **sgi_changes):
+    s = load_scenario(DIAGRAMS / f"{name}.yaml")
+    if sgi_changes:
+        s = dataclasses.replace(s, sgi=dataclasses.replace(s.sgi, **sgi_changes), _problem=None)
+    return s
+
+
+@pytest.mark.parametrize("name", ["cylinder", "sphere"])
+def test_short_corrected_run_lowers_true_z_within_limits(name):
+    s = _scenario(name)
+    result = Sgi(s, "corrected", max_iterations=12).run()
+    z = [r.z_true for r in result.records]
+    assert len(z) >= 3, result.termination
+    assert all(b < a for a, b in zip(z, z[1:], strict=False)), z
+    kin = s.problem().kinematics
+    for r in result.records:
+        assert kin.limit_margin(r.q).min() >= s.sgi.joint_margin
+        assert r.min_collision_distance >= s.sgi.collision_margin
+        assert r.equilibrium_residual <= 1e-9
+        # The corrected state is the true optimum: z in use equals z re-solved.
+        assert r.z == pytest.approx(r.z_true, rel=1e-12)
+    assert result.termination in TERMINATIONS
+
+
+def test_paper_mode_propagates_without_resolving():
+    s = _scenario("cylinder")
+    result = Sgi(s, "paper", max_iterations=8).run()
+    assert result.termination in TERMINATIONS
+    if result.iterations >= 2:
+        last = result.records[-1]
+        # First-order propagation drifts off the optimum: z in use differs from z re-solved.
+        assert last.z != last.z_true
+        assert last.dz_predicted == pytest.approx(last.z - result.records[-2].z)
+
+
+@pytest.mark.parametrize("mode", ["paper", "corrected"])
+def test_joint_limit_termination_keeps_last_valid_grasp(mode):
+    base = _scenario("cylinder")
+    start = base.problem().kinematics.limit_margin(base.problem().evaluate(base.initial_parameters).q)
+    s = _scenario("cylinder", joint_margin=float(start.min()) + 0.01)
+    result = Sgi(s, mode, max_iterations=20).run()
+    assert result.termination == "joint_limit"
+    np.testing.assert_array_equal(result.final.p, s.initial_parameters)
+    assert result.final.gfo.optimal
+
+
+@pytest.mark.parametrize("mode", ["paper", "corrected"])
+def test_collision_termination(mode):
+    s = _scenario("cylinder", collision_margin=0.05)  # more than any grasp keeps
+    result = Sgi(s, mode, max_iterations=20).run()
+    assert result.termination == "collision"
+    assert result.final.gfo.optimal
+
+
+def test_iteration_cap():
+    result = Sgi(_scenario("cylinder"), "corrected", max_iterations=3).run()
+    assert result.termination == "max_iterations" and result.iterations == 3
+    assert result.final.z < result.initial.z
+
+
+def _run_cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "sgi_drake.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_run_writes_summary_trace_and_figures(tmp_path):
+    out = tmp_path / "run"
+    proc = _run_cli("run", str(DIAGRAMS / "cylinder.yaml"), "--out", str(out), "--max-iterations", "5",
+                    "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("scenario", "mode", "iterations", "termination", "initial", "final", "min_joint_margin",
+                "min_collision_distance", "wall_time_s"):
+        assert key in summary, key
+    for key in ("p", "q", "z", "F", "inv_manipulability", "joint_limit_measure"):
+        assert key in summary["initial"] and key in summary["final"]
+    assert summary["mode"] == "corrected" and summary["iterations"] == 5
+    assert summary["verification"]["z_error"] < 1e-9
+    with open(out / "trace.csv") as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 6
+    for col in ("iteration", "z", "F", "inv_manipulability", "joint_limit_measure", "dz_predicted",
+                "dz_realised", "equilibrium_residual", "wall_time_s", "p.thumb.theta", "q.thumb.j0",
+                "f.little.fn", "lambda.5", "mu.ring", "step.yaw"):
+        assert col in rows[0], col
+    assert float(rows[-1]["z"]) == pytest.approx(summary["final"]["z"])
+    for fig in ("costs.png", "hand.png"):
+        assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sigterm_leaves_no_half_written_file(tmp_path):
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen([sys.executable, "-m", "sgi_drake.cli", "run", str(DIAGRAMS / "cylinder.yaml"),
+                             "--out", str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the signal")
+    assert proc.returncode == 130
+    leftovers = list(out.glob("*")) if out.exists() else []
+    assert all(not p.name.endswith(".tmp") for p in leftovers)
+    for name in ("summary.json", "trace.csv"):
+        if (out / name).exists():  # written whole (atomic rename) or not at all
+            assert (out / name).read_text().strip()
+
+
+def test_bad_scenario_and_options_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\n")
+    proc = _run_cli("run", str(bad))
+    assert proc.returncode == 2 and "missing" in proc.stderr and "Traceback" not in proc.stderr
+    proc = _run_cli("run", str(DIAGRAMS / "cylinder.yaml"), "--max-iterations", "0")
+    assert proc.returncode == 2 and "--max-iterations" in proc.stderr
