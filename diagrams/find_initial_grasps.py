@@ -1,15 +1,16 @@
 """Search feasible initial grasps for the paper's cylinder and sphere; print YAML.
 
-Run: ``.venv/bin/python diagrams/find_initial_grasps.py {cylinder|sphere}``.
+Run: ``.venv/bin/python diagrams/find_initial_grasps.py {cylinder|sphere}`` (minutes).
 
 The object is fixed in its frame O (gravity −z of O); the search poses it in the hand
-frame H over a grid of centres (and a few tilts), and for each finger over a grid of
-surface coordinates (u, v) solves the fingertip-sphere IK from several starts. A contact
-is kept when the IK converges with every joint at least ``JOINT_MARGIN`` from its limits
-and the contact lies on the fingertip pad. One candidate per finger (the one nearest
-mid-range, i.e. lowest Q) makes a grasp, which must also be GFO-feasible and collision
-free with ``COLLISION_MARGIN`` (SceneGraph signed distances). The grasp with the lowest
-z under the scenario's weights is printed.
+frame H. First, each finger's joint space is sampled: every sample's fingertip-sphere
+centre and pad normal imply where the object must be for a pad contact, and poses where
+all five fingers agree are proposed. Then, for each proposal, Powell's method moves the
+object pose and the five contacts (u, v) to zero a penalty: every fingertip reaches its
+contact (IK) on its pad, each joint keeps ``JOINT_MARGIN`` from its limits and J1, J2
+stay flexed by ``min_flexion`` (a straight finger is singular), links keep the clearance
+from each other, the palm and the object (SceneGraph signed distances), and the GFO
+holds. The first proposal that passes the final checks is printed as scenario YAML.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from sgi_drake.surfaces import Cylinder, Sphere
 
 JOINT_MARGIN = 0.08  # rad, the search's target
 ACCEPT_MARGIN = 0.05  # rad: what a found grasp must keep from every joint limit
-SEARCH_PAD_ANGLE = np.radians(45.0)  # stricter than PAD_HALF_ANGLE while proposing poses
+SEARCH_PAD_ANGLE = np.radians(45.0)  # the pad cone while proposing poses (cylinder)
 STARTS = [np.tile(g, 5) for g in ([0.0, 0.3, 0.3], [0.0, 0.8, 0.8], [0.0, 1.3, 0.5], [0.0, 0.5, 1.1])]
 
 OBJECTS = {
@@ -36,10 +37,13 @@ OBJECTS = {
     # min_load_share: fn_i / F of every contact at the GFO optimum.
     # clearance [m]: the search's target between links (the accepted grasp keeps half),
     # collision_weight: the penalty's weight on a clearance shortfall.
+    # max_evaluations: Powell's budget per proposed pose.
     "cylinder": dict(surface=Cylinder(0.03, 0.15), min_flexion=0.2, min_load_share=0.0, clearance=0.004,
-                     collision_weight=100.0),
-    "sphere": dict(surface=Sphere(0.02), min_flexion=0.15, min_load_share=0.0, clearance=0.002,
-                   collision_weight=1e4),
+                     collision_weight=100.0, max_evaluations=2500, pad_angle=SEARCH_PAD_ANGLE,
+                     bin_size=0.008),
+    "sphere": dict(surface=Sphere(0.02), min_flexion=0.1, min_load_share=0.0, clearance=0.0015,
+                   collision_weight=1e4, max_evaluations=800, pad_angle=np.radians(55.0),
+                   bin_size=0.012, tilts=(20.0, 40.0), refine=True),
 }
 
 
@@ -64,7 +68,7 @@ def _bin(bins, name, x, a, e1, e2, bin_size, finger, sample):
     bins.setdefault(key, {}).setdefault(finger, []).append((x @ a, sample))
 
 
-def propose_poses(kin, name: str, bin_size: float = 0.008, count: int = 40):
+def propose_poses(kin, name: str, count: int = 40):
     """Object poses (R_HO, p_HO) where all five fingers can touch on their pads.
 
     Each sampled finger configuration implies where the object's centre (sphere) or axis
@@ -72,6 +76,7 @@ def propose_poses(kin, name: str, bin_size: float = 0.008, count: int = 40):
     holds all five fingers are proposed, the most populated first.
     """
     C, N, local_q = pad_samples(kin)
+    bin_size = OBJECTS[name]["bin_size"]
     radius = OBJECTS[name]["surface"].radius + kin.radius
     proposals = []
     if name == "sphere":
@@ -85,18 +90,19 @@ def propose_poses(kin, name: str, bin_size: float = 0.008, count: int = 40):
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(a, e1)
         if name == "sphere":
-            # Any contact direction in the pad cone: the pad normal and four tilted by 30°.
+            # Contact directions across the pad cone: the pad normal and rings around it.
             t1 = np.cross(N, a)
             t1 /= np.linalg.norm(t1, axis=2, keepdims=True)
             t2 = np.cross(N, t1)
-            tilt = np.tan(np.radians(30.0))
-            ds = [N] + [N + sign * tilt * t for t in (t1, t2) for sign in (1, -1)]
+            ds = [N] + [N + np.tan(tilt) * (np.cos(phi) * t1 + np.sin(phi) * t2)
+                        for tilt in np.radians(OBJECTS[name]["tilts"])
+                        for phi in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
         else:
             ds = [N - np.einsum("sfi,i->sf", N, a)[..., None] * a]
         bins: dict = {}
         for d in ds:
             d = d / np.linalg.norm(d, axis=2, keepdims=True)
-            ok = np.einsum("sfi,sfi->sf", d, N) >= np.cos(SEARCH_PAD_ANGLE)
+            ok = np.einsum("sfi,sfi->sf", d, N) >= np.cos(OBJECTS[name]["pad_angle"])
             P = C + radius * d
             for s_i, f in zip(*np.nonzero(ok), strict=True):
                 _bin(bins, name, P[s_i, f], a, e1, e2, bin_size, f, s_i)
@@ -115,34 +121,6 @@ def propose_poses(kin, name: str, bin_size: float = 0.008, count: int = 40):
             proposals.append((sum(len(v) for v in fingers.values()), R_HO, center, starts))
     proposals.sort(key=lambda pr: -pr[0])
     return [(R, c, starts) for _, R, c, starts in proposals[:count]]
-
-
-def finger_candidates(kin, surface, R_HO, p_HO, starts):
-    """Per finger: (Q-term, u, v, q_f) of exact pad contacts, by IK from the sampled
-    configurations that proposed this pose; each contact is where the sample's
-    fingertip centre is nearest the surface."""
-    out = {f: [] for f in FINGERS}
-    for f_index, finger in enumerate(FINGERS):
-        for local in starts[f_index]:
-            q0 = np.tile(local, 5)
-            c_O = R_HO.T @ (kin.centers(q0)[f_index] - p_HO)
-            u, v = nearest_coordinates(surface, c_O)
-            if surface.coordinate_error(u, v):
-                continue
-            p_OC, R_OC = surface.frame(u, v)
-            target = R_HO @ (p_OC - kin.radius * R_OC[:, 2]) + p_HO
-            q, err = kin.newton_ik(np.tile(target, (5, 1)), q0, max_iterations=30)
-            if err[f_index] > 1e-10:
-                continue
-            q_f = q.reshape(5, 3)[f_index]
-            if kin.limit_margin(q).reshape(5, 3)[f_index].min() < JOINT_MARGIN:
-                continue
-            pad = kin.pad_angles(q, np.tile(R_HO @ R_OC[:, 2], (5, 1)))[f_index]
-            if pad > PAD_HALF_ANGLE:
-                continue
-            scaled = (q - (kin.upper + kin.lower) / 2) / (kin.upper - kin.lower)
-            out[finger].append((float(np.sum(scaled.reshape(5, 3)[f_index] ** 2)), u, v, q_f.copy()))
-    return out
 
 
 def nearest_coordinates(surface, c_O):
@@ -168,6 +146,7 @@ class Repair:
         self.kin, self.checker, self.gfo, self.surface = kin, checker, gfo, spec["surface"]
         self.min_flexion, self.min_load_share = spec["min_flexion"], spec["min_load_share"]
         self.clearance, self.collision_weight = spec["clearance"], spec["collision_weight"]
+        self.pad_angle = spec["pad_angle"]
         self.R_HO, self.p_HO, self.q = R_HO, p_HO, q0
         self.w_ext = external_wrench(0.2, [0, 0, -9.81])
 
@@ -192,7 +171,7 @@ class Repair:
         # Keep clear of the straight-finger singularity: flex J1 and J2 of every finger.
         flex = q.reshape(5, 3)[:, 1:] - self.min_flexion
         cost = float(np.sum(np.maximum(0, JOINT_MARGIN - margin) ** 2)
-                     + np.sum(np.maximum(0, pad - SEARCH_PAD_ANGLE) ** 2)
+                     + np.sum(np.maximum(0, pad - self.pad_angle) ** 2)
                      + np.sum(np.minimum(0, flex) ** 2))
         from pydrake.math import RigidTransform, RotationMatrix
 
@@ -212,6 +191,104 @@ class Repair:
         return cost
 
 
+class ClearanceRefiner:
+    """SNOPT on the hand and a free object: fingertip-sphere centres at distance R + r
+    from the object's centre, pad gaze cones, joint margins, and a minimum distance
+    between all other geometry pairs that is raised step by step (the touching distal
+    links are filtered against the object). For the sphere, where Powell's penalty does
+    not reach zero: it finds the largest clearance these constraints allow."""
+
+    BOUNDS = (-0.004, -0.003, -0.002, -0.0015, -0.001, -0.0005, 0.0, 0.0005, 0.001)
+
+    def __init__(self, name: str, margin: float, min_flexion: float, pad_angle: float):
+        from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+        from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+        from pydrake.systems.framework import DiagramBuilder
+
+        from sgi_drake.models import FINGERTIP_RADIUS, add_hand, add_object, make_parser
+
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+        parser = make_parser(plant)
+        add_hand(plant, parser)
+        add_object(plant, name, parser)
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("hand"))
+        plant.Finalize()
+        self.body = plant.GetBodyByName(name)
+        distal = [g for f in FINGERS
+                  for g in plant.GetCollisionGeometriesForBody(plant.GetBodyByName(f"{f}_distal"))]
+        scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(
+            GeometrySet(distal), GeometrySet(plant.GetCollisionGeometriesForBody(self.body))))
+        self.diagram = builder.Build()
+        self.plant = plant
+        self.context = plant.GetMyContextFromRoot(self.diagram.CreateDefaultContext())
+        self.distance = OBJECTS[name]["surface"].radius + FINGERTIP_RADIUS
+        self.index = [[plant.GetJointByName(f"{f}_j{k}").position_start() for k in range(4)] for f in FINGERS]
+        self.start = self.body.floating_positions_start()
+        lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+        self.lower, self.upper = lo.copy(), hi.copy()
+        for row in self.index:
+            for k, i in enumerate(row):
+                self.lower[i], self.upper[i] = lo[i] + margin, hi[i] - margin
+                if k > 0:
+                    self.lower[i] = max(self.lower[i], min_flexion)
+        self.pad_angle = pad_angle
+
+    def _solve(self, guess, bound):
+        from pydrake.multibody.inverse_kinematics import InverseKinematics
+        from pydrake.solvers import SnoptSolver
+
+        ik = InverseKinematics(self.plant, self.context, with_joint_limits=False)
+        lower, upper = self.lower.copy(), self.upper.copy()
+        s = self.start
+        lower[s : s + 4] = upper[s : s + 4] = guess[s : s + 4]  # object orientation held
+        lower[s + 4 :], upper[s + 4 :] = guess[s + 4 :] - 0.03, guess[s + 4 :] + 0.03
+        ik.prog().AddBoundingBoxConstraint(lower, upper, ik.q())
+        frame = self.body.body_frame()
+        for f in FINGERS:
+            center = self.plant.GetFrameByName(f"{f}_fingertip_center")
+            ik.AddPointToPointDistanceConstraint(center, np.zeros(3), frame, np.zeros(3),
+                                                 self.distance, self.distance)
+            ik.AddGazeTargetConstraint(self.plant.GetFrameByName(f"{f}_distal"),
+                                       center.GetFixedPoseInBodyFrame().translation(), PAD_NORMAL,
+                                       frame, np.zeros(3), self.pad_angle)
+        if bound is not None:
+            ik.AddMinimumDistanceLowerBoundConstraint(bound, 0.01)
+        result = SnoptSolver().Solve(ik.prog(), np.clip(guess, lower, upper))
+        return result.GetSolution(ik.q()) if result.is_success() else None
+
+    def refine(self, q_hand, R_HO, p_HO):
+        """(hand q (15,), R_HO, p_HO, clearance bound) with the largest bound reached."""
+        from pydrake.math import RotationMatrix
+
+        from sgi_drake.kinematics import COUPLING
+
+        guess = np.zeros(self.plant.num_positions())
+        for f, row in enumerate(self.index):
+            guess[row] = COUPLING @ q_hand.reshape(5, 3)[f]
+        guess[self.start : self.start + 4] = RotationMatrix(R_HO).ToQuaternion().wxyz()
+        guess[self.start + 4 :] = p_HO
+        best = self._solve(guess, None)
+        if best is None:
+            return None
+        reached = None
+        for bound in self.BOUNDS:
+            solution = self._solve(best, bound)
+            if solution is None:
+                break
+            best, reached = solution, bound
+        if reached is None:
+            return None
+        self.plant.SetPositions(self.context, best)
+        X_HO = self.body.EvalPoseInWorld(self.context)
+        q = np.concatenate([best[row[:3]] for row in self.index])
+        return q, X_HO.rotation().matrix(), X_HO.translation(), reached
+
+
+def spec_min_flexion(name: str) -> float:
+    return OBJECTS[name]["min_flexion"]
+
+
 def search(name: str, weights=(1.0, 1.0, 1.0)):
     from pydrake.math import RigidTransform, RotationMatrix
     from scipy.optimize import minimize
@@ -221,19 +298,37 @@ def search(name: str, weights=(1.0, 1.0, 1.0)):
     checker = CollisionChecker(name)
     gfo = GfoSolver(5, 0.8)
     w_ext = external_wrench(0.2, [0, 0, -9.81])
+    refiner = None
     for R_HO, p_HO, starts in propose_poses(kin, name):
         q0 = np.concatenate([starts[f][len(starts[f]) // 2] for f in range(5)])
         c_O = (kin.centers(q0) - p_HO) @ R_HO
         uv0 = np.array([nearest_coordinates(surface, c) for c in c_O])
         repair = Repair(kin, checker, gfo, OBJECTS[name], R_HO, p_HO, q0)
         x0 = np.concatenate([uv0.reshape(-1), np.zeros(6)])
-        result = minimize(repair, x0, method="Powell", options={"maxfev": 2500, "xtol": 1e-4, "ftol": 1e-10})
+        options = {"maxfev": OBJECTS[name]["max_evaluations"], "xtol": 1e-4, "ftol": 1e-10}
+        result = minimize(repair, x0, method="Powell", options=options)
         print(f"pose {np.round(p_HO, 3)} axis {np.round(R_HO[:, 2], 3)}: penalty {result.fun:.3g} "
               f"after {result.nfev} evaluations", file=sys.stderr)
-        if result.fun > 1e-3:
-            continue
         R_HO, p_HO, frames = repair.grasp(result.x)
         uv = result.x[:10].reshape(5, 2)
+        clearance = OBJECTS[name]["clearance"] / 2
+        if result.fun > 1e-3:
+            if not OBJECTS[name].get("refine"):
+                continue
+            targets = np.array([R_HO @ (p - kin.radius * R[:, 2]) + p_HO for p, R in frames])
+            q_powell, _ = kin.newton_ik(targets, repair.q)
+            refiner = refiner or ClearanceRefiner(name, ACCEPT_MARGIN + 0.01, spec_min_flexion(name),
+                                                  OBJECTS[name]["pad_angle"])
+            refined = refiner.refine(q_powell, R_HO, p_HO)
+            if refined is None:
+                print("   SNOPT found no grasp from here", file=sys.stderr)
+                continue
+            q_refined, R_HO, p_HO, clearance = refined
+            print(f"   SNOPT: clearance bound {clearance * 1000:.2f} mm", file=sys.stderr)
+            centers = kin.centers(q_refined)
+            uv = np.array([nearest_coordinates(surface, R_HO.T @ (c - p_HO)) for c in centers])
+            frames = [surface.frame(u, v) for u, v in uv]
+            repair.q = q_refined
         targets = np.array([R_HO @ (p - kin.radius * R[:, 2]) + p_HO for p, R in frames])
         q, err = kin.newton_ik(targets, repair.q)
         G = grasp_matrix(np.array([p for p, _ in frames]), np.array([R for _, R in frames]))
@@ -244,7 +339,7 @@ def search(name: str, weights=(1.0, 1.0, 1.0)):
         # The final checks, looser than the penalty's targets.
         if (err.max() > 1e-12 or kin.limit_margin(q).min() < ACCEPT_MARGIN
                 or kin.pad_angles(q, d_H).max() > PAD_HALF_ANGLE or not gfo_result.optimal
-                or report.collides(OBJECTS[name]["clearance"] / 2)):
+                or report.collides(clearance - 1e-4)):
             print("   rejected by the final checks", file=sys.stderr)
             continue
         M = manipulability(kin.jacobians(q, d_H).J_contact)

@@ -156,7 +156,8 @@ class Progress:
         if not self.enabled:
             return
         done = int(30 * i / self.total)
-        sys.stderr.write(f"\r{self.label} [{'#' * done}{'.' * (30 - done)}] {i}/{self.total} z={record.z:.5g}")
+        bar = "#" * done + "." * (30 - done)
+        sys.stderr.write(f"\r{self.label} [{bar}] {i}/{self.total} z={record.z:.5g}")
         sys.stderr.flush()
 
     def close(self) -> None:

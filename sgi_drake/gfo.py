@@ -27,6 +27,8 @@ from .kkt import ACTIVE, INACTIVE, ZERO_FORCE, ActiveSet, newton_polish
 ZERO_FORCE_TOL = 1e-6
 # The polished KKT system counts as regular below this condition number.
 REGULAR_CONDITION = 1e10
+# A polish that reaches this relative KKT residual has found the exact optimum.
+POLISHED = 1e-10
 
 
 @dataclass
@@ -106,6 +108,11 @@ class GfoResult:
     @property
     def active_set(self) -> ActiveSet:
         return ActiveSet(self.contacts)
+
+    @property
+    def polished(self) -> bool:
+        """True when the Newton polish reached the exact optimum (residual ≤ POLISHED)."""
+        return self.kkt_residual <= POLISHED
 
     @property
     def kkt_regular(self) -> bool:
@@ -227,6 +234,8 @@ class GfoSolver:
                 best = (res, active_set)
                 break
             states = corrected
+        if best[0].residual > POLISHED:
+            best = self._try_apex(f, lam, mu, G, w_ext, best)
         res, active_set = best
         f3 = res.f.reshape(-1, 3)
         mu_out = res.mu.copy()
@@ -248,6 +257,26 @@ class GfoSolver:
             solver=self.solver_name,
             polish_iterations=res.iterations,
         )
+
+
+    def _try_apex(self, f, lam, mu, G, w_ext, best):
+        """When the polish fails, weakly loaded contacts (‖f_i‖ < 1e-3·F) may be at the
+        apex: fix them at zero force one by one, weakest first, and keep what polishes."""
+        f3 = np.reshape(f, (-1, 3))
+        ratio = np.linalg.norm(f3, axis=1) / np.linalg.norm(f3[:, 2])
+        states = list(best[1].states)
+        for i in np.argsort(ratio):
+            if ratio[i] >= 1e-3 or states[i] == ZERO_FORCE:
+                continue
+            states[i] = ZERO_FORCE
+            active_set = ActiveSet(tuple(states))
+            res = newton_polish(f.reshape(-1), lam, mu, G, w_ext, self.friction, active_set)
+            if (res.residual < best[0].residual
+                    and _check_active_set(res, G, self.friction, states, 1e-9) is None):
+                best = (res, active_set)
+                if res.residual <= POLISHED:
+                    break
+        return best
 
 
 def solve_gfo(grasp: Grasp, solver: GfoSolver | None = None) -> GfoResult:

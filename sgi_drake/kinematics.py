@@ -14,10 +14,11 @@ import numpy as np
 from .models import FINGERS, FINGERTIP_RADIUS, add_hand
 
 NUM_JOINTS = 15
-# The fingertip pad: contact directions within 50° of (−x + y)/√2 in the distal frame
-# (x dorsal, y along the finger) lie on the palmar half of the end cap.
+# The fingertip pad: contact directions within 60° of (−x + y)/√2 in the distal frame
+# (x dorsal, y along the finger): the palmar-distal part of the end cap, reaching at most
+# 15° past the fingertip's axis onto the dorsal side.
 PAD_NORMAL = np.array([-1.0, 1.0, 0.0]) / np.sqrt(2.0)
-PAD_HALF_ANGLE = np.radians(50.0)
+PAD_HALF_ANGLE = np.radians(60.0)
 
 
 class IkError(RuntimeError):
@@ -104,6 +105,21 @@ class HandKinematics:
             for frame in self.center_frames
         ])
 
+    def center_jacobians(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sphere centres (5, 3) and their Jacobians (5, 3, 3) in H: what IK needs."""
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        self.set(q)
+        plant, ctx, H = self.plant, self.context, self.hand_frame
+        centers = np.empty((5, 3))
+        J = np.empty((5, 3, 3))
+        for f, frame in enumerate(self.center_frames):
+            centers[f] = plant.CalcPointsPositions(ctx, frame, np.zeros(3), H)[:, 0]
+            J_all = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kQDot, frame,
+                                                            np.zeros(3), H, H)
+            J[f] = J_all[:, self.plant_index[f]] @ COUPLING
+        return centers, J
+
     def jacobians(self, q: np.ndarray, directions: np.ndarray | None = None) -> FingerJacobians:
         """Jacobians at q; ``directions`` (5, 3), unit vectors in H from each sphere centre
         to its contact point (default: the centres themselves are the points)."""
@@ -157,8 +173,8 @@ class HandKinematics:
         q = q.copy()
         err = np.full(5, np.inf)
         for _ in range(max_iterations):
-            jac = self.jacobians(q)
-            residual = jac.centers - targets
+            centers, J_center = self.center_jacobians(q)
+            residual = centers - targets
             err = np.linalg.norm(residual, axis=1)
             if err.max() <= tol:
                 break
@@ -166,9 +182,9 @@ class HandKinematics:
             for f in range(5):
                 if err[f] > tol:
                     try:
-                        step[f] = np.linalg.solve(jac.J_center[f], residual[f])
+                        step[f] = np.linalg.solve(J_center[f], residual[f])
                     except np.linalg.LinAlgError:
-                        step[f] = np.linalg.lstsq(jac.J_center[f], residual[f], rcond=None)[0]
+                        step[f] = np.linalg.lstsq(J_center[f], residual[f], rcond=None)[0]
             # Limit the step: Newton far from a solution overshoots on these chains.
             scale = np.minimum(1.0, 0.3 / np.maximum(np.abs(step).max(axis=1), 1e-300))
             q_new = q - (step * scale[:, None]).reshape(-1)

@@ -152,6 +152,19 @@ class LU:
         return float("inf") if rcond <= 0 or not np.isfinite(rcond) else 1.0 / rcond
 
 
+def _damped(x, step, res, fresh, G, w_ext, friction, active_set):
+    """x − α·step for α = 1, and (with a fresh K only) halved while the residual does not
+    fall: near a cone's apex the full Newton step overshoots."""
+    alpha = 1.0
+    while True:
+        x_new = x - alpha * step
+        r_new = kkt_residual(*active_set.unpack(x_new), G, w_ext, friction, active_set)
+        res_new = relative_residual(r_new, active_set, w_ext)
+        if (np.isfinite(res_new) and res_new < res) or not fresh or alpha < 1e-3:
+            return x_new, r_new, res_new
+        alpha /= 4
+
+
 @dataclass
 class PolishResult:
     f: np.ndarray
@@ -163,7 +176,7 @@ class PolishResult:
 
 
 def newton_polish(f, lam, mu, G, w_ext, friction, active_set: ActiveSet,
-                  tol: float = 1e-12, max_iterations: int = 6) -> PolishResult:
+                  tol: float = 1e-11, max_iterations: int = 12) -> PolishResult:
     """Newton steps on the reduced KKT system from a solver's (f, λ, μ).
 
     The KKT matrix is factored once and refreshed only when a step stalls (a chord
@@ -186,9 +199,7 @@ def newton_polish(f, lam, mu, G, w_ext, friction, active_set: ActiveSet,
                 lu = LU(K)
                 fresh = True
             step = lu.solve(r)
-        x_new = x - step
-        r_new = kkt_residual(*active_set.unpack(x_new), G, w_ext, friction, active_set)
-        res_new = relative_residual(r_new, active_set, w_ext)
+        x_new, r_new, res_new = _damped(x, step, res, fresh, G, w_ext, friction, active_set)
         if np.isfinite(res_new) and res_new < res:
             x, r, res = x_new, r_new, res_new
             iterations += 1

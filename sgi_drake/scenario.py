@@ -46,7 +46,8 @@ class Weights:
 @dataclass
 class SgiSettings:
     """ε per parameter (contacts' (u, v) then wrist xyz [m], rpy [rad]), δ, iteration cap,
-    joint-limit margin [rad] and collision margin [m]."""
+    joint-limit margin [rad] and collision margin [m] (the least signed distance allowed
+    between links of different fingers, fingers and palm, and hand and object)."""
 
     epsilon_contact: list[float]
     epsilon_wrist: list[float]
@@ -162,7 +163,8 @@ def _require(condition: bool, where: str, message: str) -> None:
 
 def _validate(s: Scenario) -> None:
     o = s.object
-    _require(o.shape in ("cylinder", "sphere"), "object.shape", f"must be cylinder or sphere, got {o.shape!r}")
+    _require(o.shape in ("cylinder", "sphere"), "object.shape",
+             f"must be cylinder or sphere, got {o.shape!r}")
     _require(o.radius > 0, "object.radius", f"must be > 0, got {o.radius}")
     _require(o.mass > 0, "object.mass", f"must be > 0, got {o.mass}")
     _require(o.friction > 0, "object.friction", f"must be > 0, got {o.friction}")
@@ -189,7 +191,8 @@ def _validate(s: Scenario) -> None:
     _require(g.delta > 0, "sgi.delta", f"must be > 0, got {g.delta}")
     _require(g.max_iterations >= 1, "sgi.max_iterations", f"must be >= 1, got {g.max_iterations}")
     _require(g.joint_margin >= 0, "sgi.joint_margin", "must be >= 0")
-    _require(g.collision_margin >= 0, "sgi.collision_margin", "must be >= 0")
+    # A negative margin tolerates a documented overlap of primitives (see sphere.yaml).
+    _require(g.collision_margin >= -0.005, "sgi.collision_margin", "must be >= -0.005 m")
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -125,6 +125,7 @@ class Sgi:
         ev = self.problem.evaluate(p0)
         initial = ev
         self._active_set = ev.gfo.active_set
+        self._alpha = 1.0
         state = (ev.forces_local.reshape(-1), ev.lam, ev.mu, ev.z)
         records = [self._record(0, ev, state, np.zeros_like(p0), 0.0, 0.0, self.clearance(ev.p, ev.q),
                                 t_start)]
@@ -206,7 +207,7 @@ class Sgi:
             if -predicted < self.delta:
                 return "converged", (f"predicted decrease {-predicted:.3g} below δ" if held == 0 else
                                      "no descent direction keeps the joint-limit and collision margins")
-            outcome, blocking_q = self._line_search(ev, direction, predicted)
+            outcome, blocking_q = self._line_search(ev, direction, predicted, s.dq_dp)
             if not isinstance(outcome[0], str) or outcome[0] not in ("joint_limit", "collision"):
                 return outcome
             if outcome[0] == "joint_limit":
@@ -248,16 +249,19 @@ class Sgi:
             gradient[i] = (self.clearance(p_i, q_i) - base) / h
         return gradient
 
-    def _line_search(self, ev: Evaluation, direction, predicted):
-        """Halve the step until it keeps the margins and lowers z (Armijo)."""
+    def _line_search(self, ev: Evaluation, direction, predicted, dq_dp):
+        """Halve the step until it keeps the margins and lowers z (Armijo). The first
+        try is twice the last accepted step (at most ε); IK starts from q + (dq/dp)·dp."""
         reasons = []
-        alpha = 1.0
+        alpha = min(1.0, 2.0 * self._alpha)
         q_trial = ev.q
         for _ in range(MAX_HALVINGS + 1):
+            if alpha < 0.5**MAX_HALVINGS:
+                break
             dp = alpha * direction
             p_new = ev.p + dp
             try:
-                ev_new = self.problem.evaluate(p_new, ev.q)
+                ev_new = self.problem.evaluate(p_new, ev.q + dq_dp @ dp)
             except IkError as err:
                 reasons.append(("ik_failure", str(err)))
             except GfoInfeasibleError as err:
@@ -270,8 +274,12 @@ class Sgi:
                 elif clearance < self.collision_margin:
                     reasons.append(("collision", "every shortened step breaks the collision margin"))
                 elif ev_new.z <= ev.z + ARMIJO * alpha * predicted:
+                    self._alpha = alpha
                     state_new = (ev_new.forces_local.reshape(-1), ev_new.lam, ev_new.mu, ev_new.z)
-                    return (ev_new, state_new, dp, alpha * predicted, clearance, None), q_trial
+                    # Alg. 1's test on the step taken: a predicted decrease below δ ends it.
+                    stop = None if -alpha * predicted >= self.delta else (
+                        "converged", f"predicted decrease {-alpha * predicted:.3g} below δ")
+                    return (ev_new, state_new, dp, alpha * predicted, clearance, stop), q_trial
                 else:
                     reasons.append(("converged", "no shortened step lowers z"))
             alpha /= 2

@@ -111,10 +111,18 @@ def test_run_writes_summary_trace_and_figures(tmp_path):
 
 
 def test_sigterm_leaves_no_half_written_file(tmp_path):
+    import yaml
+
+    # A run that cannot converge early (δ tiny), so the signal lands mid-run.
+    data = yaml.safe_load((DIAGRAMS / "cylinder.yaml").read_text())
+    data["sgi"]["delta"] = 1e-12
+    data["sgi"]["max_iterations"] = 2000
+    scenario = tmp_path / "long.yaml"
+    scenario.write_text(yaml.safe_dump(data))
     out = tmp_path / "interrupted"
-    proc = subprocess.Popen([sys.executable, "-m", "sgi_drake.cli", "run", str(DIAGRAMS / "cylinder.yaml"),
+    proc = subprocess.Popen([sys.executable, "-m", "sgi_drake.cli", "run", str(scenario),
                              "--out", str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(4.0)
+    time.sleep(3.0)
     proc.send_signal(signal.SIGTERM)
     proc.wait(timeout=60)
     if proc.returncode == 0:
