@@ -186,8 +186,8 @@ class Sgi:
             q_new, directions = self.problem.solve_ik(p_new, ev.q)
         except IkError as err:
             return "ik_failure", str(err)
-        if self.margin(q_new) < self.joint_margin:
-            return "joint_limit", "the next step would bring a joint within its margin of a limit"
+        if self.margin(q_new) < 0.0:  # Alg. 1: while q ∈ Q (the limits themselves)
+            return "joint_limit", "the next step would take a joint beyond its limit"
         clearance = self.clearance(p_new, q_new)
         if clearance < self.collision_margin:
             return "collision", f"clearance {clearance * 1000:.3f} mm below the margin"
