@@ -221,6 +221,74 @@ def cmd_demo(args) -> int:
             out = Path(args.out) / (name if mode == "corrected" else f"{name}-paper")
             result, files = run_one(scenario, mode, out, args.quiet)
             _print_result(result, files)
+    # The cylinder's simulated run, recorded for offline viewing next to its figures.
+    from pydrake.geometry import StartMeshcat
+
+    from .systems import simulate
+
+    scenario = load_scenario(root / "cylinder.yaml")
+    html = Path(args.out) / "cylinder" / "recording.html"
+    report = simulate(scenario, meshcat=StartMeshcat(), html_path=html)
+    print(f"cylinder simulated: {report.termination} after {report.iterations} iterations, "
+          f"{report.sim_time:.2f} s simulated in {report.wall_time:.2f} s; wrote {html}")
+    return EXIT_OK
+
+
+def cmd_simulate(args) -> int:
+    import signal
+    import time
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    scenario = _load_scenario(args.scenario)
+    if args.time_cap <= 0:
+        raise InputError("--time-cap: must be > 0")
+    if args.max_iterations is not None and args.max_iterations < 1:
+        raise InputError("--max-iterations: must be >= 1")
+    meshcat = None
+    if args.html or args.meshcat:
+        from pydrake.geometry import StartMeshcat
+
+        meshcat = StartMeshcat()
+    from .systems import simulate
+
+    report = simulate(scenario, args.mode, args.period, args.max_iterations, args.time_cap,
+                      meshcat=meshcat, html_path=args.html)
+    tips = max(report.fingertip_errors, default=float("nan"))
+    wrist = max(report.wrist_errors, default=float("nan"))
+    print(f"{scenario.name} ({args.mode}): SGI {report.termination} after {report.iterations} iterations; "
+          f"simulated {report.sim_time:.2f} s in {report.wall_time:.2f} s wall; worst tracking before an "
+          f"update: fingertips {tips * 1000:.3f} mm, wrist {wrist * 1000:.3f} mm")
+    if args.html:
+        print(f"wrote {args.html} ({report.html_bytes / 1e6:.2f} MB, plays back offline)")
+    if args.meshcat:
+        print(f"Meshcat: {meshcat.web_url()}  (Ctrl-C to quit)")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    return EXIT_OK
+
+
+def cmd_diagram(args) -> int:
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    from .report import atomic_write
+    from .systems import build_sgi_diagram
+
+    scenario = _load_scenario(args.scenario)
+    diagram, _, _ = build_sgi_diagram(scenario, max_iterations=1)
+    dot = diagram.GetGraphvizString(max_depth=1)
+    out = Path(args.out)
+    if shutil.which("dot"):
+        svg = subprocess.run(["dot", "-Tsvg"], input=dot.encode(), capture_output=True, check=True).stdout
+        atomic_write(out.with_suffix(".svg"), svg)
+        print(f"wrote {out.with_suffix('.svg')}")
+    else:
+        atomic_write(out.with_suffix(".dot"), dot)
+        print(f"wrote {out.with_suffix('.dot')} (install Graphviz for an SVG)")
     return EXIT_OK
 
 
@@ -277,6 +345,29 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-iterations", type=int, metavar="N", help="override the scenario's cap")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
+
+    sim = sub.add_parser(
+        "simulate",
+        help="simulate SGI commanding the hand in a Drake Diagram, optionally recorded in Meshcat",
+        description="Build the Diagram (hand on an actuated wrist, fixed object, SGI controller with PD "
+        "and Jᵀf feedforward), simulate until SGI ends or --time-cap, and report tracking errors. "
+        "--html writes the Meshcat recording as a self-contained HTML file that plays back offline; "
+        "--meshcat also keeps the live server open and prints its URL.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sim.add_argument("scenario", metavar="SCENARIO")
+    sim.add_argument("--mode", choices=("paper", "corrected"), default="corrected")
+    sim.add_argument("--html", metavar="FILE")
+    sim.add_argument("--meshcat", action="store_true")
+    sim.add_argument("--period", type=float, default=0.05, help="SGI update period [s]")
+    sim.add_argument("--time-cap", type=float, default=60.0, help="simulated seconds at most")
+    sim.add_argument("--max-iterations", type=int, metavar="N")
+    sim.set_defaults(func=cmd_simulate)
+
+    dia = sub.add_parser("diagram",
+                         help="write the Diagram's Graphviz picture (SVG, or .dot without Graphviz)")
+    dia.add_argument("scenario", metavar="SCENARIO", nargs="?", default="diagrams/cylinder.yaml")
+    dia.add_argument("--out", default="diagrams/sgi_diagram", help="output path without extension")
+    dia.set_defaults(func=cmd_diagram)
 
     demo = sub.add_parser("demo", help="the main job: SGI on the paper's cylinder and sphere, both modes",
                           epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)

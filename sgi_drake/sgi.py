@@ -119,49 +119,80 @@ class Sgi:
                                time.perf_counter() - t0)
 
     # --- the loop ---------------------------------------------------------------------
-    def run(self, p0=None) -> SgiResult:
-        t_start = time.perf_counter()
+    # --- the loop, one iteration at a time (the SGI LeafSystem steps it) ----------------
+    def start(self, p0=None) -> IterationRecord:
+        """GFO at p0 (default: the scenario's initial grasp); iteration 0."""
+        self._t_start = time.perf_counter()
         p0 = self.scenario.initial_parameters if p0 is None else np.asarray(p0, float)
         ev = self.problem.evaluate(p0)
-        initial = ev
+        self.initial = self.current = ev
         self._active_set = ev.gfo.active_set
         self._alpha = 1.0
-        state = (ev.forces_local.reshape(-1), ev.lam, ev.mu, ev.z)
-        records = [self._record(0, ev, state, np.zeros_like(p0), 0.0, 0.0, self.clearance(ev.p, ev.q),
-                                t_start)]
-        if self.progress:
-            self.progress(0, records[-1])
-        step_fn = self._paper_step if self.mode == "paper" else self._corrected_step
-        termination, detail = "max_iterations", ""
-        first = records[0]
+        self._state = (ev.forces_local.reshape(-1), ev.lam, ev.mu, ev.z)
+        self.records = [self._record(0, ev, self._state, np.zeros_like(p0), 0.0, 0.0,
+                                     self.clearance(ev.p, ev.q), self._t_start)]
+        self.termination, self.detail = None, ""
+        first = self.records[0]
         if first.min_joint_margin < self.joint_margin:
-            termination, detail = "joint_limit", "the initial grasp is already within the joint margin"
+            self.termination = "joint_limit"
+            self.detail = "the initial grasp is already within the joint margin"
         elif first.min_collision_distance < self.collision_margin:
-            termination, detail = "collision", "the initial grasp already breaks the collision margin"
-        for i in range(1, self.max_iterations + 1):
-            if termination != "max_iterations":
-                break
-            t0 = time.perf_counter()
-            outcome = step_fn(ev, state)
-            if isinstance(outcome, tuple) and isinstance(outcome[0], str):
-                termination, detail = outcome
-                break
-            ev_new, state_new, step, dz_pred, clearance, stop = outcome
-            records.append(self._record(i, ev_new, state_new, step, dz_pred, ev_new.z - ev.z, clearance, t0))
-            ev, state = ev_new, state_new
-            if self.progress:
-                self.progress(i, records[-1])
-            if stop:
-                termination, detail = stop
-                break
+            self.termination = "collision"
+            self.detail = "the initial grasp already breaks the collision margin"
+        if self.progress:
+            self.progress(0, first)
+        return first
+
+    @property
+    def done(self) -> bool:
+        return self.termination is not None
+
+    def step(self) -> IterationRecord | None:
+        """One SGI iteration; the new record, or None when the run has ended."""
+        if self.done:
+            return None
+        i = len(self.records)
+        if i > self.max_iterations:
+            self.termination = "max_iterations"
+            return None
+        t0 = time.perf_counter()
+        step_fn = self._paper_step if self.mode == "paper" else self._corrected_step
+        ev = self.current
+        outcome = step_fn(ev, self._state)
+        if isinstance(outcome, tuple) and isinstance(outcome[0], str):
+            self.termination, self.detail = outcome
+            return None
+        ev_new, state_new, step, dz_pred, clearance, stop = outcome
+        record = self._record(i, ev_new, state_new, step, dz_pred, ev_new.z - ev.z, clearance, t0)
+        self.records.append(record)
+        self.current, self._state = ev_new, state_new
+        if self.progress:
+            self.progress(i, record)
+        if stop:
+            self.termination, self.detail = stop
+        elif i == self.max_iterations:
+            self.termination = "max_iterations"
+        return record
+
+    def result(self) -> SgiResult:
+        records = self.records
+        ev = self.current
         final = self.problem.evaluate(ev.p, ev.q) if self.mode == "paper" else ev
         return SgiResult(
-            scenario=self.scenario.name, mode=self.mode, termination=termination, records=records,
-            initial=initial, final=final, wall_time_s=time.perf_counter() - t_start, detail=detail,
+            scenario=self.scenario.name, mode=self.mode, termination=self.termination or "max_iterations",
+            records=records, initial=self.initial, final=final,
+            wall_time_s=time.perf_counter() - self._t_start, detail=self.detail,
             min_joint_margin=min(r.min_joint_margin for r in records),
             min_collision_distance=min(r.min_collision_distance for r in records),
             max_equilibrium_residual=max(r.equilibrium_residual for r in records),
         )
+
+    def run(self, p0=None) -> SgiResult:
+        """The whole run: start, then step until it ends."""
+        self.start(p0)
+        while self.step() is not None:
+            pass
+        return self.result()
 
     def _direction(self, dz_dp: np.ndarray) -> np.ndarray:
         """Alg. 2: dp_i = −ε_i if ∂z/∂p_i > 0 else +ε_i (a zero derivative does not move)."""

@@ -1,0 +1,412 @@
+"""Drake systems: SGI as a LeafSystem commanding the wrist and fingers of a simulated hand.
+
+``SgiController`` runs one SGI iteration per periodic update and holds the iterate in
+its context; ``add_sgi_hand`` adds the hand (on an actuated 6-DoF wrist), the fixed object
+and the controller to a caller's ``DiagramBuilder`` and wires joint PD control (Drake's
+implicit PD on the actuators) with the GFO joint torques Jᵀf as feedforward. Frames: the
+world W is the object frame O; the wrist joints are [x, y, z, yaw, pitch, roll] of X_WH.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .models import FINGERS, add_hand, add_object, make_parser
+
+WRIST_JOINTS = ("wrist_x", "wrist_y", "wrist_z", "wrist_yaw", "wrist_pitch", "wrist_roll")
+
+
+@dataclass(frozen=True)
+class SgiStatus:
+    """The controller's status output: iteration, z, and the termination reason ("" while
+    the run goes on)."""
+
+    iteration: int = 0
+    z: float = float("nan")
+    termination: str = ""
+
+
+def _leaf_system():
+    from pydrake.systems.framework import LeafSystem
+
+    return LeafSystem
+
+
+def wrist_positions(p: np.ndarray) -> np.ndarray:
+    """Wrist joint positions [x, y, z, yaw, pitch, roll] from p's X_OH part."""
+    x, y, z, roll, pitch, yaw = np.asarray(p, float)[10:16]
+    return np.array([x, y, z, yaw, pitch, roll])
+
+
+def make_sgi_controller_class():
+    """Defined lazily so that importing sgi_drake does not import pydrake."""
+    from pydrake.common.value import Value
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.systems.framework import BasicVector, LeafSystem
+
+    from .sgi import Sgi
+
+    class SgiController(LeafSystem):
+        """One SGI iteration per ``period`` seconds (corrected mode by default).
+
+        Output ports: ``wrist_pose`` (RigidTransform X_WH), ``wrist_positions`` (6),
+        ``finger_positions`` (15 independent joint angles [rad]), ``finger_torques``
+        (15, the GFO feedforward Jᵀf [N·m]), ``contact_forces`` (15, f* per finger in W
+        [N]) and ``status`` (SgiStatus). Input port ``hand_state`` (optional, the plant's
+        hand state) is recorded but not needed: SGI plans on its model.
+        """
+
+        def __init__(self, scenario, mode: str = "corrected", period: float = 0.05,
+                     max_iterations: int | None = None, hand_state_size: int = 40):
+            super().__init__()
+            self._sgi = Sgi(scenario, mode, max_iterations)
+            self._sgi.start()
+            self._period = period
+            self._iterate_index = self.DeclareAbstractState(Value[object](self._snapshot()))
+            self._hand_state_port = self.DeclareVectorInputPort("hand_state", hand_state_size)
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period, period, self._update)
+            state = {self.abstract_state_ticket(self._iterate_index)}
+            self._wrist_pose_port = self.DeclareAbstractOutputPort(
+                "wrist_pose", lambda: Value(RigidTransform()), self._calc_wrist_pose,
+                prerequisites_of_calc=state)
+            self._wrist_positions_port = self.DeclareVectorOutputPort(
+                "wrist_positions", BasicVector(6), self._calc_wrist_positions, prerequisites_of_calc=state)
+            self._finger_positions_port = self.DeclareVectorOutputPort(
+                "finger_positions", BasicVector(15), self._calc_finger_positions,
+                prerequisites_of_calc=state)
+            self._finger_torques_port = self.DeclareVectorOutputPort(
+                "finger_torques", BasicVector(15), self._calc_finger_torques, prerequisites_of_calc=state)
+            self._contact_forces_port = self.DeclareVectorOutputPort(
+                "contact_forces", BasicVector(15), self._calc_contact_forces, prerequisites_of_calc=state)
+            self._status_port = self.DeclareAbstractOutputPort(
+                "status", lambda: Value(SgiStatus()), self._calc_status, prerequisites_of_calc=state)
+            self._RollPitchYaw, self._RigidTransform = RollPitchYaw, RigidTransform
+
+        # The iterate is a plain dict: p, q, forces (W), torques, iteration, z, termination.
+        def _snapshot(self) -> dict:
+            sgi = self._sgi
+            ev = sgi.current
+            kin = sgi.problem.kinematics
+            forces_W = ev.forces_world
+            R_OH = self._rotation(ev.p)
+            f_H = forces_W @ R_OH  # rows: R_HO f
+            torques = np.einsum("fij,fi->fj", ev.jacobians.J_contact, f_H).reshape(-1)
+            del kin
+            return {"p": ev.p.copy(), "q": ev.q.copy(), "forces": forces_W.reshape(-1).copy(),
+                    "torques": torques, "iteration": len(sgi.records) - 1, "z": ev.z,
+                    "termination": sgi.termination or ""}
+
+        @staticmethod
+        def _rotation(p):
+            from .evaluation import rpy_matrix
+
+            return rpy_matrix(*p[13:16])
+
+        def _update(self, context, state):
+            if not self._sgi.done:
+                self._sgi.step()
+            state.get_mutable_abstract_state(self._iterate_index).set_value(self._snapshot())
+
+        def _iterate(self, context) -> dict:
+            return context.get_abstract_state(self._iterate_index).get_value()
+
+        def _calc_wrist_pose(self, context, output):
+            p = self._iterate(context)["p"]
+            output.set_value(self._RigidTransform(self._RollPitchYaw(p[13:16]), p[10:13]))
+
+        def _calc_wrist_positions(self, context, output):
+            output.SetFromVector(wrist_positions(self._iterate(context)["p"]))
+
+        def _calc_finger_positions(self, context, output):
+            output.SetFromVector(self._iterate(context)["q"])
+
+        def _calc_finger_torques(self, context, output):
+            output.SetFromVector(self._iterate(context)["torques"])
+
+        def _calc_contact_forces(self, context, output):
+            output.SetFromVector(self._iterate(context)["forces"])
+
+        def _calc_status(self, context, output):
+            it = self._iterate(context)
+            output.set_value(SgiStatus(it["iteration"], it["z"], it["termination"]))
+
+        # Ports, for callers.
+        def get_wrist_pose_output_port(self):
+            return self._wrist_pose_port
+
+        def get_wrist_positions_output_port(self):
+            return self._wrist_positions_port
+
+        def get_finger_positions_output_port(self):
+            return self._finger_positions_port
+
+        def get_finger_torques_output_port(self):
+            return self._finger_torques_port
+
+        def get_contact_forces_output_port(self):
+            return self._contact_forces_port
+
+        def get_status_output_port(self):
+            return self._status_port
+
+        def get_hand_state_input_port(self):
+            return self._hand_state_port
+
+        @property
+        def sgi(self):
+            return self._sgi
+
+    return SgiController
+
+
+@dataclass
+class SgiHand:
+    """What ``add_sgi_hand`` added: the plant, scene graph, model instances and controller."""
+
+    plant: object
+    scene_graph: object
+    hand: object
+    wrist: object
+    object: object
+    controller: object
+
+
+def _add_wrist(plant, hand_instance):
+    """A 6-DoF actuated wrist from the world to the hand frame: x, y, z, yaw, pitch, roll."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint, SpatialInertia
+
+    wrist = plant.AddModelInstance("wrist")
+    parent = plant.world_frame()
+    axes = [np.eye(3)[0], np.eye(3)[1], np.eye(3)[2], np.eye(3)[2], np.eye(3)[1], np.eye(3)[0]]
+    for k, (name, axis) in enumerate(zip(WRIST_JOINTS, axes, strict=True)):
+        # Light links between the joints, all in the wrist's model instance so that its
+        # actuators (and desired-state port) are the wrist's own.
+        child = plant.AddRigidBody(f"{name}_link", wrist, SpatialInertia.SolidSphereWithMass(0.05, 0.01))
+        joint_type = PrismaticJoint if k < 3 else RevoluteJoint
+        joint = plant.AddJoint(joint_type(name, parent, child.body_frame(), axis))
+        plant.AddJointActuator(name, joint)
+        parent = child.body_frame()
+    plant.WeldFrames(parent, plant.GetFrameByName("hand", hand_instance), RigidTransform())
+    return wrist
+
+
+def add_sgi_hand(builder, scenario, mode: str = "corrected", period: float = 0.05,
+                 max_iterations: int | None = None, time_step: float = 1e-3) -> SgiHand:
+    """Add hand (actuated wrist), object and SGI controller to ``builder``, all wired.
+
+    The plant is discrete (SAP, needed by the J3 = J2 coupler) with implicit PD on every
+    actuator; the controller's finger and wrist positions are the PD set points and its
+    Jᵀf torques the feedforward. Returns the pieces for further wiring.
+    """
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.multibody.tree import PdControllerGains
+    from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
+
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap"), builder)
+    parser = make_parser(plant)
+    parser.SetAutoRenaming(True)
+    hand = add_hand(plant, parser)
+    obj = add_object(plant, scenario.object.shape, parser)
+    plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(scenario.object.shape, obj).body_frame())
+    wrist = _add_wrist(plant, hand)
+    for index in plant.GetJointActuatorIndices():
+        actuator = plant.get_joint_actuator(index)
+        name = actuator.joint().name()
+        if name.startswith("wrist_"):
+            gains = (PdControllerGains(p=2e5, d=2e3) if name in WRIST_JOINTS[:3]
+                     else PdControllerGains(p=2e4, d=2e2))
+        else:
+            gains = PdControllerGains(p=100.0, d=1.0)
+        actuator.set_controller_gains(gains)
+    plant.Finalize()
+
+    controller = builder.AddSystem(make_sgi_controller_class()(
+        scenario, mode, period, max_iterations, plant.get_state_output_port(hand).size()))
+    controller.set_name("sgi")
+    builder.Connect(plant.get_state_output_port(hand), controller.get_hand_state_input_port())
+    # Desired states [q; v] (actuator order = joint order: j0, j1, j2 of each finger).
+    hand_desired = builder.AddSystem(Multiplexer([15, 15]))
+    zeros15 = builder.AddSystem(ConstantVectorSource(np.zeros(15)))
+    builder.Connect(controller.get_finger_positions_output_port(), hand_desired.get_input_port(0))
+    builder.Connect(zeros15.get_output_port(), hand_desired.get_input_port(1))
+    builder.Connect(hand_desired.get_output_port(), plant.get_desired_state_input_port(hand))
+    wrist_desired = builder.AddSystem(Multiplexer([6, 6]))
+    zeros6 = builder.AddSystem(ConstantVectorSource(np.zeros(6)))
+    builder.Connect(controller.get_wrist_positions_output_port(), wrist_desired.get_input_port(0))
+    builder.Connect(zeros6.get_output_port(), wrist_desired.get_input_port(1))
+    builder.Connect(wrist_desired.get_output_port(), plant.get_desired_state_input_port(wrist))
+    builder.Connect(controller.get_finger_torques_output_port(), plant.get_actuation_input_port(hand))
+    builder.Connect(builder.AddSystem(ConstantVectorSource(np.zeros(6))).get_output_port(),
+                    plant.get_actuation_input_port(wrist))
+    return SgiHand(plant, scene_graph, hand, wrist, obj, controller)
+
+
+def set_initial_state(sgi_hand: SgiHand, context) -> None:
+    """Start the simulated hand at the controller's initial grasp."""
+    plant = sgi_hand.plant
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    sgi = sgi_hand.controller.sgi
+    ev = sgi.initial
+    for name, value in zip(WRIST_JOINTS, wrist_positions(ev.p), strict=True):
+        joint = plant.GetJointByName(name)
+        if name in WRIST_JOINTS[:3]:
+            joint.set_translation(plant_context, value)
+        else:
+            joint.set_angle(plant_context, value)
+    for f, finger in enumerate(FINGERS):
+        j0, j1, j2 = ev.q[3 * f : 3 * f + 3]
+        for k, value in enumerate((j0, j1, j2, j2)):
+            plant.GetJointByName(f"{finger}_j{k}", sgi_hand.hand).set_angle(plant_context, value)
+
+
+def sgi_monitor(sgi_hand: SgiHand):
+    """A simulator monitor that stops the simulation when SGI terminates."""
+    from pydrake.systems.framework import EventStatus
+
+    controller = sgi_hand.controller
+
+    def monitor(root_context):
+        status = controller.get_status_output_port().Eval(controller.GetMyContextFromRoot(root_context))
+        if status.termination:
+            return EventStatus.ReachedTermination(controller, f"SGI ended: {status.termination}")
+        return EventStatus.Succeeded()
+
+    return monitor
+
+
+def tracking_errors(sgi_hand: SgiHand, context) -> tuple[np.ndarray, float]:
+    """(fingertip-centre errors (5,) [m], wrist position error [m]) of the simulated hand
+    against the controller's current command, in W."""
+    from .evaluation import fingertip_targets, rpy_matrix
+
+    plant = sgi_hand.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    controller = sgi_hand.controller
+    p = controller._iterate(controller.GetMyContextFromRoot(context))["p"]
+    R_WH = rpy_matrix(*p[13:16])
+    kin = controller.sgi.problem.kinematics
+    t_H, _ = fingertip_targets(controller.sgi.problem.surface, p, kin.radius)
+    targets_W = t_H @ R_WH.T + p[10:13]
+    actual = np.array([plant.GetFrameByName(f"{f}_fingertip_center", sgi_hand.hand)
+                       .CalcPoseInWorld(plant_context).translation() for f in FINGERS])
+    X_WH = plant.GetFrameByName("hand", sgi_hand.hand).CalcPoseInWorld(plant_context)
+    return np.linalg.norm(actual - targets_W, axis=1), float(np.linalg.norm(X_WH.translation() - p[10:13]))
+
+
+@dataclass
+class SimulationReport:
+    """What ``simulate`` measured: simulated and wall time [s], the SGI termination, and
+    per SGI update (just before the next) the worst fingertip and wrist tracking errors."""
+
+    sim_time: float
+    wall_time: float
+    iterations: int
+    termination: str
+    fingertip_errors: list
+    wrist_errors: list
+    html_bytes: int = 0
+
+
+def build_sgi_diagram(scenario, mode="corrected", period=0.05, max_iterations=None, meshcat=None):
+    """The default Diagram: hand on its wrist, object, SGI controller and, with ``meshcat``,
+    a MeshcatVisualizer. Returns (diagram, sgi_hand, visualizer or None)."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    sgi_hand = add_sgi_hand(builder, scenario, mode, period, max_iterations)
+    visualizer = None
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, sgi_hand.scene_graph, meshcat,
+                                                    MeshcatVisualizerParams())
+    diagram = builder.Build()
+    diagram.set_name("sgi_hand")
+    return diagram, sgi_hand, visualizer
+
+
+def simulate(scenario, mode="corrected", period=0.05, max_iterations=None, time_cap=60.0,
+             meshcat=None, html_path=None, settle=None) -> SimulationReport:
+    """Simulate SGI commanding the hand until SGI ends (monitor) or ``time_cap`` [s].
+
+    With ``meshcat`` the run is recorded; with ``html_path`` the recording is saved as a
+    self-contained HTML file (written to a temporary file, then renamed).
+    """
+    import time
+
+    from pydrake.systems.analysis import Simulator
+
+    diagram, sgi_hand, visualizer = build_sgi_diagram(scenario, mode, period, max_iterations, meshcat)
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    set_initial_state(sgi_hand, context)
+    simulator.set_monitor(sgi_monitor(sgi_hand))
+    if visualizer is not None:
+        # Look at the grasp from the palmar side, a little above (W = O, metres).
+        meshcat.SetCameraPose(np.array([0.32, -0.32, 0.22]), np.zeros(3))
+        visualizer.StartRecording()
+    fingertip_errors, wrist_errors = [], []
+    wall = time.perf_counter()
+    t = 0.0
+    k = 1
+    status = None
+    while t < time_cap:
+        t_next = min(k * period - 1e-4, time_cap)
+        status = simulator.AdvanceTo(t_next)
+        t = context.get_time()
+        if status.reason() == status.reason().kReachedTerminationCondition:
+            break
+        tips, wrist_error = tracking_errors(sgi_hand, context)
+        fingertip_errors.append(float(tips.max()))
+        wrist_errors.append(wrist_error)
+        status = simulator.AdvanceTo(min(k * period + 1e-4, time_cap))
+        t = context.get_time()
+        if status.reason() == status.reason().kReachedTerminationCondition:
+            break
+        k += 1
+    wall = time.perf_counter() - wall
+    sgi = sgi_hand.controller.sgi
+    html_bytes = 0
+    if visualizer is not None:
+        visualizer.StopRecording()
+        _draw_sgi_overlay(meshcat, sgi)
+        visualizer.PublishRecording()
+        if html_path is not None:
+            from .report import atomic_write
+
+            html = meshcat.StaticHtml()
+            atomic_write(html_path, html)
+            html_bytes = len(html.encode())
+    return SimulationReport(t, wall, len(sgi.records) - 1, sgi.termination or "time_cap",
+                            fingertip_errors, wrist_errors, html_bytes)
+
+
+def _draw_sgi_overlay(meshcat, sgi) -> None:
+    """Contact paths (red), GFO forces (orange arrows as lines) and the initial (green) and
+    final (blue) finger chains, in W = O."""
+    from pydrake.geometry import Rgba
+
+    from .evaluation import rpy_matrix, split_parameters
+    from .surfaces import surface_frames
+
+    surface = sgi.problem.surface
+    paths = np.array([surface_frames(surface, split_parameters(r.p)[0])[0] for r in sgi.records])
+    for f, finger in enumerate(FINGERS):
+        meshcat.SetLine(f"sgi/paths/{finger}", paths[:, f].T.copy(), 4.0, Rgba(1, 0, 0, 1))
+    final = sgi.current
+    p_OC, _ = surface_frames(surface, split_parameters(final.p)[0])
+    for f, finger in enumerate(FINGERS):
+        tip = p_OC[f]
+        tail = tip - 0.02 * final.forces_world[f]  # 2 cm per newton, pointing into the object
+        meshcat.SetLine(f"sgi/forces/{finger}", np.column_stack([tail, tip]), 6.0, Rgba(1, 0.5, 0, 1))
+    kin = sgi.problem.kinematics
+    hands = (("initial", sgi.initial, Rgba(0, 0.7, 0, 1)), ("final", final, Rgba(0, 0.3, 1, 1)))
+    for name, ev, color in hands:
+        R_OH = rpy_matrix(*ev.p[13:16])
+        for finger, chain in zip(FINGERS, kin.finger_chains(ev.q), strict=True):
+            pts = chain @ R_OH.T + ev.p[10:13]
+            meshcat.SetLine(f"sgi/{name}/{finger}", pts.T.copy(), 3.0, color)

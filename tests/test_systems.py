@@ -1,0 +1,109 @@
+"""The SGI LeafSystem in a simulated Diagram, the Meshcat recording, and a real browser."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sgi_drake.scenario import load_scenario
+
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    return load_scenario(DIAGRAMS / "cylinder.yaml")
+
+
+def test_fingertips_and_wrist_follow_sgi_within_1mm(cylinder):
+    from sgi_drake.systems import simulate
+
+    report = simulate(cylinder, max_iterations=8)
+    assert report.iterations == 8 and report.termination == "max_iterations"
+    # The monitor stopped the simulation at the update that ended SGI.
+    assert report.sim_time == pytest.approx(8 * 0.05, abs=1e-3)
+    settled = report.fingertip_errors[1:]  # from the second update on
+    assert len(settled) >= 6
+    assert max(settled) < 1e-3 and max(report.wrist_errors[1:]) < 1e-3
+
+
+def test_ports_are_as_documented_and_the_diagram_builds_twice(cylinder):
+    from pydrake.math import RigidTransform
+    from pydrake.systems.framework import PortDataType
+
+    from sgi_drake.systems import SgiStatus, build_sgi_diagram
+
+    for _ in range(2):
+        diagram, sgi_hand, _ = build_sgi_diagram(cylinder, max_iterations=2)
+        controller = sgi_hand.controller
+        sizes = {"wrist_positions": 6, "finger_positions": 15, "finger_torques": 15, "contact_forces": 15}
+        for name, size in sizes.items():
+            port = controller.GetOutputPort(name)
+            assert port.get_data_type() == PortDataType.kVectorValued and port.size() == size
+        context = diagram.CreateDefaultContext()
+        sub = controller.GetMyContextFromRoot(context)
+        X_WH = controller.GetOutputPort("wrist_pose").Eval(sub)
+        assert isinstance(X_WH, RigidTransform)
+        np.testing.assert_allclose(X_WH.translation(), cylinder.wrist_xyz, atol=1e-12)
+        status = controller.GetOutputPort("status").Eval(sub)
+        assert isinstance(status, SgiStatus) and status.iteration == 0 and status.termination == ""
+        forces = controller.GetOutputPort("contact_forces").Eval(sub).reshape(5, 3)
+        # The GFO forces balance gravity: Σ f = −m g.
+        np.testing.assert_allclose(forces.sum(axis=0), [0, 0, 0.2 * 9.81], atol=1e-9)
+        assert controller.GetInputPort("hand_state").size() == 40
+
+
+def _html(tmp_path, scenario):
+    from pydrake.geometry import StartMeshcat
+
+    from sgi_drake.systems import simulate
+
+    path = tmp_path / "recording.html"
+    report = simulate(scenario, max_iterations=4, meshcat=StartMeshcat(), html_path=path)
+    assert report.html_bytes == path.stat().st_size
+    return path
+
+
+def test_recording_is_self_contained(tmp_path, cylinder):
+    html = _html(tmp_path, cylinder).read_text()
+    assert not re.search(r"<script[^>]+src=", html), "external script"
+    assert not re.search(r"<link[^>]+stylesheet", html), "external style sheet"
+    assert "sgi/paths/thumb" in html or "paths" in html
+
+
+def _chromium():
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def test_headless_chromium_shows_the_scene_offline(tmp_path, cylinder):
+    browser = _chromium()
+    if browser is None:
+        if os.environ.get("CI"):
+            pytest.fail(".ci/run should have installed chromium")
+        pytest.skip("chromium is not installed (apt-get install chromium)")
+    import matplotlib.image
+
+    page = _html(tmp_path, cylinder)
+    shot = tmp_path / "shot.png"
+    # Chromium ≥ 137 needs --enable-unsafe-swiftshader for WebGL without a GPU.
+    subprocess.run([browser, "--headless", "--no-sandbox", "--use-angle=swiftshader",
+                    "--enable-unsafe-swiftshader",
+                    "--host-resolver-rules=MAP * ~NOTFOUND", "--disable-background-networking",
+                    "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,600",
+                    "--virtual-time-budget=15000", f"--screenshot={shot}", page.as_uri()],
+                   capture_output=True, timeout=180, check=False)
+    assert shot.exists(), "no screenshot"
+    image = matplotlib.image.imread(shot)[..., :3]
+    # A blank page is one colour; the scene has the grey background plus the hand, the object
+    # and the lines in other colours.
+    colours = np.unique((image * 255).astype(int).reshape(-1, 3), axis=0)
+    background = np.median(image.reshape(-1, 3), axis=0)
+    differs = np.abs(image - background).sum(axis=2) > 0.1
+    assert len(colours) > 50 and differs.mean() > 0.02, (len(colours), differs.mean())
+    shutil.copy(shot, Path(os.environ.get("SGI_SCREENSHOT", tmp_path / "kept.png")))
