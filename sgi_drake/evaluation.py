@@ -113,9 +113,9 @@ class GraspProblem:
         uv, _, _ = split_parameters(p)
         return grasp_matrix(*surface_frames(self.surface, uv))
 
-    def solve_gfo(self, p) -> tuple[GfoResult, np.ndarray]:
+    def solve_gfo(self, p, warm: GfoResult | None = None) -> tuple[GfoResult, np.ndarray]:
         G = self.grasp_matrix(p)
-        result = self.gfo.solve(G, self.w_ext)
+        result = self.gfo.solve(G, self.w_ext, warm)
         if not result.optimal:
             raise GfoInfeasibleError(f"GFO {result.status}: {result.reason}")
         return result, G
@@ -127,9 +127,11 @@ class GraspProblem:
         q = self.kinematics.solve_ik(targets, self.q_guess if q_guess is None else q_guess)
         return q, directions
 
-    def evaluate(self, p, q_guess=None) -> Evaluation:
+    def evaluate(self, p, q_guess=None, warm: GfoResult | None = None) -> Evaluation:
+        """z and its parts at p; ``q_guess`` starts the IK, ``warm`` (a nearby GFO
+        optimum) lets the GFO try Newton before Clarabel."""
         p = np.asarray(p, dtype=float)
-        gfo, G = self.solve_gfo(p)
+        gfo, G = self.solve_gfo(p, warm)
         q, directions = self.solve_ik(p, q_guess)
         self.q_guess = q
         jac = self.kinematics.jacobians(q, directions)

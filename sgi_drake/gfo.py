@@ -199,8 +199,29 @@ class GfoSolver:
         self.solver = solver or ClarabelSolver()
         self.solver_name = self.solver.solver_id().name()
 
-    def solve(self, G: np.ndarray, w_ext: np.ndarray) -> GfoResult:
-        """Solve the GFO for grasp matrix ``G`` and load ``w_ext`` (object frame)."""
+    def solve(self, G: np.ndarray, w_ext: np.ndarray, warm: GfoResult | None = None) -> GfoResult:
+        """Solve the GFO for grasp matrix ``G`` and load ``w_ext`` (object frame).
+
+        With ``warm``, a nearby optimum (say, SGI's previous step), Newton on its active
+        set is tried first; its answer is kept only if it satisfies every KKT condition
+        (stationarity to POLISHED, the signs of μ, the cones, the apex duals), which for
+        this convex program makes it the optimum. Otherwise Clarabel solves it.
+        """
+        if warm is not None and warm.optimal:
+            result = self._warm_solve(G, w_ext, warm)
+            if result is not None:
+                return result
+        return self._cold_solve(G, w_ext)
+
+    def _warm_solve(self, G, w_ext, warm: GfoResult) -> GfoResult | None:
+        active_set = warm.active_set
+        res = newton_polish(warm.forces_local.reshape(-1), warm.lam, warm.mu, G, w_ext, self.friction,
+                            active_set, max_iterations=4)
+        if res.residual > POLISHED or _check_active_set(res, G, self.friction, active_set.states, 1e-9):
+            return None
+        return self._result(res, active_set, G, polish_iterations=res.iterations, warm=True)
+
+    def _cold_solve(self, G: np.ndarray, w_ext: np.ndarray) -> GfoResult:
         from pydrake.solvers import SolutionResult
 
         b = self.bindings
@@ -237,6 +258,10 @@ class GfoSolver:
         if best[0].residual > POLISHED:
             best = self._try_apex(f, lam, mu, G, w_ext, best)
         res, active_set = best
+        return self._result(res, active_set, G, polish_iterations=res.iterations)
+
+    def _result(self, res, active_set, G, polish_iterations: int, warm: bool = False) -> GfoResult:
+        friction = self.friction
         f3 = res.f.reshape(-1, 3)
         mu_out = res.mu.copy()
         for i, state in enumerate(active_set.states):
@@ -254,8 +279,8 @@ class GfoSolver:
             contacts=active_set.states,
             kkt_residual=res.residual,
             kkt_condition=res.condition,
-            solver=self.solver_name,
-            polish_iterations=res.iterations,
+            solver="warm Newton" if warm else self.solver_name,
+            polish_iterations=polish_iterations,
         )
 
 

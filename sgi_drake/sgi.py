@@ -12,7 +12,7 @@ shortens steps that would leave the joint limits (with margin) or collide.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -106,6 +106,19 @@ class Sgi:
         report = self.checker.check(q, object_pose_in_hand(p))
         return report.min_distance if report.tip_penetration <= 1e-6 else -report.tip_penetration
 
+    def _clearance_after(self, ev: Evaluation, ev_new: Evaluation, dp) -> float:
+        """The clearance at ev_new, or a lower bound when a motion bound vouches for it: no
+        point of the hand moves more than d = ‖Δp_xyz‖ + 0.3 m·Σ|Δrpy| + 0.12 m·Σ|Δq|
+        (0.3 m bounds the hand's reach from the wrist, 0.12 m a finger's), so the clearance
+        falls by at most 2d. The SceneGraph query runs when the bound comes within 2 mm of
+        the margin."""
+        d = (np.linalg.norm(dp[10:13]) + 0.3 * np.abs(dp[13:16]).sum()
+             + 0.12 * np.abs(ev_new.q - ev.q).sum())
+        bound = self.records[-1].min_collision_distance - 2 * d
+        if bound > self.collision_margin + 0.002:
+            return bound
+        return self.clearance(ev_new.p, ev_new.q)
+
     def margin(self, q) -> float:
         return float(self.problem.kinematics.limit_margin(q).min())
 
@@ -129,8 +142,9 @@ class Sgi:
         self._active_set = ev.gfo.active_set
         self._alpha = 1.0
         self._state = (ev.forces_local.reshape(-1), ev.lam, ev.mu, ev.z)
+        clearance = self.clearance(ev.p, ev.q)
         self.records = [self._record(0, ev, self._state, np.zeros_like(p0), 0.0, 0.0,
-                                     self.clearance(ev.p, ev.q), self._t_start)]
+                                     clearance, self._t_start)]
         self.termination, self.detail = None, ""
         first = self.records[0]
         if first.min_joint_margin < self.joint_margin:
@@ -223,7 +237,7 @@ class Sgi:
         if clearance < self.collision_margin:
             return "collision", f"clearance {clearance * 1000:.3f} mm below the margin"
         try:
-            ev_new = self.problem.evaluate(p_new, ev.q)  # true state, for the trace only
+            ev_new = self.problem.evaluate(p_new, ev.q, warm=ev.gfo)  # true state, for the trace only
         except GfoInfeasibleError as err:
             return "solver_failure", str(err)
         state_new = (f + df @ dp, lam + dlam @ dp, mu + dmu @ dp, z + dz)
@@ -238,7 +252,7 @@ class Sgi:
             if -predicted < self.delta:
                 return "converged", (f"predicted decrease {-predicted:.3g} below δ" if held == 0 else
                                      "no descent direction keeps the joint-limit and collision margins")
-            outcome, blocking_q = self._line_search(ev, direction, predicted, s.dq_dp)
+            outcome, blocking_q = self._line_search(ev, direction, predicted, s)
             if not isinstance(outcome[0], str) or outcome[0] not in ("joint_limit", "collision"):
                 return outcome
             if outcome[0] == "joint_limit":
@@ -280,32 +294,36 @@ class Sgi:
             gradient[i] = (self.clearance(p_i, q_i) - base) / h
         return gradient
 
-    def _line_search(self, ev: Evaluation, direction, predicted, dq_dp):
-        """Halve the step until it keeps the margins and lowers z (Armijo). The first
-        try is twice the last accepted step (at most ε); IK starts from q + (dq/dp)·dp."""
+    def _line_search(self, ev: Evaluation, direction, predicted, s):
+        """Halve the step until it keeps the margins and lowers z (Armijo). The first try
+        is the last accepted step (doubled after a first-try success, at most ε); IK and
+        the GFO start from the first-order prediction q + (dq/dp)·dp, x + (dx/dp)·dp."""
         reasons = []
-        alpha = min(1.0, 2.0 * self._alpha)
+        alpha = self._alpha
         q_trial = ev.q
+        first = True
         for _ in range(MAX_HALVINGS + 1):
             if alpha < 0.5**MAX_HALVINGS:
                 break
             dp = alpha * direction
             p_new = ev.p + dp
+            warm = replace(ev.gfo, forces_local=ev.gfo.forces_local + (s.df_dp @ dp).reshape(-1, 3),
+                           lam=ev.gfo.lam + s.dlam_dp @ dp, mu=ev.gfo.mu + s.dmu_dp @ dp)
             try:
-                ev_new = self.problem.evaluate(p_new, ev.q + dq_dp @ dp)
+                ev_new = self.problem.evaluate(p_new, ev.q + s.dq_dp @ dp, warm=warm)
             except IkError as err:
                 reasons.append(("ik_failure", str(err)))
             except GfoInfeasibleError as err:
                 reasons.append(("solver_failure", str(err)))
             else:
                 q_trial = ev_new.q
-                clearance = self.clearance(p_new, ev_new.q)
+                clearance = self._clearance_after(ev, ev_new, dp)
                 if self.margin(ev_new.q) < self.joint_margin:
                     reasons.append(("joint_limit", "every shortened step leaves the joint-limit margin"))
                 elif clearance < self.collision_margin:
                     reasons.append(("collision", "every shortened step breaks the collision margin"))
                 elif ev_new.z <= ev.z + ARMIJO * alpha * predicted:
-                    self._alpha = alpha
+                    self._alpha = min(1.0, 2 * alpha) if first else alpha
                     state_new = (ev_new.forces_local.reshape(-1), ev_new.lam, ev_new.mu, ev_new.z)
                     # Alg. 1's test on the step taken: a predicted decrease below δ ends it.
                     stop = None if -alpha * predicted >= self.delta else (
@@ -314,6 +332,7 @@ class Sgi:
                 else:
                     reasons.append(("converged", "no shortened step lowers z"))
             alpha /= 2
+            first = False
         # The shortest step's obstacle names the end: a limit or collision that no
         # shortening avoids, or (converged) no step that lowers z.
         return reasons[-1], q_trial
