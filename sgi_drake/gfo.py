@@ -216,7 +216,7 @@ class GfoSolver:
     def _warm_solve(self, G, w_ext, warm: GfoResult) -> GfoResult | None:
         active_set = warm.active_set
         res = newton_polish(warm.forces_local.reshape(-1), warm.lam, warm.mu, G, w_ext, self.friction,
-                            active_set, max_iterations=4)
+                            active_set, max_iterations=5, chord=False)
         if res.residual > POLISHED or _check_active_set(res, G, self.friction, active_set.states, 1e-9):
             return None
         return self._result(res, active_set, G, polish_iterations=res.iterations, warm=True)

@@ -176,11 +176,12 @@ class PolishResult:
 
 
 def newton_polish(f, lam, mu, G, w_ext, friction, active_set: ActiveSet,
-                  tol: float = 1e-11, max_iterations: int = 12) -> PolishResult:
+                  tol: float = 1e-11, max_iterations: int = 12, chord: bool = True) -> PolishResult:
     """Newton steps on the reduced KKT system from a solver's (f, λ, μ).
 
-    The KKT matrix is factored once and refreshed only when a step stalls (a chord
-    method: from an interior-point answer, two steps reach ~1e-15). Stops at relative
+    With ``chord`` the KKT matrix is factored once and refreshed only when a step stalls
+    (from an interior-point answer, two or three steps reach ~1e-12); without it every
+    step refactors (full Newton, for starts farther away such as a previous optimum). Stops at relative
     residual ``tol``, or when neither a chord nor a full Newton step helps.
     """
     x = active_set.pack(f, lam, mu)
@@ -204,6 +205,9 @@ def newton_polish(f, lam, mu, G, w_ext, friction, active_set: ActiveSet,
             x, r, res = x_new, r_new, res_new
             iterations += 1
             fresh = False
+            if not chord and not least_squares and res > tol:
+                K = kkt_matrix(*active_set.unpack(x), G, friction, active_set)
+                lu = None
             if least_squares:
                 K = kkt_matrix(*active_set.unpack(x), G, friction, active_set)
                 fresh = True

@@ -95,7 +95,8 @@ class Sgi:
         self.problem = scenario.problem()
         self.max_iterations = max_iterations or scenario.sgi.max_iterations
         self.progress = progress
-        self.checker = CollisionChecker(scenario.object.shape)
+        # Pairs farther apart than 1 cm do not matter to a millimetre margin.
+        self.checker = CollisionChecker(scenario.object.shape, query_distance=0.01)
         self.epsilon = scenario.epsilon
         self.delta = scenario.sgi.delta
         self.joint_margin = scenario.sgi.joint_margin

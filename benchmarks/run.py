@@ -1,0 +1,420 @@
+"""Benchmarks: speed and accuracy beside the alternatives, and how the cost grows.
+
+Run: ``.venv/bin/python benchmarks/run.py [--quick] [--json FILE]``. Writes
+``benchmarks/results.md`` (tables and ``benchmarks/scaling.png``) and, with --json, the same
+numbers as JSON. Everything is measured side by side in one run on this machine;
+``--quick`` uses fewer samples (under two minutes) and is the test suite's smoke test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+TARGETS = {"gfo_median_us": 200.0, "gfo_speedup_vs_cvxpy": 4.0, "sensitivity_speedup_vs_fd": 10.0,
+           "sensitivity_rel_error": 1e-5, "sgi_iteration_median_ms": 3.0}
+
+
+def _stats(times_s) -> dict:
+    t = np.asarray(times_s) * 1e6
+    return {"median_us": float(np.median(t)), "p95_us": float(np.percentile(t, 95))}
+
+
+def _timed(fn, items):
+    out, times = [], []
+    for item in items:
+        t0 = time.perf_counter()
+        out.append(fn(*item))
+        times.append(time.perf_counter() - t0)
+    return out, times
+
+
+# --- 1. GFO --------------------------------------------------------------------------------
+def gfo_grasps(n: int, seed: int = 0):
+    from sgi_drake.grasp import external_wrench, grasp_matrix
+    from sgi_drake.surfaces import Cylinder, surface_frames
+
+    uv0 = np.array([[np.pi, 0.0], [0.25, 0.035], [0.05, 0.005], [-0.15, -0.025], [-0.35, -0.05]])
+    rng = np.random.default_rng(seed)
+    w = external_wrench(0.2, [0, 0, -9.81])
+    return [(grasp_matrix(*surface_frames(Cylinder(0.03, 0.15),
+                                          uv0 + rng.normal(scale=[0.05, 0.003], size=uv0.shape))), w)
+            for _ in range(n)]
+
+
+def _cvxpy_parametric(nc, friction, tol=None):
+    import cvxpy as cp
+
+    G = cp.Parameter((6, 3 * nc))
+    w = cp.Parameter(6)
+    f = cp.Variable((nc, 3))
+    cons = [G @ cp.reshape(f, (3 * nc,), order="C") + w == 0]
+    cons += [cp.SOC(friction * f[i, 2], f[i, :2]) for i in range(nc)]
+    problem = cp.Problem(cp.Minimize(cp.norm(f[:, 2])), cons)
+    options = {} if tol is None else {"tol_gap_abs": tol, "tol_gap_rel": tol, "tol_feas": tol}
+
+    def solve(G_value, w_value):
+        G.value, w.value = G_value, w_value
+        problem.solve(solver="CLARABEL", **options)
+        return problem.value, f.value.reshape(-1)
+
+    return solve
+
+
+def _slsqp(nc, friction):
+    from scipy.optimize import minimize
+
+    def solve(G, w):
+        def F(x):
+            fn = x[2::3]
+            return np.sqrt(fn @ fn + 1e-300)
+
+        def grad(x):
+            g = np.zeros_like(x)
+            g[2::3] = x[2::3] / F(x)
+            return g
+
+        def cone(x):
+            f3 = x.reshape(-1, 3)
+            return friction * f3[:, 2] - np.sqrt(np.sum(f3[:, :2] ** 2, axis=1) + 1e-300)
+
+        x0 = np.linalg.lstsq(G, -w, rcond=None)[0] + np.tile([0, 0, 1.0], nc)
+        res = minimize(F, x0, jac=grad, method="SLSQP",
+                       constraints=[{"type": "eq", "fun": lambda x: G @ x + w, "jac": lambda x: G},
+                                    {"type": "ineq", "fun": cone}],
+                       options={"ftol": 1e-12, "maxiter": 500})
+        return float(F(res.x)), res.x
+
+    return solve
+
+
+def bench_gfo(n: int) -> dict:
+    from pydrake.solvers import ScsSolver
+
+    from sgi_drake.gfo import GfoSolver
+
+    grasps = gfo_grasps(n)
+    reference = _cvxpy_parametric(5, 0.8, tol=1e-12)
+    F_ref = np.array([reference(G, w)[0] for G, w in grasps])
+    reused = GfoSolver(5, 0.8)
+    scs = GfoSolver(5, 0.8, solver=ScsSolver())
+
+    def ours(G, w):
+        r = reused.solve(G, w)
+        return r.F, r.forces_local.reshape(-1)
+
+    def cold(G, w):
+        r = GfoSolver(5, 0.8).solve(G, w)
+        return r.F, r.forces_local.reshape(-1)
+
+    def drake_scs(G, w):
+        r = scs.solve(G, w)
+        return r.F, r.forces_local.reshape(-1)
+
+    # SGI's case: small steps along a path, each solve warm-started from the previous optimum.
+    path = [grasps[0]]
+    rng = np.random.default_rng(1)
+    from sgi_drake.grasp import external_wrench, grasp_matrix
+    from sgi_drake.surfaces import Cylinder, surface_frames
+
+    uv = np.array([[np.pi, 0.0], [0.25, 0.035], [0.05, 0.005], [-0.15, -0.025], [-0.35, -0.05]])
+    w = external_wrench(0.2, [0, 0, -9.81])
+    path = []
+    for _ in range(n):
+        uv = uv + rng.normal(scale=[0.002, 0.0002], size=uv.shape)
+        path.append((grasp_matrix(*surface_frames(Cylinder(0.03, 0.15), uv)), w))
+    path_ref = np.array([reference(G, w)[0] for G, w in path])
+    warm_solver = GfoSolver(5, 0.8)
+    state = {"last": warm_solver.solve(*path[0])}
+
+    def warm(G, w):
+        r = warm_solver.solve(G, w, warm=state["last"])
+        state["last"] = r
+        return r.F, r.forces_local.reshape(-1)
+
+    methods = {
+        "sgi-drake, reused program + Newton polish": (ours, grasps, F_ref),
+        "sgi-drake, cold program + Newton polish": (cold, grasps, F_ref),
+        "sgi-drake, warm Newton along an SGI-like path": (warm, path, path_ref),
+        "cvxpy + Clarabel, DPP parameters, re-solve": (_cvxpy_parametric(5, 0.8), grasps, F_ref),
+        "Drake + SCS, reused program + Newton polish": (drake_scs, grasps, F_ref),
+        "scipy SLSQP, analytic gradients": (_slsqp(5, 0.8), grasps, F_ref),
+    }
+    out = {}
+    for name, (fn, items, ref) in methods.items():
+        fn(*items[0])
+        results, times = _timed(fn, items)
+        F = np.array([r[0] for r in results])
+        residual = [np.abs(G @ r[1] + w).max() for (G, w), r in zip(items, results, strict=True)]
+        rel = np.abs(F - ref) / ref
+        out[name] = {**_stats(times), "median_rel_error_F": float(np.median(rel)),
+                     "max_rel_error_F": float(rel.max()), "max_equilibrium_residual": float(max(residual)),
+                     "off_by_more_than_1e-4": int(np.sum(rel > 1e-4))}
+    return out
+
+
+# --- 2. Sensitivities -------------------------------------------------------------------------
+def bench_sensitivity(n: int) -> dict:
+    from test_sensitivity import finite_differences
+
+    from sgi_drake.evaluation import GfoInfeasibleError
+    from sgi_drake.kinematics import IkError
+    from sgi_drake.scenario import load_scenario
+    from sgi_drake.sensitivities import sensitivity_at
+
+    scenario = load_scenario(ROOT / "diagrams" / "cylinder.yaml")
+    problem = scenario.problem()
+    rng = np.random.default_rng(0)
+    points = []
+    while len(points) < n:
+        try:
+            p = scenario.initial_parameters + rng.normal(size=16) * scenario.epsilon
+            points.append(problem.evaluate(p))
+        except (IkError, GfoInfeasibleError):
+            continue
+    ours, fd_times, errors = [], [], []
+    for ev in points:
+        t0 = time.perf_counter()
+        s = sensitivity_at(problem, ev)
+        ours.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        fd = finite_differences(problem, ev.p, ev.q)  # Richardson-extrapolated central differences
+        fd_times.append(time.perf_counter() - t0)
+        errors.append(float(np.abs(s.dz_dp - fd["z"]).max() / np.abs(fd["z"]).max()))
+    return {"ours": _stats(ours), "finite_differences": _stats(fd_times),
+            "speedup": float(np.median(fd_times) / np.median(ours)),
+            "max_rel_error": float(max(errors)), "median_rel_error": float(np.median(errors))}
+
+
+# --- 3. SGI ------------------------------------------------------------------------------------
+def bench_sgi() -> dict:
+    from sgi_drake.scenario import load_scenario
+    from sgi_drake.sgi import Sgi
+
+    out = {}
+    for name in ("cylinder", "sphere"):
+        for mode in ("corrected", "paper"):
+            scenario = load_scenario(ROOT / "diagrams" / f"{name}.yaml")
+            scenario.problem()
+            result = Sgi(scenario, mode).run()
+            times = [r.wall_time_s for r in result.records[1:]] or [float("nan")]
+            in_ms = {k.replace("_us", "_ms"): v / 1e3 for k, v in _stats(times).items()}
+            out[f"{name}/{mode}"] = {**in_ms,
+                                     "iterations": result.iterations, "termination": result.termination,
+                                     "run_s": result.wall_time_s, "z0": result.initial.z,
+                                     "z": result.final.z}
+    return out
+
+
+# --- 4. Scaling --------------------------------------------------------------------------------
+def bench_scaling(repeats: int) -> dict:
+    from conftest import random_convex_grasp
+    from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+
+    from sgi_drake.gfo import GfoSolver
+    from sgi_drake.grasp import grasp_matrix
+    from sgi_drake.kkt import LU, kkt_matrix, kkt_residual
+
+    out = {}
+    for nc in (3, 5, 8, 12, 20):
+        rng = np.random.default_rng(nc)
+        grasps = []
+        while len(grasps) < repeats:
+            g = random_convex_grasp(rng, nc)
+            g.mass, g.friction = 0.2, np.full(nc, 0.8)
+            solver = GfoSolver(nc, g.friction)
+            r = solver.solve(g.G(), g.w_ext())
+            if r.optimal and r.kkt_regular:
+                grasps.append((g, solver, r))
+        gfo_t, sens_t = [], []
+        for g, solver, _ in grasps:
+            t0 = time.perf_counter()
+            r = solver.solve(g.G(), g.w_ext())
+            gfo_t.append(time.perf_counter() - t0)
+            # GFO sensitivity to all contact positions (3 nc parameters), the KKT way.
+            t0 = time.perf_counter()
+            p_ad = InitializeAutoDiff(g.p_OC.reshape(-1)).flatten().reshape(-1, 3)
+            G_ad = grasp_matrix(p_ad, g.R_OC, g.p_OCm)
+            f = r.forces_local.reshape(-1)
+            dr = ExtractGradient(kkt_residual(f, r.lam, r.mu, G_ad, g.w_ext(), g.friction, r.active_set))
+            LU(kkt_matrix(f, r.lam, r.mu, g.G(), g.friction, r.active_set)).solve(dr)
+            sens_t.append(time.perf_counter() - t0)
+        out[str(nc)] = {"gfo": _stats(gfo_t), "gfo_sensitivity": _stats(sens_t)}
+    ns = np.array([3, 5, 8, 12, 20])
+    for key in ("gfo", "gfo_sensitivity"):
+        med = np.array([out[str(n)][key]["median_us"] for n in ns])
+        out[f"{key}_growth_exponent"] = float(np.polyfit(np.log(ns), np.log(med), 1)[0])
+    return out
+
+
+# --- 5. Quality against black-box search -------------------------------------------------------
+def bench_black_box(budget: int) -> dict:
+    from scipy.optimize import differential_evolution, minimize
+
+    from sgi_drake.evaluation import GfoInfeasibleError, GraspProblem
+    from sgi_drake.kinematics import IkError
+    from sgi_drake.scenario import load_scenario
+    from sgi_drake.sgi import Sgi
+
+    scenario = load_scenario(ROOT / "diagrams" / "cylinder.yaml")
+    out = {}
+
+    def counting(problem):
+        original = problem.gfo.solve
+        count = {"n": 0}
+
+        def solve(*args, **kwargs):
+            count["n"] += 1
+            return original(*args, **kwargs)
+
+        problem.gfo.solve = solve
+        return count
+
+    problem = scenario.problem()
+    count = counting(problem)
+    t0 = time.perf_counter()
+    result = Sgi(scenario, "corrected").run()
+    out["SGI corrected"] = {"z": result.final.z, "gfo_solves": count["n"], "wall_s": time.perf_counter() - t0}
+
+    p0 = scenario.initial_parameters
+    scale = scenario.epsilon * 20
+    problem = GraspProblem(scenario)
+    kin = problem.kinematics
+    from sgi_drake.sgi import Sgi as _Sgi
+
+    checker = _Sgi(scenario).checker
+    from sgi_drake.sgi import object_pose_in_hand
+
+    def z_of(x):
+        p = p0 + x * scale
+        try:
+            ev = problem.evaluate(p)
+        except (IkError, GfoInfeasibleError):
+            return 10.0
+        report = checker.check(ev.q, object_pose_in_hand(p))
+        if kin.limit_margin(ev.q).min() < scenario.sgi.joint_margin or report.collides(
+                scenario.sgi.collision_margin):
+            return 10.0
+        return ev.z
+
+    for name, run in (
+        ("scipy Nelder-Mead", lambda: minimize(z_of, np.zeros(16), method="Nelder-Mead",
+                                               options={"maxfev": budget, "xatol": 1e-3, "fatol": 1e-6})),
+        ("scipy differential evolution", lambda: differential_evolution(
+            z_of, [(-3, 3)] * 16, maxiter=max(1, budget // 160), popsize=10, seed=0, polish=False,
+            init="latinhypercube", x0=np.zeros(16))),
+    ):
+        count = counting(problem)
+        t0 = time.perf_counter()
+        res = run()
+        out[name] = {"z": float(res.fun), "gfo_solves": count["n"], "wall_s": time.perf_counter() - t0}
+    return out
+
+
+def plot_scaling(scaling: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ns = [3, 5, 8, 12, 20]
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for key, label in (("gfo", "GFO solve"), ("gfo_sensitivity", "GFO sensitivity (KKT)")):
+        ax.loglog(ns, [scaling[str(n)][key]["median_us"] for n in ns], "o-",
+                  label=f"{label}, exponent {scaling[key + '_growth_exponent']:.2f}")
+    ax.set_xlabel("contacts")
+    ax.set_ylabel("median µs")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def markdown(results: dict) -> str:
+    quick = " --quick" if results["quick"] else ""
+    lines = [f"# Benchmarks ({'quick' if quick else 'full'} run)", "",
+             f"Machine: {results['machine']}. Command: `python benchmarks/run.py{quick}`.", "",
+             "## 1. GFO (5-contact cylinder grasps)", "",
+             "| method | median µs | p95 µs | median rel. err F | max rel. err F | max ‖Gf + w‖ "
+             "| off > 1e-4 |", "|---|---|---|---|---|---|---|"]
+    for name, r in results["gfo"].items():
+        lines.append(f"| {name} | {r['median_us']:.0f} | {r['p95_us']:.0f} | {r['median_rel_error_F']:.1e} | "
+                     f"{r['max_rel_error_F']:.1e} | {r['max_equilibrium_residual']:.1e} | "
+                     f"{r['off_by_more_than_1e-4']} |")
+    s = results["sensitivity"]
+    lines += ["", "Accuracy is against cvxpy + Clarabel at 1e-12 tolerances.", "",
+              "## 2. Sensitivities (cylinder, all 16 parameters)", "",
+              f"ours {s['ours']['median_us'] / 1e3:.2f} ms median (p95 {s['ours']['p95_us'] / 1e3:.2f}); "
+              f"Richardson central differences {s['finite_differences']['median_us'] / 1e3:.1f} ms; "
+              f"speed-up {s['speedup']:.0f}×; relative error of dz/dp max {s['max_rel_error']:.1e}, "
+              f"median {s['median_rel_error']:.1e}.", "", "## 3. SGI", "",
+              "| run | iterations | end | median ms/it | p95 ms/it | run s | z0 → z |",
+              "|---|---|---|---|---|---|---|"]
+    for name, r in results["sgi"].items():
+        lines.append(f"| {name} | {r['iterations']} | {r['termination']} | {r['median_ms']:.2f} | "
+                     f"{r['p95_ms']:.2f} | {r['run_s']:.2f} | {r['z0']:.4f} → {r['z']:.4f} |")
+    sc = results["scaling"]
+    lines += ["", "## 4. Scaling (random convex grasps)", "",
+              "| contacts | GFO median µs | GFO sensitivity µs |", "|---|---|---|"]
+    for n in (3, 5, 8, 12, 20):
+        row = sc[str(n)]
+        lines.append(f"| {n} | {row['gfo']['median_us']:.0f} | {row['gfo_sensitivity']['median_us']:.0f} |")
+    lines += ["", f"Fitted growth exponents: GFO {sc['gfo_growth_exponent']:.2f}, sensitivity "
+              f"{sc['gfo_sensitivity_growth_exponent']:.2f}. ![scaling](scaling.png)", "",
+              "## 5. Quality against black-box search (cylinder, same objective, full re-solves)", "",
+              "| method | final z | GFO solves | wall s |", "|---|---|---|---|"]
+    for name, r in results["black_box"].items():
+        lines.append(f"| {name} | {r['z']:.4f} | {r['gfo_solves']} | {r['wall_s']:.1f} |")
+    lines += ["", "## Targets", "", "| target | goal | measured | met |", "|---|---|---|---|"]
+    for name, t in results["targets"].items():
+        lines.append(f"| {name} | {t['goal']} | {t['measured']:.3g} | {'yes' if t['met'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="few samples; under two minutes")
+    parser.add_argument("--json", metavar="FILE")
+    parser.add_argument("--out", default=str(ROOT / "benchmarks"),
+                        help="folder for results.md and the plot")
+    args = parser.parse_args(argv)
+    n = 30 if args.quick else 200
+    results = {"quick": args.quick, "machine": f"{platform.machine()}, {platform.python_version()}",
+               "gfo": bench_gfo(n), "sensitivity": bench_sensitivity(5 if args.quick else 40),
+               "sgi": bench_sgi(), "scaling": bench_scaling(5 if args.quick else 30),
+               "black_box": bench_black_box(300 if args.quick else 3000)}
+    gfo = results["gfo"]
+    ours = gfo["sgi-drake, reused program + Newton polish"]["median_us"]
+    cvx = gfo["cvxpy + Clarabel, DPP parameters, re-solve"]["median_us"]
+    measured = {"gfo_median_us": ours, "gfo_speedup_vs_cvxpy": cvx / ours,
+                "sensitivity_speedup_vs_fd": results["sensitivity"]["speedup"],
+                "sensitivity_rel_error": results["sensitivity"]["max_rel_error"],
+                "sgi_iteration_median_ms": results["sgi"]["cylinder/corrected"]["median_ms"]}
+    at_most = ("gfo_median_us", "sensitivity_rel_error", "sgi_iteration_median_ms")
+    results["targets"] = {
+        k: {"goal": ("≤ " if k in at_most else "≥ ") + f"{TARGETS[k]:g}", "measured": v,
+            "met": bool(v <= TARGETS[k] if k in at_most else v >= TARGETS[k])}
+        for k, v in measured.items()}
+    from sgi_drake.report import atomic_write
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_scaling(results["scaling"], out / "scaling.png")
+    atomic_write(out / "results.md", markdown(results))
+    if args.json:
+        atomic_write(Path(args.json), json.dumps(results, indent=2) + "\n")
+    print(markdown(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
