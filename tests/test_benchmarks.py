@@ -18,7 +18,8 @@ def test_quick_benchmark_schema(tmp_path):
     proc = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     results = json.loads(out.read_text())
-    assert set(results) >= {"quick", "machine", "gfo", "sensitivity", "sgi", "scaling", "black_box", "targets"}
+    assert set(results) >= {"quick", "machine", "gfo", "sensitivity", "sgi", "scaling", "black_box",
+                            "targets"}
     assert results["quick"] is True
     for method in results["gfo"].values():
         assert set(method) >= {"median_us", "p95_us", "median_rel_error_F", "max_rel_error_F",
