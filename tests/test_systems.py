@@ -107,3 +107,25 @@ def test_headless_chromium_shows_the_scene_offline(tmp_path, cylinder):
     differs = np.abs(image - background).sum(axis=2) > 0.1
     assert len(colours) > 50 and differs.mean() > 0.02, (len(colours), differs.mean())
     shutil.copy(shot, Path(os.environ.get("SGI_SCREENSHOT", tmp_path / "kept.png")))
+
+
+def test_diagram_command_writes_graphviz(tmp_path):
+    import sys
+
+    out = tmp_path / "picture"
+    proc = subprocess.run([sys.executable, "-m", "sgi_drake.cli", "diagram", str(DIAGRAMS / "cylinder.yaml"),
+                           "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    written = out.with_suffix(".svg") if shutil.which("dot") else out.with_suffix(".dot")
+    text = written.read_text()
+    assert "sgi" in text and "plant" in text
+
+
+def test_simulate_rejects_bad_options():
+    import sys
+
+    cases = ((["--time-cap", "0"], "--time-cap"), (["--max-iterations", "0"], "--max-iterations"))
+    for args, message in cases:
+        command = [sys.executable, "-m", "sgi_drake.cli", "simulate", str(DIAGRAMS / "cylinder.yaml"), *args]
+        proc = subprocess.run(command, capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
