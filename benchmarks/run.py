@@ -386,12 +386,18 @@ def main(argv=None) -> int:
     parser.add_argument("--json", metavar="FILE")
     parser.add_argument("--out", default=str(ROOT / "benchmarks"),
                         help="folder for results.md and the plot")
+    parser.add_argument("--only", choices=("gfo", "sensitivity", "sgi", "scaling", "black_box"),
+                        help="run one part and print its numbers (writes no files)")
     args = parser.parse_args(argv)
     n = 30 if args.quick else 200
+    parts = {"gfo": lambda: bench_gfo(n), "sensitivity": lambda: bench_sensitivity(5 if args.quick else 40),
+             "sgi": bench_sgi, "scaling": lambda: bench_scaling(5 if args.quick else 30),
+             "black_box": lambda: bench_black_box(300 if args.quick else 3000)}
+    if args.only:
+        print(json.dumps({args.only: parts[args.only]()}, indent=2))
+        return 0
     results = {"quick": args.quick, "machine": f"{platform.machine()}, {platform.python_version()}",
-               "gfo": bench_gfo(n), "sensitivity": bench_sensitivity(5 if args.quick else 40),
-               "sgi": bench_sgi(), "scaling": bench_scaling(5 if args.quick else 30),
-               "black_box": bench_black_box(300 if args.quick else 3000)}
+               **{name: run() for name, run in parts.items()}}
     gfo = results["gfo"]
     ours = gfo["sgi-drake, reused program + Newton polish"]["median_us"]
     cvx = gfo["cvxpy + Clarabel, DPP parameters, re-solve"]["median_us"]
