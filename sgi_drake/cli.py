@@ -18,6 +18,7 @@ EPILOG = """exit codes:
      field, an out-of-range value; the message names the file, line and field
   3  gfo: the single grasp given is infeasible (no force closure for its load)
   4  gfo: the solver failed on the single grasp given
+  130  interrupted (Ctrl-C or SIGTERM); no half-written output file is left
 """
 
 
@@ -199,8 +200,7 @@ def cmd_run(args) -> int:
 
     signal.signal(signal.SIGTERM, _on_sigterm)
     scenario = _load_scenario(args.scenario)
-    if args.max_iterations is not None and args.max_iterations < 1:
-        raise InputError("--max-iterations: must be >= 1")
+    _check_max_iterations(args.max_iterations)
     out = Path(args.out) if args.out else Path("results") / scenario.name
     result, files = run_one(scenario, args.mode, out, args.quiet, args.max_iterations)
     _print_result(result, files)
@@ -242,8 +242,7 @@ def cmd_simulate(args) -> int:
     scenario = _load_scenario(args.scenario)
     if args.time_cap <= 0:
         raise InputError("--time-cap: must be > 0")
-    if args.max_iterations is not None and args.max_iterations < 1:
-        raise InputError("--max-iterations: must be >= 1")
+    _check_max_iterations(args.max_iterations)
     meshcat = None
     if args.html or args.meshcat:
         from pydrake.geometry import StartMeshcat
@@ -292,6 +291,17 @@ def cmd_diagram(args) -> int:
     return EXIT_OK
 
 
+def _command(sub, name: str, help: str, description: str | None = None):
+    """A sub-command whose --help ends with the exit codes."""
+    return sub.add_parser(name, help=help, description=description or help, epilog=EPILOG,
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def _check_max_iterations(value) -> None:
+    if value is not None and value < 1:
+        raise InputError("--max-iterations: must be >= 1")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sgi-drake",
@@ -301,44 +311,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    gfo = sub.add_parser(
-        "gfo",
-        help="grasping force optimization of grasps given as JSON",
-        description="Solve the GFO (min √Σfn², hard-finger friction cones) for each grasp "
+    gfo = _command(
+        sub, "gfo", "grasping force optimization of grasps given as JSON",
+        "Solve the GFO (min √Σfn², hard-finger friction cones) for each grasp "
         "and print one JSON object per grasp on stdout. FILE is .json (one grasp), "
         ".jsonl (one grasp a line; valid lines are answered even if others are bad) "
-        "or - (one grasp on stdin).",
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+        "or - (one grasp on stdin).")
     gfo.add_argument("file", metavar="FILE")
     gfo.set_defaults(func=cmd_gfo)
 
-    sens = sub.add_parser(
-        "sensitivity",
-        help="z(p), its three terms and all derivatives at a grasp of a scenario",
-        description="Evaluate z = w1·F + w2/M + w3·Q at p (default: the scenario's initial "
+    sens = _command(
+        sub, "sensitivity", "z(p), its three terms and all derivatives at a grasp of a scenario",
+        "Evaluate z = w1·F + w2/M + w3·Q at p (default: the scenario's initial "
         "grasp) and its derivatives with respect to all 16 parameters (contacts' surface "
         "coordinates in finger order thumb…little, then the wrist pose X_OH as x, y, z [m], "
-        "roll, pitch, yaw [rad]).",
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+        "roll, pitch, yaw [rad]).")
     sens.add_argument("scenario", metavar="SCENARIO", help="scenario YAML, e.g. diagrams/cylinder.yaml")
     sens.add_argument("--p", metavar="V1,V2,...", help="the 16 parameters, comma separated")
     sens.add_argument("--json", action="store_true", help="print JSON instead of a table")
     sens.set_defaults(func=cmd_sensitivity)
 
-    run = sub.add_parser(
-        "run",
-        help="run Sequential Grasp Improvement on a scenario",
-        description="Run SGI from the scenario's initial grasp and write trace.csv, summary.json, "
+    run = _command(
+        sub, "run", "run Sequential Grasp Improvement on a scenario",
+        "Run SGI from the scenario's initial grasp and write trace.csv, summary.json, "
         "costs.png and hand.png to --out (default results/<name>/). `paper` mode is the paper's "
         "Alg. 1 (first-order propagation of the optimal state); `corrected` mode re-solves the "
-        "state at every step and controls the step against the true z.",
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+        "state at every step and controls the step against the true z.")
     run.add_argument("scenario", metavar="SCENARIO")
     run.add_argument("--mode", choices=("paper", "corrected"), default="corrected")
     run.add_argument("--out", metavar="DIR")
@@ -346,14 +344,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
 
-    sim = sub.add_parser(
-        "simulate",
-        help="simulate SGI commanding the hand in a Drake Diagram, optionally recorded in Meshcat",
-        description="Build the Diagram (hand on an actuated wrist, fixed object, SGI controller with PD "
+    sim = _command(
+        sub, "simulate",
+        "simulate SGI commanding the hand in a Drake Diagram, optionally recorded in Meshcat",
+        "Build the Diagram (hand on an actuated wrist, fixed object, SGI controller with PD "
         "and Jᵀf feedforward), simulate until SGI ends or --time-cap, and report tracking errors. "
         "--html writes the Meshcat recording as a self-contained HTML file that plays back offline; "
-        "--meshcat also keeps the live server open and prints its URL.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        "--meshcat also keeps the live server open and prints its URL.")
     sim.add_argument("scenario", metavar="SCENARIO")
     sim.add_argument("--mode", choices=("paper", "corrected"), default="corrected")
     sim.add_argument("--html", metavar="FILE")
@@ -363,14 +360,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--max-iterations", type=int, metavar="N")
     sim.set_defaults(func=cmd_simulate)
 
-    dia = sub.add_parser("diagram",
-                         help="write the Diagram's Graphviz picture (SVG, or .dot without Graphviz)")
+    dia = _command(sub, "diagram", "write the Diagram's Graphviz picture (SVG, or .dot without Graphviz)")
     dia.add_argument("scenario", metavar="SCENARIO", nargs="?", default="diagrams/cylinder.yaml")
     dia.add_argument("--out", default="diagrams/sgi_diagram", help="output path without extension")
     dia.set_defaults(func=cmd_diagram)
 
-    demo = sub.add_parser("demo", help="the main job: SGI on the paper's cylinder and sphere, both modes",
-                          epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    demo = _command(sub, "demo", "the main job: SGI on the paper's cylinder and sphere, both modes, "
+                    "and the cylinder's simulated run recorded as HTML")
     demo.add_argument("--out", metavar="DIR", default="results")
     demo.add_argument("--quiet", action="store_true")
     demo.set_defaults(func=cmd_demo)
