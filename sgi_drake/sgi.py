@@ -83,8 +83,29 @@ def object_pose_in_hand(p):
     return RigidTransform(RotationMatrix(rpy_matrix(*rpy)), p_OH).inverse()
 
 
+@dataclass
+class SgiIterate:
+    """Everything an SGI run carries from one iteration to the next (what a Drake context
+    holds for the SGI LeafSystem): the records so far, the current evaluation and state in
+    use (f, λ, μ, z), the termination, and the step-length memory."""
+
+    initial: Evaluation
+    current: Evaluation
+    state: tuple
+    records: list
+    termination: str | None
+    detail: str
+    alpha: float
+    active_set: object
+    t_start: float
+
+
 class Sgi:
-    """Runs SGI on a scenario; ``progress(i, record)`` is called after each iteration."""
+    """Runs SGI on a scenario; ``progress(i, record)`` is called after each iteration.
+
+    ``run()`` does it all; ``start()`` then ``step()`` go one iteration at a time, and
+    ``iterate()`` / ``restore()`` take the run's state out and put it back (the SGI
+    LeafSystem keeps it in its context)."""
 
     def __init__(self, scenario, mode: str = "corrected", max_iterations: int | None = None,
                  progress=None):
@@ -157,6 +178,15 @@ class Sgi:
         if self.progress:
             self.progress(0, first)
         return first
+
+    def iterate(self) -> SgiIterate:
+        return SgiIterate(self.initial, self.current, self._state, list(self.records), self.termination,
+                          self.detail, self._alpha, self._active_set, self._t_start)
+
+    def restore(self, it: SgiIterate) -> None:
+        self.initial, self.current, self._state = it.initial, it.current, it.state
+        self.records, self.termination, self.detail = list(it.records), it.termination, it.detail
+        self._alpha, self._active_set, self._t_start = it.alpha, it.active_set, it.t_start
 
     @property
     def done(self) -> bool:

@@ -28,12 +28,6 @@ class SgiStatus:
     termination: str = ""
 
 
-def _leaf_system():
-    from pydrake.systems.framework import LeafSystem
-
-    return LeafSystem
-
-
 def wrist_positions(p: np.ndarray) -> np.ndarray:
     """Wrist joint positions [x, y, z, yaw, pitch, roll] from p's X_OH part."""
     x, y, z, roll, pitch, yaw = np.asarray(p, float)[10:16]
@@ -46,6 +40,7 @@ def make_sgi_controller_class():
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.systems.framework import BasicVector, LeafSystem
 
+    from .evaluation import rpy_matrix
     from .sgi import Sgi
 
     class SgiController(LeafSystem):
@@ -54,17 +49,18 @@ def make_sgi_controller_class():
         Output ports: ``wrist_pose`` (RigidTransform X_WH), ``wrist_positions`` (6),
         ``finger_positions`` (15 independent joint angles [rad]), ``finger_torques``
         (15, the GFO feedforward Jᵀf [N·m]), ``contact_forces`` (15, f* per finger in W
-        [N]) and ``status`` (SgiStatus). Input port ``hand_state`` (optional, the plant's
-        hand state) is recorded but not needed: SGI plans on its model.
+        [N]) and ``status`` (SgiStatus). Input port ``hand_state`` (the plant's hand state)
+        is declared for feedback but not read: SGI plans on its own model of the grasp.
         """
 
         def __init__(self, scenario, mode: str = "corrected", period: float = 0.05,
                      max_iterations: int | None = None, hand_state_size: int = 40):
             super().__init__()
+            # The engine is stateless between updates: the run's state lives in the context.
             self._sgi = Sgi(scenario, mode, max_iterations)
             self._sgi.start()
             self._period = period
-            self._iterate_index = self.DeclareAbstractState(Value[object](self._snapshot()))
+            self._iterate_index = self.DeclareAbstractState(Value[object](self._sgi.iterate()))
             self._hand_state_port = self.DeclareVectorInputPort("hand_state", hand_state_size)
             self.DeclarePeriodicUnrestrictedUpdateEvent(period, period, self._update)
             state = {self.abstract_state_ticket(self._iterate_index)}
@@ -84,53 +80,40 @@ def make_sgi_controller_class():
                 "status", lambda: Value(SgiStatus()), self._calc_status, prerequisites_of_calc=state)
             self._RollPitchYaw, self._RigidTransform = RollPitchYaw, RigidTransform
 
-        # The iterate is a plain dict: p, q, forces (W), torques, iteration, z, termination.
-        def _snapshot(self) -> dict:
-            sgi = self._sgi
-            ev = sgi.current
-            kin = sgi.problem.kinematics
-            forces_W = ev.forces_world
-            R_OH = self._rotation(ev.p)
-            f_H = forces_W @ R_OH  # rows: R_HO f
-            torques = np.einsum("fij,fi->fj", ev.jacobians.J_contact, f_H).reshape(-1)
-            del kin
-            return {"p": ev.p.copy(), "q": ev.q.copy(), "forces": forces_W.reshape(-1).copy(),
-                    "torques": torques, "iteration": len(sgi.records) - 1, "z": ev.z,
-                    "termination": sgi.termination or ""}
-
-        @staticmethod
-        def _rotation(p):
-            from .evaluation import rpy_matrix
-
-            return rpy_matrix(*p[13:16])
-
         def _update(self, context, state):
-            if not self._sgi.done:
+            """One SGI iteration from the context's iterate, into the new state."""
+            iterate = context.get_abstract_state(self._iterate_index).get_value()
+            if iterate.termination is None:
+                self._sgi.restore(iterate)
                 self._sgi.step()
-            state.get_mutable_abstract_state(self._iterate_index).set_value(self._snapshot())
+                iterate = self._sgi.iterate()
+            state.get_mutable_abstract_state(self._iterate_index).set_value(iterate)
 
-        def _iterate(self, context) -> dict:
+        def iterate(self, context):
+            """The SGI iterate (``sgi.SgiIterate``) held in ``context``."""
             return context.get_abstract_state(self._iterate_index).get_value()
 
         def _calc_wrist_pose(self, context, output):
-            p = self._iterate(context)["p"]
+            p = self.iterate(context).current.p
             output.set_value(self._RigidTransform(self._RollPitchYaw(p[13:16]), p[10:13]))
 
         def _calc_wrist_positions(self, context, output):
-            output.SetFromVector(wrist_positions(self._iterate(context)["p"]))
+            output.SetFromVector(wrist_positions(self.iterate(context).current.p))
 
         def _calc_finger_positions(self, context, output):
-            output.SetFromVector(self._iterate(context)["q"])
+            output.SetFromVector(self.iterate(context).current.q)
 
         def _calc_finger_torques(self, context, output):
-            output.SetFromVector(self._iterate(context)["torques"])
+            ev = self.iterate(context).current
+            f_H = ev.forces_world @ rpy_matrix(*ev.p[13:16])  # rows: R_HO f, H = the hand frame
+            output.SetFromVector(np.einsum("fij,fi->fj", ev.jacobians.J_contact, f_H).reshape(-1))
 
         def _calc_contact_forces(self, context, output):
-            output.SetFromVector(self._iterate(context)["forces"])
+            output.SetFromVector(self.iterate(context).current.forces_world.reshape(-1))
 
         def _calc_status(self, context, output):
-            it = self._iterate(context)
-            output.set_value(SgiStatus(it["iteration"], it["z"], it["termination"]))
+            it = self.iterate(context)
+            output.set_value(SgiStatus(len(it.records) - 1, it.current.z, it.termination or ""))
 
         # Ports, for callers.
         def get_wrist_pose_output_port(self):
@@ -155,8 +138,13 @@ def make_sgi_controller_class():
             return self._hand_state_port
 
         @property
-        def sgi(self):
-            return self._sgi
+        def scenario(self):
+            return self._sgi.scenario
+
+        @property
+        def problem(self):
+            """The numerical model (GFO program, kinematics) the controller plans with."""
+            return self._sgi.problem
 
     return SgiController
 
@@ -249,8 +237,8 @@ def set_initial_state(sgi_hand: SgiHand, context) -> None:
     """Start the simulated hand at the controller's initial grasp."""
     plant = sgi_hand.plant
     plant_context = plant.GetMyMutableContextFromRoot(context)
-    sgi = sgi_hand.controller.sgi
-    ev = sgi.initial
+    controller = sgi_hand.controller
+    ev = controller.iterate(controller.GetMyContextFromRoot(context)).initial
     for name, value in zip(WRIST_JOINTS, wrist_positions(ev.p), strict=True):
         joint = plant.GetJointByName(name)
         if name in WRIST_JOINTS[:3]:
@@ -286,10 +274,10 @@ def tracking_errors(sgi_hand: SgiHand, context) -> tuple[np.ndarray, float]:
     plant = sgi_hand.plant
     plant_context = plant.GetMyContextFromRoot(context)
     controller = sgi_hand.controller
-    p = controller._iterate(controller.GetMyContextFromRoot(context))["p"]
+    p = controller.iterate(controller.GetMyContextFromRoot(context)).current.p
     R_WH = rpy_matrix(*p[13:16])
-    kin = controller.sgi.problem.kinematics
-    t_H, _ = fingertip_targets(controller.sgi.problem.surface, p, kin.radius)
+    kin = controller.problem.kinematics
+    t_H, _ = fingertip_targets(controller.problem.surface, p, kin.radius)
     targets_W = t_H @ R_WH.T + p[10:13]
     actual = np.array([plant.GetFrameByName(f"{f}_fingertip_center", sgi_hand.hand)
                        .CalcPoseInWorld(plant_context).translation() for f in FINGERS])
@@ -369,11 +357,12 @@ def simulate(scenario, mode="corrected", period=0.05, max_iterations=None, time_
             break
         k += 1
     wall = time.perf_counter() - wall
-    sgi = sgi_hand.controller.sgi
+    controller = sgi_hand.controller
+    it = controller.iterate(controller.GetMyContextFromRoot(context))
     html_bytes = 0
     if visualizer is not None:
         visualizer.StopRecording()
-        _draw_sgi_overlay(meshcat, sgi)
+        _draw_sgi_overlay(meshcat, controller.problem, it)
         visualizer.PublishRecording()
         if html_path is not None:
             from .report import atomic_write
@@ -381,11 +370,11 @@ def simulate(scenario, mode="corrected", period=0.05, max_iterations=None, time_
             html = meshcat.StaticHtml()
             atomic_write(html_path, html)
             html_bytes = len(html.encode())
-    return SimulationReport(t, wall, len(sgi.records) - 1, sgi.termination or "time_cap",
+    return SimulationReport(t, wall, len(it.records) - 1, it.termination or "time_cap",
                             fingertip_errors, wrist_errors, html_bytes)
 
 
-def _draw_sgi_overlay(meshcat, sgi) -> None:
+def _draw_sgi_overlay(meshcat, problem, it) -> None:
     """Contact paths (red), GFO forces (orange arrows as lines) and the initial (green) and
     final (blue) finger chains, in W = O."""
     from pydrake.geometry import Rgba
@@ -393,18 +382,18 @@ def _draw_sgi_overlay(meshcat, sgi) -> None:
     from .evaluation import rpy_matrix, split_parameters
     from .surfaces import surface_frames
 
-    surface = sgi.problem.surface
-    paths = np.array([surface_frames(surface, split_parameters(r.p)[0])[0] for r in sgi.records])
+    surface = problem.surface
+    paths = np.array([surface_frames(surface, split_parameters(r.p)[0])[0] for r in it.records])
     for f, finger in enumerate(FINGERS):
         meshcat.SetLine(f"sgi/paths/{finger}", paths[:, f].T.copy(), 4.0, Rgba(1, 0, 0, 1))
-    final = sgi.current
+    final = it.current
     p_OC, _ = surface_frames(surface, split_parameters(final.p)[0])
     for f, finger in enumerate(FINGERS):
         tip = p_OC[f]
         tail = tip - 0.02 * final.forces_world[f]  # 2 cm per newton, pointing into the object
         meshcat.SetLine(f"sgi/forces/{finger}", np.column_stack([tail, tip]), 6.0, Rgba(1, 0.5, 0, 1))
-    kin = sgi.problem.kinematics
-    hands = (("initial", sgi.initial, Rgba(0, 0.7, 0, 1)), ("final", final, Rgba(0, 0.3, 1, 1)))
+    kin = problem.kinematics
+    hands = (("initial", it.initial, Rgba(0, 0.7, 0, 1)), ("final", final, Rgba(0, 0.3, 1, 1)))
     for name, ev, color in hands:
         R_OH = rpy_matrix(*ev.p[13:16])
         for finger, chain in zip(FINGERS, kin.finger_chains(ev.q), strict=True):

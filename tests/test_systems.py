@@ -129,3 +129,25 @@ def test_simulate_rejects_bad_options():
         command = [sys.executable, "-m", "sgi_drake.cli", "simulate", str(DIAGRAMS / "cylinder.yaml"), *args]
         proc = subprocess.run(command, capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_the_sgi_state_lives_in_the_context(cylinder):
+    from pydrake.systems.analysis import Simulator
+
+    from sgi_drake.systems import build_sgi_diagram, set_initial_state
+
+    diagram, sgi_hand, _ = build_sgi_diagram(cylinder, max_iterations=10)
+    controller = sgi_hand.controller
+    status = controller.get_status_output_port()
+    first = Simulator(diagram)
+    set_initial_state(sgi_hand, first.get_mutable_context())
+    first.AdvanceTo(0.151)
+    advanced = status.Eval(controller.GetMyContextFromRoot(first.get_context()))
+    assert advanced.iteration == 3 and advanced.z < cylinder.problem().evaluate(cylinder.initial_parameters).z
+    # A second simulation of the same Diagram starts from the initial grasp again.
+    second = Simulator(diagram)
+    set_initial_state(sgi_hand, second.get_mutable_context())
+    assert status.Eval(controller.GetMyContextFromRoot(second.get_context())).iteration == 0
+    second.AdvanceTo(0.151)
+    again = status.Eval(controller.GetMyContextFromRoot(second.get_context()))
+    assert again.iteration == 3 and again.z == pytest.approx(advanced.z, rel=1e-12)
