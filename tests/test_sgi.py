@@ -127,7 +127,9 @@ def test_sigterm_leaves_no_half_written_file(tmp_path):
     proc.wait(timeout=60)
     if proc.returncode == 0:
         pytest.skip("the run finished before the signal")
-    assert proc.returncode == 130
+    # 130: our handler turned SIGTERM into a clean stop; −15 only if the signal came before
+    # the handler was installed (still importing), when nothing can have been written.
+    assert proc.returncode == 130 or (proc.returncode == -15 and not out.exists())
     leftovers = list(out.glob("*")) if out.exists() else []
     assert all(not p.name.endswith(".tmp") for p in leftovers)
     for name in ("summary.json", "trace.csv"):
