@@ -137,22 +137,27 @@ def hand_figure(scenario, result) -> bytes:
     fig = plt.figure(figsize=(6, 6))
     ax = fig.add_subplot(projection="3d")
     _draw_object(ax, scenario)
+    drawn = []
     for ev, color in ((result.initial, "tab:green"), (result.final, "tab:blue")):
         _, p_OH, rpy = split_parameters(ev.p)
         R_OH = rpy_matrix(*rpy)
         for chain in kin.finger_chains(ev.q):
             pts = chain @ R_OH.T + p_OH
             ax.plot(*pts.T, color=color, lw=2.5, marker="o", ms=3)
+            drawn.append(pts)
         palm = kin.palm_outline() @ R_OH.T + p_OH
         ax.plot(*palm.T, color=color, lw=1.5)
+        drawn.append(palm)
     paths = np.array([surface_frames(scenario.surface, split_parameters(r.p)[0])[0] for r in result.records])
     for f in range(len(FINGERS)):
         ax.plot(*paths[:, f].T, color="red", lw=2)
     ax.set_title(f"{result.scenario}: initial (green), final (blue), contact paths (red)")
     ax.set_box_aspect((1, 1, 1))
-    lim = np.abs(np.concatenate([paths.reshape(-1, 3), [result.initial.p[10:13]]])).max() + 0.05
-    for setter in (ax.set_xlim, ax.set_ylim, ax.set_zlim):
-        setter(-lim, lim)
+    points = np.vstack(drawn + [paths.reshape(-1, 3), np.zeros((1, 3))])
+    center = (points.max(axis=0) + points.min(axis=0)) / 2
+    half = (points.max(axis=0) - points.min(axis=0)).max() / 2 + 0.01
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), center, strict=True):
+        setter(c - half, c + half)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
