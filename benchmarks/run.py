@@ -187,7 +187,9 @@ def bench_sensitivity(n: int) -> dict:
         s = sensitivity_at(problem, ev)
         ours.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        fd = finite_differences(problem, ev.p, ev.q)  # Richardson-extrapolated central differences
+        # Richardson-extrapolated central differences; h = 2e-6 because at some perturbed
+        # cylinder grasps q(p) is so curved that h = 1e-5 leaves a 2e-5 truncation error.
+        fd = finite_differences(problem, ev.p, ev.q, h=2e-6)
         fd_times.append(time.perf_counter() - t0)
         errors.append(float(np.abs(s.dz_dp - fd["z"]).max() / np.abs(fd["z"]).max()))
     return {"ours": _stats(ours), "finite_differences": _stats(fd_times),

@@ -336,6 +336,7 @@ def simulate(scenario, mode="corrected", period=0.05, max_iterations=None, time_
     if visualizer is not None:
         # Look at the grasp from the palmar side, a little above (W = O, metres).
         meshcat.SetCameraPose(np.array([0.32, -0.32, 0.22]), np.zeros(3))
+        meshcat.SetProperty("/Axes", "visible", False)  # the 1 m world triad hides the grasp
         visualizer.StartRecording()
     fingertip_errors, wrist_errors = [], []
     wall = time.perf_counter()
