@@ -80,14 +80,15 @@ def _gradient(values) -> np.ndarray:
     return ExtractGradient(np.asarray(values, dtype=object))
 
 
-def gfo_sensitivity(problem, p, f, lam, mu, active_set):
+def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None):
     """(df/duv (15, 10), dλ/duv (6, 10), dμ/duv (5, 10), κ, least squares?) of the GFO,
-    linearised at the state (f (3nc,), λ, μ) with ``active_set`` held."""
+    linearised at the state (f (3nc,), λ, μ) with ``active_set`` held; ``G``, the grasp
+    matrix at p, is computed when not given."""
     nc = len(active_set.states)
     uv, _, _ = split_parameters(np.asarray(p, dtype=float))
     uv_ad = _autodiff(uv.reshape(-1)).reshape(uv.shape)
     G_ad = grasp_matrix(*surface_frames(problem.surface, uv_ad))
-    G = problem.grasp_matrix(p)
+    G = problem.grasp_matrix(p) if G is None else G
     K = kkt_matrix(f, lam, mu, G, problem.friction, active_set)
     r_ad = kkt_residual(f, lam, mu, G_ad, problem.w_ext, problem.friction, active_set)
     dr = _gradient(r_ad)
@@ -132,7 +133,7 @@ def sensitivity_at(problem, ev: Evaluation) -> Sensitivity:
     n = ev.p.size
     gfo = ev.gfo
     df_uv, dlam_uv, dmu_uv, condition, least_squares = gfo_sensitivity(
-        problem, ev.p, gfo.forces_local.reshape(-1), gfo.lam, gfo.mu, gfo.active_set)
+        problem, ev.p, gfo.forces_local.reshape(-1), gfo.lam, gfo.mu, gfo.active_set, ev.G)
     m = df_uv.shape[1]
     pad = np.zeros((1, n - m))
     df = np.hstack([df_uv, np.repeat(pad, df_uv.shape[0], axis=0)])

@@ -246,7 +246,7 @@ class Sgi:
     def _paper_step(self, ev: Evaluation, state):
         f, lam, mu, z = state
         # The active set of the initial GFO is held: the state is never re-solved.
-        df, dlam, dmu, _, _ = gfo_sensitivity(self.problem, ev.p, f, lam, mu, self._active_set)
+        df, dlam, dmu, _, _ = gfo_sensitivity(self.problem, ev.p, f, lam, mu, self._active_set, ev.G)
         n = ev.p.size
         pad = np.zeros((1, n - df.shape[1]))
         df, dlam, dmu = (np.hstack([d, np.repeat(pad, d.shape[0], axis=0)]) for d in (df, dlam, dmu))
