@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kinematics import finger_position_indices, set_finger_positions
 from .models import FINGERS, add_hand, add_object, make_parser
 
 
@@ -53,17 +54,10 @@ class CollisionChecker:
         self._finger_of = {name: next((f for f in FINGERS if name.startswith(f + "_")), "palm")
                            for name in set(self._body_of.values())}
         self.query_distance = query_distance
-        from .kinematics import COUPLING
-
-        self._coupling = COUPLING
-        self._index = np.array(
-            [[plant.GetJointByName(f"{f}_j{k}").position_start() for k in range(4)] for f in FINGERS]
-        )
+        self._index = finger_position_indices(plant)
 
     def set_state(self, q: np.ndarray, X_HO) -> None:
-        q_plant = self.plant.GetPositions(self.plant_context)
-        q_plant[self._index] = np.reshape(q, (5, 3)) @ self._coupling.T
-        self.plant.SetPositions(self.plant_context, q_plant)
+        set_finger_positions(self.plant, self.plant_context, q, self._index)
         self.plant.SetFreeBodyPose(self.plant_context, self.object_body, X_HO)
 
     def check(self, q: np.ndarray, X_HO) -> CollisionReport:

@@ -13,7 +13,6 @@ import numpy as np
 
 from .models import FINGERS, FINGERTIP_RADIUS, add_hand
 
-NUM_JOINTS = 15
 # The fingertip pad: contact directions within 60° of (−x + y)/√2 in the distal frame
 # (x dorsal, y along the finger): the palmar-distal part of the end cap, reaching at most
 # 15° past the fingertip's axis onto the dorsal side.
@@ -58,6 +57,21 @@ class FingerJacobians:
 COUPLING = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [0, 0, 1.0]])
 
 
+def finger_position_indices(plant, instance=None) -> np.ndarray:
+    """(5, 4) indices into the plant's positions of each finger's J0..J3."""
+    def joint(name):
+        return plant.GetJointByName(name, instance) if instance is not None else plant.GetJointByName(name)
+
+    return np.array([[joint(f"{f}_j{k}").position_start() for k in range(4)] for f in FINGERS])
+
+
+def set_finger_positions(plant, plant_context, q: np.ndarray, indices: np.ndarray) -> None:
+    """Write the 15 independent joint angles (J3 = J2) into ``plant_context``."""
+    positions = plant.GetPositions(plant_context)
+    positions[indices] = np.reshape(q, (5, 3)) @ COUPLING.T
+    plant.SetPositions(plant_context, positions)
+
+
 class HandKinematics:
     """The hand alone, palm welded: world = hand frame H. Float computations only."""
 
@@ -73,10 +87,7 @@ class HandKinematics:
         self.hand_frame = plant.GetFrameByName("hand")
         self.center_frames = [plant.GetFrameByName(f"{f}_fingertip_center") for f in FINGERS]
         self.distal_frames = [plant.GetFrameByName(f"{f}_distal") for f in FINGERS]
-        # Plant position index of [J0, J1, J2, J3] for each finger.
-        self.plant_index = np.array(
-            [[plant.GetJointByName(f"{f}_j{k}").position_start() for k in range(4)] for f in FINGERS]
-        )
+        self.plant_index = finger_position_indices(plant)
         self.lower = np.array([plant.GetJointByName(f"{f}_j{k}").position_lower_limits()[0]
                                for f in FINGERS for k in range(3)])
         self.upper = np.array([plant.GetJointByName(f"{f}_j{k}").position_upper_limits()[0]

@@ -12,7 +12,7 @@ shortens steps that would leave the joint limits (with margin) or collide.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -68,7 +68,6 @@ class SgiResult:
     min_joint_margin: float = float("inf")
     min_collision_distance: float = float("inf")
     max_equilibrium_residual: float = 0.0
-    extra: dict = field(default_factory=dict)
 
     @property
     def iterations(self) -> int:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kinematics import finger_position_indices, set_finger_positions
 from .models import FINGERS, add_hand, add_object, make_parser
 
 WRIST_JOINTS = ("wrist_x", "wrist_y", "wrist_z", "wrist_yaw", "wrist_pitch", "wrist_roll")
@@ -245,10 +246,7 @@ def set_initial_state(sgi_hand: SgiHand, context) -> None:
             joint.set_translation(plant_context, value)
         else:
             joint.set_angle(plant_context, value)
-    for f, finger in enumerate(FINGERS):
-        j0, j1, j2 = ev.q[3 * f : 3 * f + 3]
-        for k, value in enumerate((j0, j1, j2, j2)):
-            plant.GetJointByName(f"{finger}_j{k}", sgi_hand.hand).set_angle(plant_context, value)
+    set_finger_positions(plant, plant_context, ev.q, finger_position_indices(plant, sgi_hand.hand))
 
 
 def sgi_monitor(sgi_hand: SgiHand):
