@@ -277,6 +277,11 @@ class Sgi:
     def _corrected_step(self, ev: Evaluation, state):
         s = sensitivity_at(self.problem, ev)
         direction = self._direction(s.dz_dp)
+        # Hold at once what the first-order prediction of the first try already shows
+        # pushing a joint into its margin (it would only cost failed trials).
+        q_predicted = ev.q + s.dq_dp @ (self._alpha * direction)
+        pushes = self._toward_joint_limits(s, direction, q_predicted)
+        direction = np.where(pushes, 0.0, direction)
         for held in range(MAX_MASKINGS):
             predicted = float(s.dz_dp @ direction)
             if -predicted < self.delta:

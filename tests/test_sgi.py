@@ -111,30 +111,24 @@ def test_run_writes_summary_trace_and_figures(tmp_path):
 
 
 def test_sigterm_leaves_no_half_written_file(tmp_path):
-    import yaml
-
-    # A run that cannot converge early (δ tiny), so the signal lands mid-run.
-    data = yaml.safe_load((DIAGRAMS / "cylinder.yaml").read_text())
-    data["sgi"]["delta"] = 1e-12
-    data["sgi"]["max_iterations"] = 2000
-    scenario = tmp_path / "long.yaml"
-    scenario.write_text(yaml.safe_dump(data))
+    # `demo` runs four SGI runs and a simulation (several seconds), writing as it goes.
     out = tmp_path / "interrupted"
-    proc = subprocess.Popen([sys.executable, "-m", "sgi_drake.cli", "run", str(scenario),
-                             "--out", str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(3.0)
+    proc = subprocess.Popen([sys.executable, "-m", "sgi_drake.cli", "demo", "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(2.5)
     proc.send_signal(signal.SIGTERM)
-    proc.wait(timeout=60)
+    proc.wait(timeout=120)
     if proc.returncode == 0:
-        pytest.skip("the run finished before the signal")
+        pytest.skip("the demo finished before the signal")
     # 130: our handler turned SIGTERM into a clean stop; −15 only if the signal came before
     # the handler was installed (still importing), when nothing can have been written.
     assert proc.returncode == 130 or (proc.returncode == -15 and not out.exists())
-    leftovers = list(out.glob("*")) if out.exists() else []
-    assert all(not p.name.endswith(".tmp") for p in leftovers)
-    for name in ("summary.json", "trace.csv"):
-        if (out / name).exists():  # written whole (atomic rename) or not at all
-            assert (out / name).read_text().strip()
+    files = list(out.rglob("*")) if out.exists() else []
+    assert not [f for f in files if f.name.endswith(".tmp")]
+    for summary in out.rglob("summary.json"):  # each written whole (atomic rename) or not at all
+        json.loads(summary.read_text())
+    for trace in out.rglob("trace.csv"):
+        assert trace.read_text().endswith("\n")
 
 
 def test_bad_scenario_and_options_exit_2(tmp_path):
