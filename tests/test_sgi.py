@@ -138,3 +138,24 @@ def test_bad_scenario_and_options_exit_2(tmp_path):
     assert proc.returncode == 2 and "missing" in proc.stderr and "Traceback" not in proc.stderr
     proc = _run_cli("run", str(DIAGRAMS / "cylinder.yaml"), "--max-iterations", "0")
     assert proc.returncode == 2 and "--max-iterations" in proc.stderr
+
+
+def test_paper_mode_hits_a_joint_limit_mid_run():
+    # Alg. 1 moves every parameter by ±ε each step; on the cylinder a thumb joint runs into
+    # its limit after a few steps. The last grasp taken is inside the limits.
+    s = _scenario("cylinder")
+    result = Sgi(s, "paper").run()
+    assert result.termination == "joint_limit" and result.iterations >= 2
+    kin = s.problem().kinematics
+    assert kin.limit_margin(result.records[-1].q).min() >= 0.0
+    assert result.final.gfo.optimal
+
+
+def test_corrected_mode_stops_at_the_collision_margin_mid_run():
+    # The sphere's grasp starts 0.03 mm inside its collision margin's slack: SGI improves z
+    # for a few steps, then no step keeps the margin.
+    s = _scenario("sphere")
+    result = Sgi(s, "corrected").run()
+    assert result.termination == "collision" and result.iterations >= 2
+    assert result.min_collision_distance >= s.sgi.collision_margin
+    assert result.final.z < result.initial.z
