@@ -258,7 +258,7 @@ class Sgi:
         dz = float(dz_dp @ dp)
         p_new = ev.p + dp
         try:
-            q_new, directions = self.problem.solve_ik(p_new, ev.q)
+            q_new, _ = self.problem.solve_ik(p_new, ev.q)
         except IkError as err:
             return "ik_failure", str(err)
         if self.margin(q_new) < 0.0:  # Alg. 1: while q ∈ Q (the limits themselves)
@@ -267,7 +267,7 @@ class Sgi:
         if clearance < self.collision_margin:
             return "collision", f"clearance {clearance * 1000:.3f} mm below the margin"
         try:
-            ev_new = self.problem.evaluate(p_new, ev.q, warm=ev.gfo)  # true state, for the trace only
+            ev_new = self.problem.evaluate(p_new, q_new, warm=ev.gfo)  # true state, for the trace only
         except GfoInfeasibleError as err:
             return "solver_failure", str(err)
         state_new = (f + df @ dp, lam + dlam @ dp, mu + dmu @ dp, z + dz)
