@@ -128,19 +128,27 @@ def kinematic_sensitivity(problem, ev: Evaluation):
     return dq, dinvM, dQ
 
 
-def sensitivity_at(problem, ev: Evaluation) -> Sensitivity:
-    """The sensitivity at an evaluation already made by ``problem``."""
+def sensitivity_at(problem, ev: Evaluation, state=None, active_set=None) -> Sensitivity:
+    """The sensitivity at an evaluation already made by ``problem``.
+
+    The GFO part is linearised at ``state`` = (f (3nc,), λ, μ) with ``active_set`` held,
+    by default ev's own optimum; SGI's paper mode passes its propagated state instead.
+    """
     n = ev.p.size
     gfo = ev.gfo
+    if state is None:
+        state = (gfo.forces_local.reshape(-1), gfo.lam, gfo.mu)
+    f, lam, mu = state
+    active_set = gfo.active_set if active_set is None else active_set
     df_uv, dlam_uv, dmu_uv, condition, least_squares = gfo_sensitivity(
-        problem, ev.p, gfo.forces_local.reshape(-1), gfo.lam, gfo.mu, gfo.active_set, ev.G)
+        problem, ev.p, f, lam, mu, active_set, ev.G)
     m = df_uv.shape[1]
     pad = np.zeros((1, n - m))
     df = np.hstack([df_uv, np.repeat(pad, df_uv.shape[0], axis=0)])
     dlam = np.hstack([dlam_uv, np.repeat(pad, 6, axis=0)])
     dmu = np.hstack([dmu_uv, np.repeat(pad, dmu_uv.shape[0], axis=0)])
-    fn = ev.forces_local[:, 2]
-    dF = (fn / ev.F) @ df[2::3]
+    fn = np.reshape(f, (-1, 3))[:, 2]
+    dF = (fn / np.linalg.norm(fn)) @ df[2::3]
     dq, dinvM, dQ = kinematic_sensitivity(problem, ev)
     w = problem.weights
     dz = w.w1 * dF + w.w2 * dinvM + w.w3 * dQ

@@ -19,7 +19,7 @@ import numpy as np
 from .collision import CollisionChecker
 from .evaluation import Evaluation, GfoInfeasibleError, rpy_matrix, split_parameters
 from .kinematics import IkError
-from .sensitivities import gfo_sensitivity, kinematic_sensitivity, sensitivity_at
+from .sensitivities import sensitivity_at
 
 MODES = ("paper", "corrected")
 TERMINATIONS = ("converged", "joint_limit", "collision", "ik_failure", "solver_failure", "max_iterations")
@@ -244,18 +244,11 @@ class Sgi:
 
     def _paper_step(self, ev: Evaluation, state):
         f, lam, mu, z = state
-        # The active set of the initial GFO is held: the state is never re-solved.
-        df, dlam, dmu, _, _ = gfo_sensitivity(self.problem, ev.p, f, lam, mu, self._active_set, ev.G)
-        n = ev.p.size
-        pad = np.zeros((1, n - df.shape[1]))
-        df, dlam, dmu = (np.hstack([d, np.repeat(pad, d.shape[0], axis=0)]) for d in (df, dlam, dmu))
-        fn = np.reshape(f, (-1, 3))[:, 2]
-        dF = (fn / np.linalg.norm(fn)) @ df[2::3]
-        _, dinvM, dQ = kinematic_sensitivity(self.problem, ev)
-        w = self.scenario.weights
-        dz_dp = w.w1 * dF + w.w2 * dinvM + w.w3 * dQ
-        dp = self._direction(dz_dp)
-        dz = float(dz_dp @ dp)
+        # Linearised at the propagated state, the initial GFO's active set held: the
+        # state is never re-solved.
+        s = sensitivity_at(self.problem, ev, (f, lam, mu), self._active_set)
+        dp = self._direction(s.dz_dp)
+        dz = float(s.dz_dp @ dp)
         p_new = ev.p + dp
         try:
             q_new, _ = self.problem.solve_ik(p_new, ev.q)
@@ -270,7 +263,7 @@ class Sgi:
             ev_new = self.problem.evaluate(p_new, q_new, warm=ev.gfo)  # true state, for the trace only
         except GfoInfeasibleError as err:
             return "solver_failure", str(err)
-        state_new = (f + df @ dp, lam + dlam @ dp, mu + dmu @ dp, z + dz)
+        state_new = (f + s.df_dp @ dp, lam + s.dlam_dp @ dp, mu + s.dmu_dp @ dp, z + dz)
         stop = None if dz < -self.delta else ("converged", f"predicted decrease {-dz:.3g} below δ")
         return ev_new, state_new, dp, dz, clearance, stop
 
