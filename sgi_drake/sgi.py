@@ -146,7 +146,7 @@ class Sgi:
     def _record(self, i, ev, state, step, dz_pred, dz_real, clearance, t0) -> IterationRecord:
         f, lam, mu, z = state
         F = float(np.linalg.norm(np.reshape(f, (-1, 3))[:, 2]))
-        residual = float(np.linalg.norm(self.problem.grasp_matrix(ev.p) @ np.ravel(f) + self.problem.w_ext))
+        residual = float(np.linalg.norm(ev.G @ np.ravel(f) + self.problem.w_ext))
         return IterationRecord(i, ev.p.copy(), ev.q.copy(), np.reshape(f, (-1, 3)).copy(), np.array(lam),
                                np.array(mu), float(z), F, ev.inv_manipulability, ev.joint_limit_measure,
                                ev.z, step.copy(), dz_pred, dz_real, residual, self.margin(ev.q), clearance,
