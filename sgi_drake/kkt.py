@@ -45,10 +45,6 @@ class ActiveSet:
         object.__setattr__(self, "force_indices", np.flatnonzero(np.repeat(loaded, 3)))
         object.__setattr__(self, "active_indices", np.flatnonzero(active))
 
-    @property
-    def num_unknowns(self) -> int:
-        return self.force_indices.size + 6 + self.active_indices.size
-
     def pack(self, f, lam, mu) -> np.ndarray:
         """x = [f (loaded), λ, μ (active)] from full f (3nc,), λ (6,), μ (nc,)."""
         return np.concatenate([np.asarray(f)[self.force_indices], lam, np.asarray(mu)[self.active_indices]])
