@@ -13,10 +13,12 @@ EXIT_INFEASIBLE = 3
 EXIT_SOLVER_FAILED = 4
 
 EPILOG = """exit codes:
-  0  success (for `run`: a finished run, whatever its termination reason)
+  0  success (for `run`: a finished run, whatever its termination reason; for `hold`:
+     the check ran, whether or not the object was held)
   2  bad input: unreadable file, malformed JSON/YAML, a missing, unknown or ill-typed
      field, an out-of-range value; the message names the file, line and field
   3  gfo: the single grasp given is infeasible (no force closure for its load)
+     (hold: no forces hold the object with the --friction-margin asked for is exit 2)
   4  gfo: the solver failed on the single grasp given
   130  interrupted (Ctrl-C or SIGTERM); no half-written output file is left
 """
@@ -291,6 +293,53 @@ def cmd_diagram(args) -> int:
     return EXIT_OK
 
 
+def _finite_positive(option: str, value: float | None) -> None:
+    import math
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise InputError(f"{option}: must be a finite number > 0, got {value:g}")
+
+
+def cmd_hold(args) -> int:
+    import signal
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    scenario = _load_scenario(args.scenario)
+    for option in ("duration", "friction", "mass", "friction_margin"):
+        _finite_positive("--" + option.replace("_", "-"), getattr(args, option))
+    from .evaluation import GfoInfeasibleError
+    from .hold import grasp_evaluation, hold_check
+
+    meshcat = None
+    if args.html:
+        from pydrake.geometry import StartMeshcat
+
+        meshcat = StartMeshcat()
+    evaluation = grasp_evaluation(scenario, args.grasp)
+    try:
+        report = hold_check(scenario, evaluation, args.grasp, args.duration, args.friction, args.mass,
+                            args.friction_margin, meshcat=meshcat, html_path=args.html)
+    except GfoInfeasibleError as err:
+        raise InputError(f"--friction-margin {args.friction_margin:g}: {err}") from None
+    if args.json:
+        print(json.dumps({"scenario": scenario.name, **report.to_json()}))
+        return EXIT_OK
+    verdict = "held" if report.held else f"NOT held (out of bounds after {report.held_for_s:.2f} s"
+    if report.dropped_at_s is not None:
+        verdict += f", dropped: 5 cm away after {report.dropped_at_s:.2f} s, simulation stopped)"
+    elif not report.held:
+        verdict += ")"
+    r = report
+    print(f"{scenario.name}, {r.grasp} grasp: {verdict}; drift {r.translation_drift_m * 1e3:.3f} mm, "
+          f"{r.rotation_drift_deg:.3f} deg over {r.duration_s:g} s (bound 2 mm, 2 deg); "
+          f"max slip {r.max_slip_m * 1e3:.3f} mm; joint effort {r.joint_effort:.4g} N²m²; "
+          f"contact forces within {r.force_error_n:.3f} N of f_cmd "
+          f"(μ {r.friction:g} simulated, f_cmd for μ/{r.friction_margin:g}, mass {r.mass:g} kg)")
+    if args.html:
+        print(f"wrote {args.html}")
+    return EXIT_OK
+
+
 def _command(sub, name: str, help: str, description: str | None = None):
     """A sub-command whose --help ends with the exit codes."""
     return sub.add_parser(name, help=help, description=description or help, epilog=EPILOG,
@@ -359,6 +408,27 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--time-cap", type=float, default=60.0, help="simulated seconds at most")
     sim.add_argument("--max-iterations", type=int, metavar="N")
     sim.set_defaults(func=cmd_simulate)
+
+    hold = _command(
+        sub, "hold", "check in Drake's contact simulation that a grasp holds the object",
+        "Simulate the grasp with the object free under gravity: the palm fixed at the grasp's "
+        "wrist pose, fingers under soft PD toward the touching configuration plus τ = Jᵀf_cmd "
+        "(f_cmd: the GFO forces for friction μ/--friction-margin), the object handed over by a "
+        "fading fixture, then held --duration s by the contacts alone (point contact, SAP, 1 ms). "
+        "Reports drift, slip, joint effort Σ τ² and simulated vs commanded contact forces; "
+        "exit 0 whenever the check ran, whatever it found. --friction / --mass change only the "
+        "simulated object (a grasp weaker than planned).")
+    hold.add_argument("scenario", metavar="SCENARIO")
+    hold.add_argument("--grasp", choices=("initial", "final"), default="final",
+                      help="the scenario's initial grasp or where corrected SGI ends (default)")
+    hold.add_argument("--duration", type=float, default=2.0, help="hold time [s] after the hand-over")
+    hold.add_argument("--friction", type=float, help="simulated μ (default: the scenario's)")
+    hold.add_argument("--mass", type=float, help="simulated mass [kg] (default: the scenario's)")
+    hold.add_argument("--friction-margin", type=float, default=1.25,
+                      help="friction safety factor of the commanded forces (default 1.25)")
+    hold.add_argument("--json", action="store_true", help="print the report as JSON")
+    hold.add_argument("--html", metavar="FILE", help="save the Meshcat recording as HTML")
+    hold.set_defaults(func=cmd_hold)
 
     dia = _command(sub, "diagram", "write the Diagram's Graphviz picture (SVG, or .dot without Graphviz)")
     dia.add_argument("scenario", metavar="SCENARIO", nargs="?", default="diagrams/cylinder.yaml")

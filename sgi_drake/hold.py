@@ -1,0 +1,511 @@
+"""Does a grasp hold? A physical check in Drake's discrete contact simulation.
+
+The object is a free body under gravity; the world W is the grasp's object frame O, so
+the object's pose in W is its drift. The palm is welded at the grasp's wrist pose X_WH.
+Each finger is position-controlled (Drake's implicit PD on its actuators) toward its
+touching configuration q_touch — the IK solution where the fingertip sphere just touches
+the surface, so a position error adds no squeeze — and gets the feedforward τ = Jᵀf_cmd
+plus compensation of its own weight: the squeeze is the GFO's.
+
+Phases, each rest to rest:
+1. close (0.15 s): the fingers move on a quintic from 2 mm off the surface (along each
+   contact normal) to q_touch. A fixture (a 20 Hz critically damped spring–damper to the
+   grasp pose plus the object's weight, at its COM) keeps the object in place.
+2. load (0.15 s): τ = s(t)·Jᵀf_cmd and the fixture's wrench (1 − s(t))·…, s a quintic 0 → 1:
+   the object is handed over to the fingers without impact.
+3. hold (``duration``): the contacts alone carry the object. Everything is measured here.
+
+Commanded forces: f_cmd is the GFO optimum at the grasp's contacts for the scenario's mass
+with friction μ/``friction_margin`` (default 1.25). The optimum at μ itself puts every
+loaded contact on its friction cone's boundary: zero margin. Simulated, such a grasp slips
+at once and drops (all four scenario grasps do, README); with the safety factor it holds.
+
+Contact model: point contact (the GFO's hard-finger model: a point force in the friction
+cone), Drake's SAP solver (the J3 = J2 coupler constraint needs SAP), time step 1 ms. The
+fingertips are spheres (the distal capsule's end cap, r = 10.5 mm) here: sphere–cylinder
+and sphere–sphere penetration is closed-form, while capsule–cylinder goes through GJK/EPA
+whose normals were measured up to 5° off (a cone-boundary force then slips). Stiffness
+1e5 N/m per geometry (5e4 N/m per pair: 2 N indents 40 µm, 2 % of the 2 mm bound); SAP's
+relaxation time 2 ms (≈ critical damping of a 20 g fingertip on that stiffness; shorter
+rings, longer sticks). Friction μ on every geometry, so the pair's combined μ is μ. SAP
+regularises friction, so a loaded contact creeps at a speed proportional to the time step:
+the object's drift over 2 s was 0.08 / 0.13 / 0.51 mm at 0.5 / 1 / 2 ms (cylinder, initial).
+The hand's contacts with itself are filtered: they are SGI's clearance check, not this one.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .models import FINGERS, FINGERTIP_RADIUS, add_hand, add_object, make_parser
+
+TIME_STEP = 1e-3  # s
+STIFFNESS = 1e5  # N/m, per geometry
+RELAXATION_TIME = 2e-3  # s
+CLOSE_TIME = 0.15  # s
+LOAD_TIME = 0.15  # s
+OPEN_DISTANCE = 2e-3  # m: the fingertips start this far off the surface
+FIXTURE_HZ = 20.0
+FINGER_GAINS = (5.0, 0.05)  # PD per joint: N·m/rad, N·m·s/rad (soft: the squeeze is Jᵀf)
+FRICTION_MARGIN = 1.25
+SAMPLE_PERIOD = 0.01  # s
+SETTLED_FRACTION = 0.25  # forces and effort: mean over the hold's last quarter
+HOLD_TRANSLATION_M = 2e-3
+HOLD_ROTATION_DEG = 2.0
+DROPPED_M = 0.05  # the simulation stops once the object is this far away
+FORCE_TOLERANCE_N = 0.1  # |f_sim − f_cmd| per component, settled
+GRASPS = ("initial", "final")
+
+
+class HoldInputError(ValueError):
+    """An argument of the hold check is out of range (the message names it)."""
+
+
+@dataclass
+class HoldReport:
+    """What the check measured (SI units; forces on the object, per fingertip, in W = O).
+
+    ``translation_drift_m`` / ``rotation_drift_deg``: the largest distance and rotation of
+    the object from its grasp pose during the hold; ``held`` = both within 2 mm and 2° for
+    the whole hold. ``joint_effort``: Σ τ² of the 15 finger actuators [N²·m²] (Jᵀf, PD and
+    weight compensation), mean over the settled window; ``feedforward_effort``: Σ (Jᵀf_cmd)².
+    ``contact_forces``: simulated, mean over the settled window; ``gfo_forces``: f_cmd.
+    ``max_slip_m``: the largest motion of a fingertip centre relative to the object (O).
+    ``held_for_s``: hold time within the bounds; ``dropped_at_s``: when the object was
+    5 cm away and the simulation stopped (None: it never was).
+    """
+
+    grasp: str
+    held: bool
+    translation_drift_m: float
+    rotation_drift_deg: float
+    joint_effort: float
+    feedforward_effort: float
+    contact_forces: list
+    gfo_forces: list
+    force_error_n: float
+    forces_agree: bool
+    max_slip_m: float
+    handoff_drift_m: float
+    other_contact_force_n: float
+    held_for_s: float
+    dropped_at_s: float | None
+    duration_s: float
+    friction: float
+    design_friction: float
+    friction_margin: float
+    mass: float
+    design_mass: float
+    time_step_s: float
+    wall_time_s: float
+    history: list = field(default_factory=list, repr=False)  # (t, drift [m], rotation [deg])
+
+    def to_json(self) -> dict:
+        out = {k: v for k, v in self.__dict__.items() if k != "history"}
+        out["contact_model"] = (f"point contact, SAP, h = {TIME_STEP:g} s, stiffness {STIFFNESS:g} N/m per "
+                                f"geometry, relaxation time {RELAXATION_TIME:g} s, fingertip spheres "
+                                f"r = {FINGERTIP_RADIUS:g} m")
+        return out
+
+
+def _quintic(s: float) -> tuple[float, float]:
+    """(value, d/ds) of the rest-to-rest quintic 10s³ − 15s⁴ + 6s⁵, s clamped to [0, 1]."""
+    s = min(max(s, 0.0), 1.0)
+    return s**3 * (10 - 15 * s + 6 * s * s), 30 * s * s * (1 - s) ** 2
+
+
+def load_fraction(t: float) -> float:
+    """s(t): the share of the load carried by the fingers' feedforward (0 → 1 over the load
+    phase)."""
+    return _quintic((t - CLOSE_TIME) / LOAD_TIME)[0]
+
+
+def make_hold_controller_class():
+    """Defined lazily so that importing sgi_drake does not import pydrake."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.multibody.math import SpatialForce
+    from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+    from pydrake.systems.framework import BasicVector, LeafSystem
+
+    class HoldController(LeafSystem):
+        """The hold check's schedule (module notes) for one grasp.
+
+        Input port ``object_state`` (13: the object's quaternion, p_WO, ω_WO, v_WO).
+        Output ports ``finger_desired_state`` (30: q, v of the 15 independent finger
+        joints, thumb j0 … little j2), ``finger_torques`` (15 [N·m]: s(t)·Jᵀf_cmd + weight
+        compensation) and ``object_support`` (the fixture's wrench at the object's COM, a
+        list of one ExternallyAppliedSpatialForce, in W).
+        """
+
+        def __init__(self, q_open, q_touch, tau_grasp, tau_gravity, object_body, mass: float,
+                     gravity_W, inertia: float):
+            super().__init__()
+            self._q_open = np.asarray(q_open, float)
+            self._q_touch = np.asarray(q_touch, float)
+            self._tau_grasp = np.asarray(tau_grasp, float)
+            self._tau_gravity = np.asarray(tau_gravity, float)
+            self._body_index = object_body.index()
+            self._weight_W = mass * np.asarray(gravity_W, float)
+            omega = 2 * math.pi * FIXTURE_HZ
+            self._fixture = (mass * omega**2, 2 * mass * omega, inertia * omega**2, 2 * inertia * omega)
+            time_only = {self.time_ticket()}
+            self._object_state_port = self.DeclareVectorInputPort("object_state", 13)
+            self._desired_port = self.DeclareVectorOutputPort(
+                "finger_desired_state", BasicVector(30), self._calc_desired, prerequisites_of_calc=time_only)
+            self._torque_port = self.DeclareVectorOutputPort(
+                "finger_torques", BasicVector(15), self._calc_torques, prerequisites_of_calc=time_only)
+            self._support_port = self.DeclareAbstractOutputPort(
+                "object_support", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+                self._calc_support,
+                prerequisites_of_calc={self.time_ticket(), self._object_state_port.ticket()})
+
+        def get_object_state_input_port(self):
+            return self._object_state_port
+
+        def get_finger_desired_state_output_port(self):
+            return self._desired_port
+
+        def get_finger_torques_output_port(self):
+            return self._torque_port
+
+        def get_object_support_output_port(self):
+            return self._support_port
+
+        def _calc_desired(self, context, output):
+            s, ds = _quintic(context.get_time() / CLOSE_TIME)
+            dq = self._q_touch - self._q_open
+            output.SetFromVector(np.concatenate([self._q_open + s * dq, (ds / CLOSE_TIME) * dq]))
+
+        def _calc_torques(self, context, output):
+            output.SetFromVector(load_fraction(context.get_time()) * self._tau_grasp + self._tau_gravity)
+
+        def _calc_support(self, context, output):
+            fade = 1.0 - load_fraction(context.get_time())
+            force = ExternallyAppliedSpatialForce()
+            force.body_index = self._body_index
+            force.p_BoBq_B = np.zeros(3)
+            if fade > 0.0:
+                x = self._object_state_port.Eval(context)
+                k, d, k_rot, d_rot = self._fixture
+                torque = -k_rot * _rotation_vector(x[:4]) - d_rot * x[7:10]
+                push = -self._weight_W - k * x[4:7] - d * x[10:13]
+                force.F_Bq_W = SpatialForce(fade * torque, fade * push)
+            else:
+                force.F_Bq_W = SpatialForce(np.zeros(3), np.zeros(3))
+            output.set_value([force])
+
+    return HoldController
+
+
+def _rotation_vector(quaternion_wxyz: np.ndarray) -> np.ndarray:
+    """Axis·angle (angle in (−π, π]) of a unit quaternion [w, x, y, z]."""
+    w, v = quaternion_wxyz[0], np.asarray(quaternion_wxyz[1:4])
+    if w < 0:
+        w, v = -w, -v
+    s = np.linalg.norm(v)
+    return np.zeros(3) if s == 0 else (2.0 * math.atan2(s, w) / s) * v
+
+
+def _set_contact_properties(plant, scene_graph, hand, friction: float) -> None:
+    """One set of contact parameters on every geometry; the distal capsules give way to
+    fingertip spheres (see the module notes)."""
+    from pydrake.geometry import ProximityProperties, Role, RoleAssign, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction
+    from pydrake.multibody.tree import BodyIndex
+
+    def properties(old=None) -> ProximityProperties:
+        props = ProximityProperties(old) if old is not None else ProximityProperties()
+        for name, value in (("point_contact_stiffness", STIFFNESS), ("relaxation_time", RELAXATION_TIME),
+                            ("coulomb_friction", CoulombFriction(friction, friction))):
+            if props.HasProperty("material", name):
+                props.UpdateProperty("material", name, value)
+            else:
+                props.AddProperty("material", name, value)
+        return props
+
+    inspector = scene_graph.model_inspector()
+    source = plant.get_source_id()
+    distal = {plant.GetBodyByName(f"{f}_distal", hand).index() for f in FINGERS}
+    for b in range(plant.num_bodies()):
+        body = plant.get_body(BodyIndex(b))
+        for geometry in plant.GetCollisionGeometriesForBody(body):
+            if body.index() in distal:
+                scene_graph.RemoveRole(source, geometry, Role.kProximity)
+            else:
+                props = properties(inspector.GetProximityProperties(geometry))
+                scene_graph.AssignRole(source, geometry, props, RoleAssign.kReplace)
+    for f in FINGERS:
+        body = plant.GetBodyByName(f"{f}_distal", hand)
+        X_BC = plant.GetFrameByName(f"{f}_fingertip_center", hand).GetFixedPoseInBodyFrame()
+        plant.RegisterCollisionGeometry(body, RigidTransform(X_BC.translation()), Sphere(FINGERTIP_RADIUS),
+                                        f"{f}_fingertip", properties())
+
+
+def _finger_joints(plant, hand) -> tuple[np.ndarray, list[list[int]]]:
+    """For the 15 independent finger joints (thumb j0 … little j2): the permutation into the
+    hand's actuation vector, and the velocity indices each drives (J2 drives J2 and J3)."""
+    order = {}
+    for index in plant.GetJointActuatorIndices():
+        actuator = plant.get_joint_actuator(index)
+        if actuator.model_instance() == hand:
+            order[actuator.joint().name()] = len(order)
+    columns, velocities = [], []
+    for f in FINGERS:
+        for k in range(3):
+            columns.append(order[f"{f}_j{k}"])
+            joints = (2, 3) if k == 2 else (k,)
+            velocities.append([plant.GetJointByName(f"{f}_j{j}", hand).velocity_start() for j in joints])
+    permutation = np.zeros((15, 15))
+    permutation[columns, np.arange(15)] = 1.0
+    return permutation, velocities
+
+
+def _object_forces(plant, plant_context, hand, body) -> tuple[np.ndarray, np.ndarray]:
+    """(5, 3) forces of the fingertips on the object and (3,) the sum of the hand's other
+    contact forces on it, in W [N]."""
+    results = plant.get_contact_results_output_port().Eval(plant_context)
+    distal = {plant.GetBodyByName(f"{f}_distal", hand).index(): i for i, f in enumerate(FINGERS)}
+    tips, other = np.zeros((5, 3)), np.zeros(3)
+    for k in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(k)
+        a, b = info.bodyA_index(), info.bodyB_index()
+        if body.index() not in (a, b):
+            continue
+        on_object = info.contact_force() if b == body.index() else -info.contact_force()
+        finger = distal.get(a if b == body.index() else b)
+        if finger is None:
+            other += on_object
+        else:
+            tips[finger] += on_object
+    return tips, other
+
+
+def grasp_evaluation(scenario, grasp: str):
+    """The Evaluation of ``grasp``: "initial" (the scenario's) or "final" (where corrected
+    SGI ends: its last valid grasp)."""
+    if grasp not in GRASPS:
+        raise HoldInputError(f"grasp: expected one of {', '.join(GRASPS)}, got {grasp!r}")
+    if grasp == "initial":
+        from .evaluation import evaluate
+
+        return evaluate(scenario)
+    from .sgi import run_sgi
+
+    return run_sgi(scenario, "corrected").final
+
+
+def commanded_forces(scenario, evaluation, friction_margin: float = FRICTION_MARGIN):
+    """The GFO optimum at the grasp's contacts with friction μ/``friction_margin`` (a
+    GfoResult); raises GfoInfeasibleError when no forces hold the object with that margin."""
+    from .evaluation import GfoInfeasibleError
+    from .gfo import GfoSolver
+    from .grasp import external_wrench
+
+    mu = scenario.object.friction / friction_margin
+    result = GfoSolver(len(FINGERS), mu).solve(evaluation.G, external_wrench(scenario.object.mass,
+                                                                             scenario.gravity))
+    if not result.optimal:
+        raise GfoInfeasibleError(f"no grasp forces hold the object at these contacts with friction "
+                                 f"μ/{friction_margin:g} = {mu:.4g}: {result.status} ({result.reason})")
+    return result
+
+
+def _check_positive(name: str, value) -> None:
+    if value is not None and not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise HoldInputError(f"{name}: must be a finite number > 0, got {value!r}")
+
+
+@dataclass
+class HoldRig:
+    """The hold check's Diagram and the pieces ``hold_check`` reads."""
+
+    diagram: object
+    plant: object
+    hand: object
+    body: object
+    controller: object
+    visualizer: object
+    q_open: np.ndarray
+    tau_grasp: np.ndarray
+    p_WT_touch: np.ndarray  # (5, 3) fingertip centres at q_touch, in W = O
+
+
+def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: float,
+                       meshcat=None) -> HoldRig:
+    """The hold check's Diagram for the grasp ``evaluation`` commanding ``forces_W`` (5, 3),
+    with the simulated object's ``friction`` and ``mass`` (see the module notes)."""
+    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.multibody.tree import PdControllerGains
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import MatrixGain
+
+    from .evaluation import fingertip_targets, rpy_matrix
+    from .kinematics import HandKinematics, finger_position_indices, set_finger_positions
+
+    ev = evaluation
+    spec = scenario.object
+    builder = DiagramBuilder()
+    config = MultibodyPlantConfig(time_step=TIME_STEP, contact_model="point",
+                                  discrete_contact_approximation="sap")
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    parser = make_parser(plant)
+    hand = add_hand(plant, parser)
+    obj = add_object(plant, spec.shape, parser)
+    body = plant.GetBodyByName(spec.shape, obj)
+    R_WH = rpy_matrix(*ev.p[13:16])
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("hand", hand),
+                     RigidTransform(RotationMatrix(R_WH), ev.p[10:13]))
+    _set_contact_properties(plant, scene_graph, hand, friction)
+    # (GetJointActuatorIndices(instance) is empty before Finalize: set them all.)
+    for index in plant.GetJointActuatorIndices():
+        plant.get_joint_actuator(index).set_controller_gains(PdControllerGains(p=FINGER_GAINS[0],
+                                                                               d=FINGER_GAINS[1]))
+    plant.Finalize()
+    hand_geometries = GeometrySet([g for b in plant.GetBodyIndices(hand)
+                                   for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))])
+    scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(hand_geometries))
+    permutation, velocities = _finger_joints(plant, hand)
+
+    kin = HandKinematics()
+    t_H, d_H = fingertip_targets(scenario.surface, ev.p, kin.radius)
+    q_open = kin.solve_ik(t_H - OPEN_DISTANCE * d_H, ev.q)
+    tau_grasp = np.einsum("fij,fi->fj", ev.jacobians.J_contact, np.asarray(forces_W) @ R_WH).reshape(-1)
+    context = plant.CreateDefaultContext()
+    set_finger_positions(plant, context, ev.q, finger_position_indices(plant, hand))
+    tau_g = plant.CalcGravityGeneralizedForces(context)
+    tau_gravity = -np.array([sum(tau_g[v] for v in vs) for vs in velocities])
+    inertia = body.default_rotational_inertia().CalcPrincipalMomentsOfInertia().max() * mass / spec.mass
+    controller = builder.AddSystem(make_hold_controller_class()(
+        q_open, ev.q, tau_grasp, tau_gravity, body, mass, scenario.gravity, inertia))
+    controller.set_name("hold")
+    to_actuators = builder.AddSystem(MatrixGain(permutation))
+    to_desired = builder.AddSystem(MatrixGain(np.kron(np.eye(2), permutation)))
+    builder.Connect(controller.get_finger_torques_output_port(), to_actuators.get_input_port())
+    builder.Connect(to_actuators.get_output_port(), plant.get_actuation_input_port(hand))
+    builder.Connect(controller.get_finger_desired_state_output_port(), to_desired.get_input_port())
+    builder.Connect(to_desired.get_output_port(), plant.get_desired_state_input_port(hand))
+    builder.Connect(controller.get_object_support_output_port(), plant.get_applied_spatial_force_input_port())
+    builder.Connect(plant.get_state_output_port(obj), controller.get_object_state_input_port())
+    visualizer = None
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams())
+    diagram = builder.Build()
+    diagram.set_name("hold_check")
+    return HoldRig(diagram, plant, hand, body, controller, visualizer, q_open, tau_grasp,
+                   t_H @ R_WH.T + ev.p[10:13])
+
+
+def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float = 2.0,
+               friction: float | None = None, mass: float | None = None,
+               friction_margin: float = FRICTION_MARGIN, meshcat=None, html_path=None) -> HoldReport:
+    """Simulate the hand holding ``scenario``'s object in ``evaluation`` (default: the
+    ``grasp``'s) for ``duration`` s after the hand-over; see the module notes.
+
+    ``friction`` and ``mass`` change the simulated object only (default: the scenario's):
+    the commanded forces stay those for the scenario's μ/``friction_margin`` and mass, so a
+    lower μ or a heavier object is a grasp weaker than planned. With ``meshcat`` the run is
+    recorded, with ``html_path`` saved as one self-contained HTML file (atomically).
+    """
+    from pydrake.systems.analysis import Simulator
+
+    if grasp not in GRASPS:
+        raise HoldInputError(f"grasp: expected one of {', '.join(GRASPS)}, got {grasp!r}")
+    _check_positive("duration", duration)
+    _check_positive("friction", friction)
+    _check_positive("mass", mass)
+    _check_positive("friction_margin", friction_margin)
+    ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
+    spec = scenario.object
+    friction = spec.friction if friction is None else float(friction)
+    mass = spec.mass if mass is None else float(mass)
+    f_cmd = commanded_forces(scenario, ev, friction_margin).forces_world
+
+    wall = time.perf_counter()
+    rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass, meshcat)
+    plant, body = rig.plant, rig.body
+    from pydrake.math import RigidTransform
+
+    from .kinematics import finger_position_indices, set_finger_positions
+
+    simulator = Simulator(rig.diagram)
+    context = simulator.get_mutable_context()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    set_finger_positions(plant, plant_context, rig.q_open, finger_position_indices(plant, rig.hand))
+    plant.SetFreeBodyPose(plant_context, body, RigidTransform())
+    if mass != spec.mass:
+        body.SetMass(plant_context, mass)  # (unit inertia kept: the inertia scales with it)
+    if rig.visualizer is not None:
+        meshcat.SetCameraPose(np.array([0.32, -0.32, 0.22]), np.zeros(3))
+        meshcat.SetProperty("/Axes", "visible", False)
+        rig.visualizer.StartRecording()
+    simulator.Initialize()
+
+    def object_offset() -> tuple[float, float]:
+        X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
+        return float(np.linalg.norm(X_WO.translation())), math.degrees(X_WO.rotation().ToAngleAxis().angle())
+
+    t_hold = CLOSE_TIME + LOAD_TIME
+    handoff = 0.0
+    for k in range(1, int(round(t_hold / SAMPLE_PERIOD)) + 1):
+        simulator.AdvanceTo(k * SAMPLE_PERIOD)
+        handoff = max(handoff, object_offset()[0])
+    centers = [plant.GetFrameByName(f"{f}_fingertip_center", rig.hand) for f in FINGERS]
+    samples = max(1, int(round(duration / SAMPLE_PERIOD)))
+    settled_from = int(math.floor((1 - SETTLED_FRACTION) * samples))
+    history, forces, others, efforts, slip, left_at, dropped_at = [], [], [], [], 0.0, None, None
+    for k in range(samples + 1):
+        if k:
+            simulator.AdvanceTo(t_hold + k * duration / samples)
+        t = k * duration / samples
+        drift, angle = object_offset()
+        history.append((t, drift, angle))
+        X_OW = plant.EvalBodyPoseInWorld(plant_context, body).inverse()
+        p_OT = np.array([X_OW.multiply(c.CalcPoseInWorld(plant_context).translation()) for c in centers])
+        slip = max(slip, float(np.linalg.norm(p_OT - rig.p_WT_touch, axis=1).max()))
+        if left_at is None and (drift > HOLD_TRANSLATION_M or angle > HOLD_ROTATION_DEG):
+            left_at = t
+        tips, other = _object_forces(plant, plant_context, rig.hand, body)
+        tau = plant.get_net_actuation_output_port(rig.hand).Eval(plant_context)
+        last = (tips, float(np.linalg.norm(other)), float(np.sum(tau**2)))
+        if k >= settled_from:
+            forces.append(last[0])
+            others.append(last[1])
+            efforts.append(last[2])
+        if drift > DROPPED_M:
+            dropped_at = t
+            break  # dropped: the rest would only measure a fall
+    if not forces:  # dropped before the settled window: report the last sample
+        forces, others, efforts = [last[0]], [last[1]], [last[2]]
+    wall = time.perf_counter() - wall
+    if rig.visualizer is not None:
+        rig.visualizer.StopRecording()
+        rig.visualizer.PublishRecording()
+        if html_path is not None:
+            from .report import atomic_write
+
+            atomic_write(html_path, meshcat.StaticHtml())
+    contact = np.mean(forces, axis=0)
+    force_error = float(np.abs(contact - f_cmd).max())
+    drift_max = max(h[1] for h in history)
+    angle_max = max(h[2] for h in history)
+    held = bool(drift_max <= HOLD_TRANSLATION_M and angle_max <= HOLD_ROTATION_DEG)
+    return HoldReport(
+        grasp=grasp, held=held, translation_drift_m=drift_max, rotation_drift_deg=angle_max,
+        joint_effort=float(np.mean(efforts)),
+        feedforward_effort=float(np.sum(rig.tau_grasp**2)),
+        contact_forces=contact.tolist(), gfo_forces=np.asarray(f_cmd).tolist(),
+        force_error_n=force_error, forces_agree=bool(held and force_error <= FORCE_TOLERANCE_N),
+        max_slip_m=slip, handoff_drift_m=handoff, other_contact_force_n=max(others),
+        held_for_s=duration if left_at is None else left_at, dropped_at_s=dropped_at,
+        duration_s=float(duration), friction=friction,
+        design_friction=spec.friction / friction_margin, friction_margin=float(friction_margin),
+        mass=mass, design_mass=spec.mass, time_step_s=TIME_STEP, wall_time_s=wall, history=history)

@@ -1,0 +1,148 @@
+"""The physical hold check: optimized grasps hold in Drake's contact simulation, weak ones
+drop, and bad input is refused by name."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sgi_drake.grasp import external_wrench
+from sgi_drake.hold import (
+    FORCE_TOLERANCE_N,
+    HOLD_ROTATION_DEG,
+    HOLD_TRANSLATION_M,
+    HoldInputError,
+    grasp_evaluation,
+    hold_check,
+    load_fraction,
+)
+from sgi_drake.scenario import load_scenario
+
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    return load_scenario(DIAGRAMS / "cylinder.yaml")
+
+
+@pytest.fixture(scope="module")
+def final_grasp(cylinder):
+    return grasp_evaluation(cylinder, "final")
+
+
+@pytest.fixture(scope="module")
+def final_hold(cylinder, final_grasp):
+    return hold_check(cylinder, final_grasp, "final")
+
+
+def test_final_cylinder_grasp_holds(cylinder, final_hold):
+    r = final_hold
+    assert r.held
+    assert r.translation_drift_m <= HOLD_TRANSLATION_M and r.rotation_drift_deg <= HOLD_ROTATION_DEG
+    assert r.dropped_at_s is None and r.held_for_s == r.duration_s == 2.0
+    # The hand-over is gentle: the object moves far less than the bound while it happens.
+    assert r.handoff_drift_m < 0.1 * HOLD_TRANSLATION_M
+    # Newton's law, independent of the GFO: at rest the fingertips carry the whole weight.
+    f_sim = np.array(r.contact_forces)
+    weight = external_wrench(cylinder.object.mass, cylinder.gravity)[:3]
+    np.testing.assert_allclose(f_sim.sum(axis=0), -weight, atol=0.02 * np.linalg.norm(weight))
+    assert r.other_contact_force_n == 0.0
+    # And each fingertip's force is the commanded one.
+    assert r.forces_agree and r.force_error_n <= FORCE_TOLERANCE_N
+    np.testing.assert_allclose(f_sim, r.gfo_forces, atol=FORCE_TOLERANCE_N)
+    json.dumps(r.to_json())  # JSON-clean
+
+
+def test_final_grasp_needs_less_effort_than_initial(cylinder, final_hold):
+    initial = hold_check(cylinder, grasp="initial")
+    assert initial.held
+    assert final_hold.joint_effort < initial.joint_effort
+    assert final_hold.feedforward_effort < initial.feedforward_effort
+
+
+@pytest.mark.parametrize("weakness", [{"friction": 0.3}, {"mass": 0.6}])
+def test_weak_grasp_drops(cylinder, final_grasp, weakness):
+    """Friction far below what f_cmd needs, or an object three times heavier than planned."""
+    r = hold_check(cylinder, final_grasp, "final", **weakness)
+    assert not r.held
+    assert r.dropped_at_s is not None and r.translation_drift_m > 10 * HOLD_TRANSLATION_M
+    assert not r.forces_agree
+
+
+@pytest.mark.parametrize("ratio, holds", [(1.1, True), (0.9, False)])
+def test_simulated_friction_threshold_brackets_the_design(cylinder, final_grasp, ratio, holds):
+    """f_cmd is planned for μ_design = μ/1.25: the contact simulation holds the object a
+    little above μ_design and drops it a little below, as Coulomb's law says it must."""
+    design = cylinder.object.friction / 1.25
+    r = hold_check(cylinder, final_grasp, "final", friction=ratio * design, duration=1.0)
+    assert r.held is holds
+
+
+def test_zero_margin_optimum_slips(cylinder, final_grasp):
+    """The GFO optimum at μ itself sits on the friction cones: no margin, and it drops."""
+    r = hold_check(cylinder, final_grasp, "final", friction_margin=1.0)
+    assert r.design_friction == cylinder.object.friction
+    assert not r.held
+
+
+def test_hand_over_schedule():
+    assert load_fraction(0.0) == 0.0 and load_fraction(0.15) == 0.0
+    assert load_fraction(0.30) == 1.0 and load_fraction(5.0) == 1.0
+    s = [load_fraction(t) for t in np.linspace(0.15, 0.30, 31)]
+    assert all(b >= a for a, b in zip(s, s[1:], strict=False))
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"grasp": "middle"}, "grasp"),
+    ({"duration": 0.0}, "duration"),
+    ({"duration": -1.0}, "duration"),
+    ({"duration": float("nan")}, "duration"),
+    ({"friction": 0.0}, "friction"),
+    ({"mass": -0.2}, "mass"),
+    ({"friction_margin": float("inf")}, "friction_margin"),
+])
+def test_bad_arguments_are_named(cylinder, kwargs, field):
+    with pytest.raises(HoldInputError, match=field):
+        hold_check(cylinder, **kwargs)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "sgi_drake.cli", "hold", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_cli_json_report():
+    proc = _cli(str(DIAGRAMS / "sphere.yaml"), "--grasp", "initial", "--duration", "0.5", "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert {"grasp", "held", "translation_drift_m", "rotation_drift_deg", "joint_effort", "contact_forces",
+            "gfo_forces", "max_slip_m"} <= set(report)
+    assert report["grasp"] == "initial" and report["held"] is True and report["duration_s"] == 0.5
+    assert np.shape(report["contact_forces"]) == np.shape(report["gfo_forces"]) == (5, 3)
+
+
+def test_cli_reports_a_drop_with_exit_zero():
+    proc = _cli(str(DIAGRAMS / "cylinder.yaml"), "--grasp", "initial", "--friction", "0.2")
+    assert proc.returncode == 0, proc.stderr
+    assert "NOT held" in proc.stdout and "dropped" in proc.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--grasp", "best"], "invalid choice: 'best'"),
+    (["--duration", "0"], "--duration: must be a finite number > 0"),
+    (["--duration", "-2"], "--duration: must be a finite number > 0"),
+    (["--mass", "nan"], "--mass: must be a finite number > 0"),
+    (["--friction-margin", "40"], "--friction-margin 40: no grasp forces hold the object"),
+])
+def test_cli_bad_input_exits_2(args, message):
+    proc = _cli(str(DIAGRAMS / "cylinder.yaml"), "--grasp", "initial", *args) if "--grasp" not in args \
+        else _cli(str(DIAGRAMS / "cylinder.yaml"), *args)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert "Traceback" not in proc.stderr
