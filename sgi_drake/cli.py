@@ -443,6 +443,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _is_grasp_error(err: Exception) -> bool:
+    """An infeasible GFO or a failed IK at a scenario's own grasp (bad input, exit 2)."""
+    evaluation, kinematics = sys.modules.get("sgi_drake.evaluation"), sys.modules.get("sgi_drake.kinematics")
+    return ((evaluation is not None and isinstance(err, evaluation.GfoInfeasibleError))
+            or (kinematics is not None and isinstance(err, kinematics.IkError)))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -450,6 +457,12 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except InputError as err:
         print(f"sgi-drake: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as err:
+        if not _is_grasp_error(err):
+            raise
+        where = getattr(args, "scenario", None) or "the scenario"
+        print(f"sgi-drake: {where}: its initial grasp is not valid: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("sgi-drake: interrupted", file=sys.stderr)

@@ -335,6 +335,19 @@ class HoldRig:
     p_WT_touch: np.ndarray  # (5, 3) fingertip centres at q_touch, in W = O
 
 
+def _open_configuration(kin, t_H, d_H, q_touch) -> np.ndarray:
+    """Finger joints with each fingertip OPEN_DISTANCE back along its contact normal (less
+    where the finger cannot reach that far back; at worst q_touch itself)."""
+    from .kinematics import IkError
+
+    for distance in (OPEN_DISTANCE, OPEN_DISTANCE / 2, OPEN_DISTANCE / 4):
+        try:
+            return kin.solve_ik(t_H - distance * d_H, q_touch)
+        except IkError:
+            continue
+    return np.array(q_touch, float)
+
+
 def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: float,
                        meshcat=None) -> HoldRig:
     """The hold check's Diagram for the grasp ``evaluation`` commanding ``forces_W`` (5, 3),
@@ -355,6 +368,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     config = MultibodyPlantConfig(time_step=TIME_STEP, contact_model="point",
                                   discrete_contact_approximation="sap")
     plant, scene_graph = AddMultibodyPlant(config, builder)
+    plant.mutable_gravity_field().set_gravity_vector(np.asarray(scenario.gravity, float))
     parser = make_parser(plant)
     hand = add_hand(plant, parser)
     obj = add_object(plant, spec.shape, parser)
@@ -375,7 +389,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
 
     kin = HandKinematics()
     t_H, d_H = fingertip_targets(scenario.surface, ev.p, kin.radius)
-    q_open = kin.solve_ik(t_H - OPEN_DISTANCE * d_H, ev.q)
+    q_open = _open_configuration(kin, t_H, d_H, ev.q)
     tau_grasp = np.einsum("fij,fi->fj", ev.jacobians.J_contact, np.asarray(forces_W) @ R_WH).reshape(-1)
     context = plant.CreateDefaultContext()
     set_finger_positions(plant, context, ev.q, finger_position_indices(plant, hand))

@@ -127,22 +127,42 @@ def test_cli_json_report():
     assert np.shape(report["contact_forces"]) == np.shape(report["gfo_forces"]) == (5, 3)
 
 
-def test_cli_reports_a_drop_with_exit_zero():
-    proc = _cli(str(DIAGRAMS / "cylinder.yaml"), "--grasp", "initial", "--friction", "0.2")
+def test_cli_reports_a_drop_with_exit_zero(tmp_path):
+    html = tmp_path / "drop.html"
+    proc = _cli(str(DIAGRAMS / "cylinder.yaml"), "--grasp", "initial", "--friction", "0.2",
+                "--html", str(html))
     assert proc.returncode == 0, proc.stderr
     assert "NOT held" in proc.stdout and "dropped" in proc.stdout
+    text = html.read_text()
+    assert text.lstrip().lower().startswith("<!doctype html") or "<html" in text[:1000]
+    assert "meshcat" in text.lower() and len(text) > 100_000
+    assert [p.name for p in tmp_path.iterdir()] == ["drop.html"]  # no temporary file left
+
+
+@pytest.mark.parametrize("command", ["hold", "run", "simulate"])
+def test_cli_scenario_whose_grasp_cannot_hold_is_bad_input(tmp_path, command):
+    """A scenario whose own initial grasp is infeasible (μ = 0.05) is refused by name."""
+    text = (DIAGRAMS / "cylinder.yaml").read_text().replace("friction: 0.8", "friction: 0.05")
+    path = tmp_path / "slippery.yaml"
+    path.write_text(text)
+    extra = ["--out", str(tmp_path / "out"), "--quiet"] if command == "run" else []
+    proc = subprocess.run([sys.executable, "-m", "sgi_drake.cli", command, str(path), *extra],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert f"{path}: its initial grasp is not valid: GFO infeasible" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("args, message", [
     (["--grasp", "best"], "invalid choice: 'best'"),
-    (["--duration", "0"], "--duration: must be a finite number > 0"),
-    (["--duration", "-2"], "--duration: must be a finite number > 0"),
-    (["--mass", "nan"], "--mass: must be a finite number > 0"),
-    (["--friction-margin", "40"], "--friction-margin 40: no grasp forces hold the object"),
+    (["--grasp", "initial", "--duration", "0"], "--duration: must be a finite number > 0"),
+    (["--grasp", "initial", "--duration", "-2"], "--duration: must be a finite number > 0"),
+    (["--grasp", "initial", "--mass", "nan"], "--mass: must be a finite number > 0"),
+    (["--grasp", "initial", "--friction-margin", "40"], "--friction-margin 40: no grasp forces hold"),
 ])
 def test_cli_bad_input_exits_2(args, message):
-    proc = _cli(str(DIAGRAMS / "cylinder.yaml"), "--grasp", "initial", *args) if "--grasp" not in args \
-        else _cli(str(DIAGRAMS / "cylinder.yaml"), *args)
+    proc = _cli(str(DIAGRAMS / "cylinder.yaml"), *args)
     assert proc.returncode == 2
     assert message in proc.stderr
     assert "Traceback" not in proc.stderr
