@@ -217,12 +217,23 @@ def cmd_demo(args) -> int:
 
     signal.signal(signal.SIGTERM, _on_sigterm)
     root = Path(__file__).resolve().parents[1] / "diagrams"
+    from .hold import hold_check
+    from .report import atomic_write
+
     for name in ("cylinder", "sphere"):
         for mode in ("corrected", "paper"):
             scenario = load_scenario(root / f"{name}.yaml")
             out = Path(args.out) / (name if mode == "corrected" else f"{name}-paper")
             result, files = run_one(scenario, mode, out, args.quiet)
             _print_result(result, files)
+            if mode == "corrected":  # do the initial and the improved grasp hold the object?
+                holds = {g: hold_check(scenario, ev, g).to_json()
+                         for g, ev in (("initial", result.initial), ("final", result.final))}
+                atomic_write(out / "hold.json", json.dumps(holds, indent=1) + "\n")
+                parts = [f"{g} {'held' if h['held'] else 'NOT held'} (drift "
+                         f"{h['translation_drift_m'] * 1e3:.2f} mm, Σ τ² {h['joint_effort']:.4g})"
+                         for g, h in holds.items()]
+                print(f"{name} hold check: {'; '.join(parts)}; wrote {out / 'hold.json'}")
     # The cylinder's simulated run, recorded for offline viewing next to its figures.
     from pydrake.geometry import StartMeshcat
 
@@ -436,7 +447,8 @@ def build_parser() -> argparse.ArgumentParser:
     dia.set_defaults(func=cmd_diagram)
 
     demo = _command(sub, "demo", "the main job: SGI on the paper's cylinder and sphere, both modes, "
-                    "and the cylinder's simulated run recorded as HTML")
+                    "the hold check of their initial and final grasps, and the cylinder's simulated "
+                    "run recorded as HTML")
     demo.add_argument("--out", metavar="DIR", default="results")
     demo.add_argument("--quiet", action="store_true")
     demo.set_defaults(func=cmd_demo)
