@@ -4,10 +4,13 @@ Differentiating the KKT conditions of the GFO at (f*, λ*, μ*) with the active 
 gives K dx = −(∂r/∂p) dp, where r is the reduced KKT residual (``kkt.kkt_residual``),
 x = [f (loaded contacts), λ, μ (active cones)] and K its Jacobian. This is the paper's
 U⁻¹S with the rows of zero-force contacts and inactive cones removed (their forces and
-multipliers stay at zero; a zero-force contact's cone multiplier follows from λ). ∂r/∂p
-comes from AutoDiffXd through the grasp matrix; only the contact coordinates enter the
-GFO, the wrist pose does not. M and Q are differentiated through the inverse kinematics
-by the implicit function theorem: dq = J_c⁻¹ dt, t the fingertip-sphere targets.
+multipliers stay at zero; a zero-force contact's cone multiplier follows from λ). Only
+the contact coordinates enter the GFO, through G, and r is linear in G: ∂r/∂p is
+assembled from ∂G, whose geometry (the surface frames' ∂p_OC, ∂R_OC) comes from
+AutoDiffXd through the surfaces' own functions. M and Q are differentiated through the
+inverse kinematics by the implicit function theorem: dq = J_c⁻¹ dt, t the fingertip-sphere
+targets, with the wrist rotation's ∂R_OH also from AutoDiffXd. (The tests check all of
+this against AutoDiffXd through the whole residual and against finite differences.)
 """
 
 from __future__ import annotations
@@ -16,10 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .evaluation import Evaluation, fingertip_targets, split_parameters
-from .grasp import grasp_matrix
+from .evaluation import Evaluation, rpy_matrix, split_parameters
 from .kinematics import contact_jacobian_derivative
-from .kkt import LU, ZERO_FORCE, kkt_matrix, kkt_residual
+from .kkt import LU, ZERO_FORCE, kkt_matrix
 from .surfaces import surface_frames
 
 # Above this condition number K is treated as singular: least squares, flagged.
@@ -75,29 +77,78 @@ def _autodiff(values: np.ndarray) -> np.ndarray:
 
 
 def _gradient(values) -> np.ndarray:
+    """Gradients (len, num_derivatives) of an object array (float entries count as constants)."""
     from pydrake.autodiffutils import ExtractGradient
 
     return ExtractGradient(np.asarray(values, dtype=object))
 
 
-def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None):
+@dataclass(frozen=True)
+class Frames:
+    """The contact frames at uv (nc, 2) and their derivatives: ``p_OC`` (nc, 3), ``R_OC``
+    (nc, 3, 3), ``dp`` = ∂p_OC/∂(u, v) (nc, 2, 3), ``dR`` = ∂R_OC/∂(u, v) (nc, 2, 3, 3)."""
+
+    p_OC: np.ndarray
+    R_OC: np.ndarray
+    dp: np.ndarray
+    dR: np.ndarray
+
+
+def frame_derivatives(surface, uv) -> Frames:
+    """The contact frames at ``uv`` and their derivatives, by AutoDiffXd through the
+    surface's own ``frame`` (contact i's frame depends on (u_i, v_i) only)."""
+    uv = np.asarray(uv, dtype=float)
+    nc = len(uv)
+    p_ad, R_ad = surface_frames(surface, _autodiff(uv.reshape(-1)).reshape(uv.shape))
+    rows = np.arange(nc)
+    grad_p = _gradient(p_ad.reshape(-1)).reshape(nc, 3, nc, 2)
+    grad_R = _gradient(R_ad.reshape(-1)).reshape(nc, 3, 3, nc, 2)
+    p_OC, R_OC = surface_frames(surface, uv)  # the values again, in floats (cheaper than unpacking)
+    return Frames(p_OC, R_OC, np.moveaxis(grad_p[rows, :, rows], -1, 1),
+                  np.moveaxis(grad_R[rows, :, :, rows], -1, 1))
+
+
+def rotation_derivatives(rpy) -> np.ndarray:
+    """∂R/∂(roll, pitch, yaw) (3, 3, 3) of ``rpy_matrix``, by AutoDiffXd."""
+    return np.moveaxis(_gradient(np.ravel(rpy_matrix(*_autodiff(rpy)))).reshape(3, 3, 3), -1, 0)
+
+
+def grasp_matrix_derivatives(frames: Frames) -> np.ndarray:
+    """∂G_i/∂(u_i, v_i) (nc, 2, 6, 3): G_i = [R_i; [p_i]× R_i] (COM at O), so
+    ∂G_i = [∂R_i; [∂p_i]× R_i + [p_i]× ∂R_i]."""
+    p_OC, R_OC, dp, dR = frames.p_OC, frames.R_OC, frames.dp, frames.dR
+    dG = np.empty(dR.shape[:2] + (6, 3))
+    dG[:, :, :3] = dR
+    dG[:, :, 3:] = (np.cross(dp[:, :, :, None], R_OC[:, None], axis=2)
+                    + np.cross(p_OC[:, None, :, None], dR, axis=2))
+    return dG
+
+
+def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None, frames: Frames | None = None):
     """(df/duv (15, 10), dλ/duv (6, 10), dμ/duv (5, 10), κ, least squares?) of the GFO,
     linearised at the state (f (3nc,), λ, μ) with ``active_set`` held; ``G``, the grasp
-    matrix at p, is computed when not given."""
+    matrix at p, and ``frames`` are computed when not given.
+
+    The KKT residual depends on p only through G, linearly: ∂r = [∂Gᵀλ (loaded rows);
+    ∂G f; 0], with ∂G from the surface frames' AutoDiffXd derivatives.
+    """
     nc = len(active_set.states)
     uv, _, _ = split_parameters(np.asarray(p, dtype=float))
-    uv_ad = _autodiff(uv.reshape(-1)).reshape(uv.shape)
-    G_ad = grasp_matrix(*surface_frames(problem.surface, uv_ad))
+    dG = grasp_matrix_derivatives(frames or frame_derivatives(problem.surface, uv))
     G = problem.grasp_matrix(p) if G is None else G
     K = kkt_matrix(f, lam, mu, G, problem.friction, active_set)
-    r_ad = kkt_residual(f, lam, mu, G_ad, problem.w_ext, problem.friction, active_set)
-    dr = _gradient(r_ad)
+    m = 2 * nc
+    contact = np.repeat(np.arange(nc), 2)  # column 2i + k belongs to contact i
+    d_stationarity = np.zeros((nc, 3, m))
+    d_stationarity[contact, :, np.arange(m)] = np.einsum("ikrc,r->ikc", dG, lam).reshape(m, 3)
+    d_equilibrium = np.einsum("ikrc,ic->rik", dG, np.reshape(f, (nc, 3))).reshape(6, m)
+    dr = np.vstack([d_stationarity.reshape(3 * nc, m)[active_set.force_indices], d_equilibrium,
+                    np.zeros((active_set.active_indices.size, m))])
     lu = LU(K)
     condition = lu.condition()
     least_squares = condition > ILL_CONDITIONED
     dx = -(np.linalg.lstsq(K, dr, rcond=1e-14)[0] if least_squares else lu.solve(dr))
     n_f = active_set.force_indices.size
-    m = dr.shape[1]
     df = np.zeros((3 * nc, m))
     df[active_set.force_indices] = dx[:n_f]
     dlam = dx[n_f : n_f + 6]
@@ -106,19 +157,40 @@ def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None):
     # A contact at the apex: μ_i = (G_iᵀλ)_n / μ, so dμ_i = (dG_iᵀλ + G_iᵀ dλ)_n / μ.
     for i, state in enumerate(active_set.states):
         if state == ZERO_FORCE:
-            dG_n = _gradient(G_ad[:, 3 * i + 2])  # (6, m)
-            dmu[i] = (lam @ dG_n + G[:, 3 * i + 2] @ dlam) / problem.friction[i]
+            dmu[i] = G[:, 3 * i + 2] @ dlam / problem.friction[i]
+            dmu[i, 2 * i : 2 * i + 2] += dG[i, :, :, 2] @ lam / problem.friction[i]
     return df, dlam, dmu, condition, least_squares
 
 
-def kinematic_sensitivity(problem, ev: Evaluation):
+def target_derivatives(problem, p, frames: Frames | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """∂t_H/∂p and ∂d_H/∂p (5, 3, 16) of ``fingertip_targets``: t_H = R_OHᵀ x,
+    x = p_OC − r·n − p_OH, and d_H = R_OHᵀ n, chained from the frames' derivatives."""
+    uv, p_OH, rpy = split_parameters(np.asarray(p, dtype=float))
+    nc = len(uv)
+    frames = frames or frame_derivatives(problem.surface, uv)
+    p_OC, R_OC, dp, dR = frames.p_OC, frames.R_OC, frames.dp, frames.dR
+    radius = problem.kinematics.radius
+    R_OH = rpy_matrix(*rpy)
+    n_O, dn = R_OC[:, :, 2], dR[:, :, :, 2]
+    x = p_OC - radius * n_O - p_OH
+    dt = np.zeros((nc, 3, 2 * nc + 6))
+    dd = np.zeros_like(dt)
+    rows = np.arange(nc)
+    for k in range(2):
+        dt[rows, :, 2 * rows + k] = (dp[:, k] - radius * dn[:, k]) @ R_OH
+        dd[rows, :, 2 * rows + k] = dn[:, k] @ R_OH
+    dt[:, :, 2 * nc : 2 * nc + 3] = -R_OH.T
+    dR_OH = rotation_derivatives(rpy)
+    dt[:, :, 2 * nc + 3 :] = np.einsum("ia,jab->ibj", x, dR_OH)
+    dd[:, :, 2 * nc + 3 :] = np.einsum("ia,jab->ibj", n_O, dR_OH)
+    return dt, dd
+
+
+def kinematic_sensitivity(problem, ev: Evaluation, frames: Frames | None = None):
     """(dq/dp (15, 16), d(1/M)/dp (16,), dQ/dp (16,)) through the IK."""
     kin = problem.kinematics
-    p_ad = _autodiff(ev.p)
-    t_ad, d_ad = fingertip_targets(problem.surface, p_ad, kin.radius)
     n = ev.p.size
-    dt = _gradient(t_ad.reshape(-1)).reshape(5, 3, n)
-    dd = _gradient(d_ad.reshape(-1)).reshape(5, 3, n)
+    dt, dd = target_derivatives(problem, ev.p, frames)
     jac = ev.jacobians
     dq = np.linalg.solve(jac.J_center, dt).reshape(15, n)
     dJ = contact_jacobian_derivative(jac, kin.radius, ev.directions, dq, dd)
@@ -140,8 +212,9 @@ def sensitivity_at(problem, ev: Evaluation, state=None, active_set=None) -> Sens
         state = (gfo.forces_local.reshape(-1), gfo.lam, gfo.mu)
     f, lam, mu = state
     active_set = gfo.active_set if active_set is None else active_set
+    frames = frame_derivatives(problem.surface, split_parameters(ev.p)[0])
     df_uv, dlam_uv, dmu_uv, condition, least_squares = gfo_sensitivity(
-        problem, ev.p, f, lam, mu, active_set, ev.G)
+        problem, ev.p, f, lam, mu, active_set, ev.G, frames)
     m = df_uv.shape[1]
     pad = np.zeros((1, n - m))
     df = np.hstack([df_uv, np.repeat(pad, df_uv.shape[0], axis=0)])
@@ -149,7 +222,7 @@ def sensitivity_at(problem, ev: Evaluation, state=None, active_set=None) -> Sens
     dmu = np.hstack([dmu_uv, np.repeat(pad, dmu_uv.shape[0], axis=0)])
     fn = np.reshape(f, (-1, 3))[:, 2]
     dF = (fn / np.linalg.norm(fn)) @ df[2::3]
-    dq, dinvM, dQ = kinematic_sensitivity(problem, ev)
+    dq, dinvM, dQ = kinematic_sensitivity(problem, ev, frames)
     w = problem.weights
     dz = w.w1 * dF + w.w2 * dinvM + w.w3 * dQ
     warnings = []

@@ -154,3 +154,38 @@ def test_degenerate_contact_states_against_finite_differences(state):
         if st == INACTIVE:
             np.testing.assert_array_equal(s.dmu_dp[i], 0.0)
     assert ACTIVE in states
+
+
+def test_chained_derivatives_equal_autodiff_through_everything(scenario):
+    """The fast path chains the surface frames' AutoDiffXd derivatives through G and the
+    targets in floats; AutoDiffXd through the whole KKT residual and the whole
+    ``fingertip_targets`` must give the same numbers to rounding."""
+    from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+
+    from sgi_drake.evaluation import fingertip_targets, split_parameters
+    from sgi_drake.grasp import grasp_matrix
+    from sgi_drake.kkt import LU, kkt_matrix, kkt_residual
+    from sgi_drake.sensitivities import gfo_sensitivity, target_derivatives
+    from sgi_drake.surfaces import surface_frames
+
+    problem = scenario.problem()
+    rng = np.random.default_rng(7)
+    p = scenario.initial_parameters + rng.normal(scale=2e-4, size=16)
+    ev = problem.evaluate(p)
+    f, lam, mu, active = ev.forces_local.reshape(-1), ev.lam, ev.mu, ev.gfo.active_set
+    uv, _, _ = split_parameters(ev.p)
+    uv_ad = InitializeAutoDiff(uv.reshape(-1)).flatten().reshape(uv.shape)
+    G_ad = grasp_matrix(*surface_frames(problem.surface, uv_ad))
+    dr = ExtractGradient(kkt_residual(f, lam, mu, G_ad, problem.w_ext, problem.friction, active))
+    dx = -LU(kkt_matrix(f, lam, mu, ev.G, problem.friction, active)).solve(dr)
+    df, dlam, _, _, _ = gfo_sensitivity(problem, ev.p, f, lam, mu, active, ev.G)
+    n_f = active.force_indices.size
+    scale = np.abs(dx).max()
+    np.testing.assert_allclose(df[active.force_indices], dx[:n_f], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(dlam, dx[n_f : n_f + 6], rtol=0, atol=1e-12 * scale)
+
+    t_ad, d_ad = fingertip_targets(problem.surface, InitializeAutoDiff(ev.p).flatten(),
+                                   problem.kinematics.radius)
+    dt, dd = target_derivatives(problem, ev.p)
+    np.testing.assert_allclose(dt, ExtractGradient(t_ad.reshape(-1)).reshape(5, 3, 16), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(dd, ExtractGradient(d_ad.reshape(-1)).reshape(5, 3, 16), rtol=0, atol=1e-13)
