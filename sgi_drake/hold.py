@@ -26,11 +26,17 @@ fingertips are spheres (the distal capsule's end cap, r = 10.5 mm) here: sphere�
 and sphere–sphere penetration is closed-form, while capsule–cylinder goes through GJK/EPA
 whose normals were measured up to 5° off (a cone-boundary force then slips). Stiffness
 1e5 N/m per geometry (5e4 N/m per pair: 2 N indents 40 µm, 2 % of the 2 mm bound); SAP's
-relaxation time 2 ms (≈ critical damping of a 20 g fingertip on that stiffness; shorter
-rings, longer sticks). Friction μ on every geometry, so the pair's combined μ is μ. SAP
+relaxation time 2 ms (dissipation 100 N·s/m per pair, about 1.6× critical for a 20 g
+fingertip, so a contact settles without ringing). Friction μ on every geometry, so the
+pair's combined μ is μ. SAP
 regularises friction, so a loaded contact creeps at a speed proportional to the time step:
 the object's drift over 2 s was 0.08 / 0.13 / 0.51 mm at 0.5 / 1 / 2 ms (cylinder, initial).
 The hand's contacts with itself are filtered: they are SGI's clearance check, not this one.
+
+Why soft PD and a fixture (measured on the cylinder's initial grasp): with the PD at
+100 N·m/rad the settled contact forces were 0.62 N off f_cmd (position errors of ~0.1 mm
+squeeze); at 5 N·m/rad they are 0.05 N off. Without the fixture the fingers' first touch
+pushed the free object away at ~0.5 mm/s before the load was on, and it dropped.
 """
 
 from __future__ import annotations
