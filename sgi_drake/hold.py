@@ -33,10 +33,11 @@ regularises friction, so a loaded contact creeps at a speed proportional to the 
 the object's drift over 2 s was 0.08 / 0.13 / 0.51 mm at 0.5 / 1 / 2 ms (cylinder, initial).
 The hand's contacts with itself are filtered: they are SGI's clearance check, not this one.
 
-Why soft PD and a fixture (measured on the cylinder's initial grasp): with the PD at
-100 N·m/rad the settled contact forces were 0.62 N off f_cmd (position errors of ~0.1 mm
-squeeze); at 5 N·m/rad they are 0.05 N off. Without the fixture the fingers' first touch
-pushed the free object away at ~0.5 mm/s before the load was on, and it dropped.
+Why soft PD and a fixture (measured on the cylinder): with the PD at 100 N·m/rad the
+initial grasp's settled contact forces were 0.62 N off f_cmd (position errors of ~0.1 mm
+squeeze); at 5 N·m/rad they are 0.05 N off. With the fixture's weight support but not its
+spring, the fingers' first touch pushes the free object: the hand-over moved it 0.52 mm
+(initial grasp, then held) and 9.4 mm (final grasp, then dropped).
 """
 
 from __future__ import annotations
