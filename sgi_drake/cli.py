@@ -18,7 +18,7 @@ EPILOG = """exit codes:
   2  bad input: unreadable file, malformed JSON/YAML, a missing, unknown or ill-typed
      field, an out-of-range value; the message names the file, line and field
   3  gfo: the single grasp given is infeasible (no force closure for its load)
-     (hold: no forces hold the object with the --friction-margin asked for is exit 2)
+     (for `hold`, no forces holding the object at the --friction-margin given is exit 2)
   4  gfo: the solver failed on the single grasp given
   130  interrupted (Ctrl-C or SIGTERM); no half-written output file is left
 """
@@ -332,15 +332,15 @@ def cmd_hold(args) -> int:
                             args.friction_margin, meshcat=meshcat, html_path=args.html)
     except GfoInfeasibleError as err:
         raise InputError(f"--friction-margin {args.friction_margin:g}: {err}") from None
-    if args.json:
-        print(json.dumps({"scenario": scenario.name, **report.to_json()}))
-        return EXIT_OK
-    verdict = "held" if report.held else f"NOT held (out of bounds after {report.held_for_s:.2f} s"
-    if report.dropped_at_s is not None:
-        verdict += f", dropped: 5 cm away after {report.dropped_at_s:.2f} s, simulation stopped)"
-    elif not report.held:
-        verdict += ")"
     r = report
+    if args.json:
+        print(json.dumps({"scenario": scenario.name, **r.to_json()}))
+        return EXIT_OK
+    verdict = "held" if r.held else f"NOT held (out of bounds after {r.held_for_s:.2f} s"
+    if r.dropped_at_s is not None:
+        verdict += f", dropped: 5 cm away after {r.dropped_at_s:.2f} s, simulation stopped)"
+    elif not r.held:
+        verdict += ")"
     print(f"{scenario.name}, {r.grasp} grasp: {verdict}; drift {r.translation_drift_m * 1e3:.3f} mm, "
           f"{r.rotation_drift_deg:.3f} deg over {r.duration_s:g} s (bound 2 mm, 2 deg); "
           f"max slip {r.max_slip_m * 1e3:.3f} mm; joint effort {r.joint_effort:.4g} N²m²; "
