@@ -319,7 +319,10 @@ def cmd_hold(args) -> int:
     for option in ("duration", "friction", "mass", "friction_margin"):
         _finite_positive("--" + option.replace("_", "-"), getattr(args, option))
     from .evaluation import GfoInfeasibleError
-    from .hold import grasp_evaluation, hold_check
+    from .hold import MAX_DURATION, grasp_evaluation, hold_check
+
+    if args.duration > MAX_DURATION:
+        raise InputError(f"--duration: at most {MAX_DURATION:g} s, got {args.duration:g}")
 
     meshcat = None
     if args.html:
@@ -432,7 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("scenario", metavar="SCENARIO")
     hold.add_argument("--grasp", choices=("initial", "final"), default="final",
                       help="the scenario's initial grasp or where corrected SGI ends (default)")
-    hold.add_argument("--duration", type=float, default=2.0, help="hold time [s] after the hand-over")
+    hold.add_argument("--duration", type=float, default=2.0,
+                      help="hold time [s] after the hand-over (at most 600)")
     hold.add_argument("--friction", type=float, help="simulated μ (default: the scenario's)")
     hold.add_argument("--mass", type=float, help="simulated mass [kg] (default: the scenario's)")
     hold.add_argument("--friction-margin", type=float, default=1.25,

@@ -65,6 +65,7 @@ HOLD_TRANSLATION_M = 2e-3
 HOLD_ROTATION_DEG = 2.0
 DROPPED_M = 0.05  # the simulation stops once the object is this far away
 FORCE_TOLERANCE_N = 0.1  # |f_sim − f_cmd| per component, settled
+MAX_DURATION = 600.0  # s: ~4 min of wall time; longer only measures SAP's creep
 GRASPS = ("initial", "final")
 
 
@@ -441,6 +442,8 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     if grasp not in GRASPS:
         raise HoldInputError(f"grasp: expected one of {', '.join(GRASPS)}, got {grasp!r}")
     _check_positive("duration", duration)
+    if duration > MAX_DURATION:
+        raise HoldInputError(f"duration: at most {MAX_DURATION:g} s, got {duration!r}")
     _check_positive("friction", friction)
     _check_positive("mass", mass)
     _check_positive("friction_margin", friction_margin)

@@ -103,6 +103,7 @@ def test_hand_over_schedule():
     ({"duration": 0.0}, "duration"),
     ({"duration": -1.0}, "duration"),
     ({"duration": float("nan")}, "duration"),
+    ({"duration": 1e9}, "duration: at most"),
     ({"friction": 0.0}, "friction"),
     ({"mass": -0.2}, "mass"),
     ({"friction_margin": float("inf")}, "friction_margin"),
@@ -158,6 +159,7 @@ def test_cli_scenario_whose_grasp_cannot_hold_is_bad_input(tmp_path, command):
     (["--grasp", "best"], "invalid choice: 'best'"),
     (["--grasp", "initial", "--duration", "0"], "--duration: must be a finite number > 0"),
     (["--grasp", "initial", "--duration", "-2"], "--duration: must be a finite number > 0"),
+    (["--grasp", "initial", "--duration", "1e9"], "--duration: at most 600 s"),
     (["--grasp", "initial", "--mass", "nan"], "--mass: must be a finite number > 0"),
     (["--grasp", "initial", "--friction-margin", "40"], "--friction-margin 40: no grasp forces hold"),
 ])
