@@ -110,10 +110,12 @@ class HoldReport:
     design_mass: float
     time_step_s: float
     wall_time_s: float
-    history: list = field(default_factory=list, repr=False)  # (t, drift [m], rotation [deg])
+    history: list = field(default_factory=list, repr=False)  # (t [s], drift [m], rotation [deg]), 10 ms apart
 
     def to_json(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k != "history"}
+        out["history"] = {"t_s": [h[0] for h in self.history], "drift_m": [h[1] for h in self.history],
+                          "rotation_deg": [h[2] for h in self.history]}
         out["contact_model"] = (f"point contact, SAP, h = {TIME_STEP:g} s, stiffness {STIFFNESS:g} N/m per "
                                 f"geometry, relaxation time {RELAXATION_TIME:g} s, fingertip spheres "
                                 f"r = {FINGERTIP_RADIUS:g} m")

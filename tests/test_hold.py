@@ -126,6 +126,9 @@ def test_cli_json_report():
             "gfo_forces", "max_slip_m"} <= set(report)
     assert report["grasp"] == "initial" and report["held"] is True and report["duration_s"] == 0.5
     assert np.shape(report["contact_forces"]) == np.shape(report["gfo_forces"]) == (5, 3)
+    history = report["history"]
+    assert len(history["t_s"]) == len(history["drift_m"]) == 51 and history["t_s"][-1] == 0.5
+    assert max(history["drift_m"]) == report["translation_drift_m"]
 
 
 def test_cli_reports_a_drop_with_exit_zero(tmp_path):
