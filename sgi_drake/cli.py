@@ -304,25 +304,18 @@ def cmd_diagram(args) -> int:
     return EXIT_OK
 
 
-def _finite_positive(option: str, value: float | None) -> None:
-    import math
-
-    if value is not None and not (math.isfinite(value) and value > 0):
-        raise InputError(f"{option}: must be a finite number > 0, got {value:g}")
-
-
 def cmd_hold(args) -> int:
     import signal
 
     signal.signal(signal.SIGTERM, _on_sigterm)
     scenario = _load_scenario(args.scenario)
-    for option in ("duration", "friction", "mass", "friction_margin"):
-        _finite_positive("--" + option.replace("_", "-"), getattr(args, option))
     from .evaluation import GfoInfeasibleError
-    from .hold import MAX_DURATION, grasp_evaluation, hold_check
+    from .hold import HoldInputError, check_arguments, grasp_evaluation, hold_check
 
-    if args.duration > MAX_DURATION:
-        raise InputError(f"--duration: at most {MAX_DURATION:g} s, got {args.duration:g}")
+    try:  # before the SGI run that --grasp final needs
+        check_arguments(args.grasp, args.duration, args.friction, args.mass, args.friction_margin)
+    except HoldInputError as err:
+        raise InputError(f"--{err.field.replace('_', '-')}: {err.reason}") from None
 
     meshcat = None
     if args.html:

@@ -70,7 +70,26 @@ GRASPS = ("initial", "final")
 
 
 class HoldInputError(ValueError):
-    """An argument of the hold check is out of range (the message names it)."""
+    """An argument of the hold check is out of range; ``field`` names it."""
+
+    def __init__(self, field: str, reason: str):
+        self.field, self.reason = field, reason
+        super().__init__(f"{field}: {reason}")
+
+
+def check_arguments(grasp: str = "final", duration: float = 2.0, friction=None, mass=None,
+                    friction_margin: float = FRICTION_MARGIN) -> None:
+    """Raise HoldInputError unless the hold check's arguments are in range (friction and
+    mass may be None: the scenario's)."""
+    if grasp not in GRASPS:
+        raise HoldInputError("grasp", f"expected one of {', '.join(GRASPS)}, got {grasp!r}")
+    for name, value in (("duration", duration), ("friction", friction), ("mass", mass),
+                        ("friction_margin", friction_margin)):
+        if value is not None and not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            shown = f"{value:g}" if isinstance(value, int | float) else repr(value)
+            raise HoldInputError(name, f"must be a finite number > 0, got {shown}")
+    if duration > MAX_DURATION:
+        raise HoldInputError("duration", f"at most {MAX_DURATION:g} s, got {duration:g}")
 
 
 @dataclass
@@ -256,22 +275,20 @@ def _set_contact_properties(plant, scene_graph, hand, friction: float) -> None:
                                         f"{f}_fingertip", properties())
 
 
-def _finger_joints(plant, hand) -> tuple[np.ndarray, list[list[int]]]:
-    """For the 15 independent finger joints (thumb j0 … little j2): the permutation into the
-    hand's actuation vector, and the velocity indices each drives (J2 drives J2 and J3)."""
+def _finger_joints(plant, hand) -> tuple[np.ndarray, np.ndarray]:
+    """The permutation (15, 15) from the 15 independent finger joints (thumb j0 … little
+    j2) into the hand's actuation vector, and the velocity indices (5, 4) of each finger's
+    plant joints J0..J3."""
     order = {}
     for index in plant.GetJointActuatorIndices():
         actuator = plant.get_joint_actuator(index)
         if actuator.model_instance() == hand:
             order[actuator.joint().name()] = len(order)
-    columns, velocities = [], []
-    for f in FINGERS:
-        for k in range(3):
-            columns.append(order[f"{f}_j{k}"])
-            joints = (2, 3) if k == 2 else (k,)
-            velocities.append([plant.GetJointByName(f"{f}_j{j}", hand).velocity_start() for j in joints])
+    columns = [order[f"{f}_j{k}"] for f in FINGERS for k in range(3)]
     permutation = np.zeros((15, 15))
     permutation[columns, np.arange(15)] = 1.0
+    velocities = np.array([[plant.GetJointByName(f"{f}_j{k}", hand).velocity_start() for k in range(4)]
+                           for f in FINGERS])
     return permutation, velocities
 
 
@@ -298,8 +315,7 @@ def _object_forces(plant, plant_context, hand, body) -> tuple[np.ndarray, np.nda
 def grasp_evaluation(scenario, grasp: str):
     """The Evaluation of ``grasp``: "initial" (the scenario's) or "final" (where corrected
     SGI ends: its last valid grasp)."""
-    if grasp not in GRASPS:
-        raise HoldInputError(f"grasp: expected one of {', '.join(GRASPS)}, got {grasp!r}")
+    check_arguments(grasp)
     if grasp == "initial":
         from .evaluation import evaluate
 
@@ -323,11 +339,6 @@ def commanded_forces(scenario, evaluation, friction_margin: float = FRICTION_MAR
         raise GfoInfeasibleError(f"no grasp forces hold the object at these contacts with friction "
                                  f"μ/{friction_margin:g} = {mu:.4g}: {result.status} ({result.reason})")
     return result
-
-
-def _check_positive(name: str, value) -> None:
-    if value is not None and not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise HoldInputError(f"{name}: must be a finite number > 0, got {value!r}")
 
 
 @dataclass
@@ -370,7 +381,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     from pydrake.systems.primitives import MatrixGain
 
     from .evaluation import fingertip_targets, rpy_matrix
-    from .kinematics import HandKinematics, finger_position_indices, set_finger_positions
+    from .kinematics import COUPLING, HandKinematics, finger_position_indices, set_finger_positions
 
     ev = evaluation
     spec = scenario.object
@@ -403,8 +414,8 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     tau_grasp = np.einsum("fij,fi->fj", ev.jacobians.J_contact, np.asarray(forces_W) @ R_WH).reshape(-1)
     context = plant.CreateDefaultContext()
     set_finger_positions(plant, context, ev.q, finger_position_indices(plant, hand))
-    tau_g = plant.CalcGravityGeneralizedForces(context)
-    tau_gravity = -np.array([sum(tau_g[v] for v in vs) for vs in velocities])
+    # Independent-joint torques holding the fingers' weight: Cᵀ τ_plant (J2 drives J3).
+    tau_gravity = -(plant.CalcGravityGeneralizedForces(context)[velocities] @ COUPLING).reshape(-1)
     inertia = body.default_rotational_inertia().CalcPrincipalMomentsOfInertia().max() * mass / spec.mass
     controller = builder.AddSystem(make_hold_controller_class()(
         q_open, ev.q, tau_grasp, tau_gravity, body, mass, scenario.gravity, inertia))
@@ -439,16 +450,13 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     lower μ or a heavier object is a grasp weaker than planned. With ``meshcat`` the run is
     recorded, with ``html_path`` saved as one self-contained HTML file (atomically).
     """
+    from pydrake.math import RigidTransform
     from pydrake.systems.analysis import Simulator
 
-    if grasp not in GRASPS:
-        raise HoldInputError(f"grasp: expected one of {', '.join(GRASPS)}, got {grasp!r}")
-    _check_positive("duration", duration)
-    if duration > MAX_DURATION:
-        raise HoldInputError(f"duration: at most {MAX_DURATION:g} s, got {duration!r}")
-    _check_positive("friction", friction)
-    _check_positive("mass", mass)
-    _check_positive("friction_margin", friction_margin)
+    from .kinematics import finger_position_indices, set_finger_positions
+    from .systems import save_recording, start_recording
+
+    check_arguments(grasp, duration, friction, mass, friction_margin)
     ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
     spec = scenario.object
     friction = spec.friction if friction is None else float(friction)
@@ -458,10 +466,6 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     wall = time.perf_counter()
     rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass, meshcat)
     plant, body = rig.plant, rig.body
-    from pydrake.math import RigidTransform
-
-    from .kinematics import finger_position_indices, set_finger_positions
-
     simulator = Simulator(rig.diagram)
     context = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(context)
@@ -470,20 +474,20 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     if mass != spec.mass:
         body.SetMass(plant_context, mass)  # (unit inertia kept: the inertia scales with it)
     if rig.visualizer is not None:
-        meshcat.SetCameraPose(np.array([0.32, -0.32, 0.22]), np.zeros(3))
-        meshcat.SetProperty("/Axes", "visible", False)
-        rig.visualizer.StartRecording()
+        start_recording(meshcat, rig.visualizer)
     simulator.Initialize()
 
-    def object_offset() -> tuple[float, float]:
+    def object_pose():
+        """X_WO and its offset from the grasp pose: (X_WO, distance [m], angle [deg])."""
         X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
-        return float(np.linalg.norm(X_WO.translation())), math.degrees(X_WO.rotation().ToAngleAxis().angle())
+        angle = math.degrees(X_WO.rotation().ToAngleAxis().angle())
+        return X_WO, float(np.linalg.norm(X_WO.translation())), angle
 
     t_hold = CLOSE_TIME + LOAD_TIME
     handoff = 0.0
     for k in range(1, int(round(t_hold / SAMPLE_PERIOD)) + 1):
         simulator.AdvanceTo(k * SAMPLE_PERIOD)
-        handoff = max(handoff, object_offset()[0])
+        handoff = max(handoff, object_pose()[1])
     centers = [plant.GetFrameByName(f"{f}_fingertip_center", rig.hand) for f in FINGERS]
     samples = max(1, int(round(duration / SAMPLE_PERIOD)))
     settled_from = int(math.floor((1 - SETTLED_FRACTION) * samples))
@@ -492,9 +496,9 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
         if k:
             simulator.AdvanceTo(t_hold + k * duration / samples)
         t = k * duration / samples
-        drift, angle = object_offset()
+        X_WO, drift, angle = object_pose()
         history.append((t, drift, angle))
-        X_OW = plant.EvalBodyPoseInWorld(plant_context, body).inverse()
+        X_OW = X_WO.inverse()
         p_OT = np.array([X_OW.multiply(c.CalcPoseInWorld(plant_context).translation()) for c in centers])
         slip = max(slip, float(np.linalg.norm(p_OT - rig.p_WT_touch, axis=1).max()))
         if left_at is None and (drift > HOLD_TRANSLATION_M or angle > HOLD_ROTATION_DEG):
@@ -514,11 +518,7 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     wall = time.perf_counter() - wall
     if rig.visualizer is not None:
         rig.visualizer.StopRecording()
-        rig.visualizer.PublishRecording()
-        if html_path is not None:
-            from .report import atomic_write
-
-            atomic_write(html_path, meshcat.StaticHtml())
+        save_recording(meshcat, rig.visualizer, html_path)
     contact = np.mean(forces, axis=0)
     force_error = float(np.abs(contact - f_cmd).max())
     drift_max = max(h[1] for h in history)

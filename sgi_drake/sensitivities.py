@@ -134,7 +134,7 @@ def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None, frames: Frames |
     """
     nc = len(active_set.states)
     uv, _, _ = split_parameters(np.asarray(p, dtype=float))
-    dG = grasp_matrix_derivatives(frames or frame_derivatives(problem.surface, uv))
+    dG = grasp_matrix_derivatives(frame_derivatives(problem.surface, uv) if frames is None else frames)
     G = problem.grasp_matrix(p) if G is None else G
     K = kkt_matrix(f, lam, mu, G, problem.friction, active_set)
     m = 2 * nc
@@ -167,7 +167,7 @@ def target_derivatives(problem, p, frames: Frames | None = None) -> tuple[np.nda
     x = p_OC − r·n − p_OH, and d_H = R_OHᵀ n, chained from the frames' derivatives."""
     uv, p_OH, rpy = split_parameters(np.asarray(p, dtype=float))
     nc = len(uv)
-    frames = frames or frame_derivatives(problem.surface, uv)
+    frames = frame_derivatives(problem.surface, uv) if frames is None else frames
     p_OC, R_OC, dp, dR = frames.p_OC, frames.R_OC, frames.dp, frames.dR
     radius = problem.kinematics.radius
     R_OH = rpy_matrix(*rpy)

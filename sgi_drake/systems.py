@@ -315,6 +315,27 @@ def build_sgi_diagram(scenario, mode="corrected", period=0.05, max_iterations=No
     return diagram, sgi_hand, visualizer
 
 
+def start_recording(meshcat, visualizer) -> None:
+    """Point the camera at the grasp (W = O) and start recording ``visualizer``."""
+    # From the palmar side, a little above [m].
+    meshcat.SetCameraPose(np.array([0.32, -0.32, 0.22]), np.zeros(3))
+    meshcat.SetProperty("/Axes", "visible", False)  # the 1 m world triad hides the grasp
+    visualizer.StartRecording()
+
+
+def save_recording(meshcat, visualizer, html_path=None) -> int:
+    """Publish the (stopped) recording; with ``html_path`` also save it as one
+    self-contained HTML file, atomically. Returns the file's size in bytes (0: none)."""
+    visualizer.PublishRecording()
+    if html_path is None:
+        return 0
+    from .report import atomic_write
+
+    html = meshcat.StaticHtml()
+    atomic_write(html_path, html)
+    return len(html.encode())
+
+
 def simulate(scenario, mode="corrected", period=0.05, max_iterations=None, time_cap=60.0,
              meshcat=None, html_path=None, settle=None) -> SimulationReport:
     """Simulate SGI commanding the hand until SGI ends (monitor) or ``time_cap`` [s].
@@ -332,10 +353,7 @@ def simulate(scenario, mode="corrected", period=0.05, max_iterations=None, time_
     set_initial_state(sgi_hand, context)
     simulator.set_monitor(sgi_monitor(sgi_hand))
     if visualizer is not None:
-        # Look at the grasp from the palmar side, a little above (W = O, metres).
-        meshcat.SetCameraPose(np.array([0.32, -0.32, 0.22]), np.zeros(3))
-        meshcat.SetProperty("/Axes", "visible", False)  # the 1 m world triad hides the grasp
-        visualizer.StartRecording()
+        start_recording(meshcat, visualizer)
     fingertip_errors, wrist_errors = [], []
     wall = time.perf_counter()
     t = 0.0
@@ -362,13 +380,7 @@ def simulate(scenario, mode="corrected", period=0.05, max_iterations=None, time_
     if visualizer is not None:
         visualizer.StopRecording()
         _draw_sgi_overlay(meshcat, controller.problem, it)
-        visualizer.PublishRecording()
-        if html_path is not None:
-            from .report import atomic_write
-
-            html = meshcat.StaticHtml()
-            atomic_write(html_path, html)
-            html_bytes = len(html.encode())
+        html_bytes = save_recording(meshcat, visualizer, html_path)
     return SimulationReport(t, wall, len(it.records) - 1, it.termination or "time_cap",
                             fingertip_errors, wrist_errors, html_bytes)
 
