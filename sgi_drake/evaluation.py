@@ -94,6 +94,14 @@ class Evaluation:
         return self.gfo.mu
 
 
+def joint_torques(ev: Evaluation, forces_O=None) -> np.ndarray:
+    """τ = Jᵀf (15,) [N·m]: the finger joint torques that press the contact forces
+    ``forces_O`` (5, 3, in O; default ev's GFO forces f*) onto the object at ev's grasp."""
+    f_O = ev.forces_world if forces_O is None else np.asarray(forces_O, dtype=float)
+    f_H = f_O @ rpy_matrix(*ev.p[13:16])  # rows: R_HO f
+    return np.einsum("fij,fi->fj", ev.jacobians.J_contact, f_H).reshape(-1)
+
+
 class GraspProblem:
     """The numerical model of a scenario: one GFO program, the hand kinematics and the
     last joint angles (IK warm start)."""

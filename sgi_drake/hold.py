@@ -380,7 +380,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import MatrixGain
 
-    from .evaluation import fingertip_targets, rpy_matrix
+    from .evaluation import fingertip_targets, joint_torques, rpy_matrix
     from .kinematics import COUPLING, HandKinematics, finger_position_indices, set_finger_positions
 
     ev = evaluation
@@ -411,7 +411,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     kin = HandKinematics()
     t_H, d_H = fingertip_targets(scenario.surface, ev.p, kin.radius)
     q_open = _open_configuration(kin, t_H, d_H, ev.q)
-    tau_grasp = np.einsum("fij,fi->fj", ev.jacobians.J_contact, np.asarray(forces_W) @ R_WH).reshape(-1)
+    tau_grasp = joint_torques(ev, forces_W)
     context = plant.CreateDefaultContext()
     set_finger_positions(plant, context, ev.q, finger_position_indices(plant, hand))
     # Independent-joint torques holding the fingers' weight: Cᵀ τ_plant (J2 drives J3).

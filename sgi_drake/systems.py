@@ -41,7 +41,7 @@ def make_sgi_controller_class():
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.systems.framework import BasicVector, LeafSystem
 
-    from .evaluation import rpy_matrix
+    from .evaluation import joint_torques
     from .sgi import Sgi
 
     class SgiController(LeafSystem):
@@ -105,9 +105,7 @@ def make_sgi_controller_class():
             output.SetFromVector(self.iterate(context).current.q)
 
         def _calc_finger_torques(self, context, output):
-            ev = self.iterate(context).current
-            f_H = ev.forces_world @ rpy_matrix(*ev.p[13:16])  # rows: R_HO f, H = the hand frame
-            output.SetFromVector(np.einsum("fij,fi->fj", ev.jacobians.J_contact, f_H).reshape(-1))
+            output.SetFromVector(joint_torques(self.iterate(context).current))
 
         def _calc_contact_forces(self, context, output):
             output.SetFromVector(self.iterate(context).current.forces_world.reshape(-1))
