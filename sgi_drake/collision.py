@@ -10,6 +10,9 @@ import numpy as np
 from .kinematics import finger_position_indices, set_finger_positions
 from .models import FINGERS, add_hand, add_object, make_parser
 
+# A fingertip may overlap the object it touches by this much (numerical contact) [m].
+TIP_TOLERANCE = 1e-6
+
 
 @dataclass
 class CollisionReport:
@@ -22,8 +25,13 @@ class CollisionReport:
     pair: tuple[str, str]
     tip_penetration: float
 
+    @property
+    def clearance(self) -> float:
+        """``min_distance``, or minus the tip penetration where a fingertip sinks in."""
+        return self.min_distance if self.tip_penetration <= TIP_TOLERANCE else -self.tip_penetration
+
     def collides(self, margin: float) -> bool:
-        return self.min_distance < margin or self.tip_penetration > 1e-6
+        return self.min_distance < margin or self.tip_penetration > TIP_TOLERANCE
 
 
 class CollisionChecker:

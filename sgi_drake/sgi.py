@@ -124,8 +124,7 @@ class Sgi:
 
     # --- checks -----------------------------------------------------------------------
     def clearance(self, p, q) -> float:
-        report = self.checker.check(q, object_pose_in_hand(p))
-        return report.min_distance if report.tip_penetration <= 1e-6 else -report.tip_penetration
+        return self.checker.check(q, object_pose_in_hand(p)).clearance
 
     def _clearance_after(self, ev: Evaluation, ev_new: Evaluation, dp) -> float:
         """The clearance at ev_new, or a lower bound when a motion bound vouches for it: no
@@ -152,7 +151,6 @@ class Sgi:
                                ev.z, step.copy(), dz_pred, dz_real, residual, self.margin(ev.q), clearance,
                                time.perf_counter() - t0)
 
-    # --- the loop ---------------------------------------------------------------------
     # --- the loop, one iteration at a time (the SGI LeafSystem steps it) ----------------
     def start(self, p0=None) -> IterationRecord:
         """GFO at p0 (default: the scenario's initial grasp); iteration 0."""
