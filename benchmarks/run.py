@@ -39,16 +39,21 @@ def _timed(fn, items):
 
 
 # --- 1. GFO --------------------------------------------------------------------------------
-def gfo_grasps(n: int, seed: int = 0):
+# The 5-contact cylinder grasp the GFO benchmarks perturb: (θ, z) per contact.
+_UV0 = np.array([[np.pi, 0.0], [0.25, 0.035], [0.05, 0.005], [-0.15, -0.025], [-0.35, -0.05]])
+
+
+def _cylinder_grasp(uv):
+    """(G, w_ext) of the paper's cylinder (200 g, gravity −z) with contacts at ``uv``."""
     from sgi_drake.grasp import external_wrench, grasp_matrix
     from sgi_drake.surfaces import Cylinder, surface_frames
 
-    uv0 = np.array([[np.pi, 0.0], [0.25, 0.035], [0.05, 0.005], [-0.15, -0.025], [-0.35, -0.05]])
+    return grasp_matrix(*surface_frames(Cylinder(0.03, 0.15), uv)), external_wrench(0.2, [0, 0, -9.81])
+
+
+def gfo_grasps(n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
-    w = external_wrench(0.2, [0, 0, -9.81])
-    return [(grasp_matrix(*surface_frames(Cylinder(0.03, 0.15),
-                                          uv0 + rng.normal(scale=[0.05, 0.003], size=uv0.shape))), w)
-            for _ in range(n)]
+    return [_cylinder_grasp(_UV0 + rng.normal(scale=[0.05, 0.003], size=_UV0.shape)) for _ in range(n)]
 
 
 def _cvxpy_parametric(nc, friction, tol=None):
@@ -121,17 +126,12 @@ def bench_gfo(n: int) -> dict:
         return r.F, r.forces_local.reshape(-1)
 
     # SGI's case: small steps along a path, each solve warm-started from the previous optimum.
-    path = [grasps[0]]
     rng = np.random.default_rng(1)
-    from sgi_drake.grasp import external_wrench, grasp_matrix
-    from sgi_drake.surfaces import Cylinder, surface_frames
-
-    uv = np.array([[np.pi, 0.0], [0.25, 0.035], [0.05, 0.005], [-0.15, -0.025], [-0.35, -0.05]])
-    w = external_wrench(0.2, [0, 0, -9.81])
+    uv = _UV0
     path = []
     for _ in range(n):
         uv = uv + rng.normal(scale=[0.002, 0.0002], size=uv.shape)
-        path.append((grasp_matrix(*surface_frames(Cylinder(0.03, 0.15), uv)), w))
+        path.append(_cylinder_grasp(uv))
     path_ref = np.array([reference(G, w)[0] for G, w in path])
     warm_solver = GfoSolver(5, 0.8)
     state = {"last": warm_solver.solve(*path[0])}
@@ -262,10 +262,11 @@ def bench_scaling(repeats: int) -> dict:
 def bench_black_box(budget: int) -> dict:
     from scipy.optimize import differential_evolution, minimize
 
+    from sgi_drake.collision import CollisionChecker
     from sgi_drake.evaluation import GfoInfeasibleError, GraspProblem
     from sgi_drake.kinematics import IkError
     from sgi_drake.scenario import load_scenario
-    from sgi_drake.sgi import Sgi
+    from sgi_drake.sgi import QUERY_DISTANCE, Sgi, object_pose_in_hand
 
     scenario = load_scenario(ROOT / "diagrams" / "cylinder.yaml")
     out = {}
@@ -291,10 +292,7 @@ def bench_black_box(budget: int) -> dict:
     scale = scenario.epsilon * 20
     problem = GraspProblem(scenario)
     kin = problem.kinematics
-    from sgi_drake.sgi import Sgi as _Sgi
-
-    checker = _Sgi(scenario).checker
-    from sgi_drake.sgi import object_pose_in_hand
+    checker = CollisionChecker(scenario.object.shape, query_distance=QUERY_DISTANCE)
 
     def z_of(x):
         p = p0 + x * scale

@@ -28,6 +28,8 @@ MAX_HALVINGS = 6
 # corrected mode: how often a blocked direction may hold more of its parameters.
 MAX_MASKINGS = 8
 ARMIJO = 1e-4
+# Signed-distance pairs farther apart than 1 cm do not matter to a millimetre margin [m].
+QUERY_DISTANCE = 0.01
 
 
 @dataclass
@@ -115,8 +117,7 @@ class Sgi:
         self.problem = scenario.problem()
         self.max_iterations = max_iterations or scenario.sgi.max_iterations
         self.progress = progress
-        # Pairs farther apart than 1 cm do not matter to a millimetre margin.
-        self.checker = CollisionChecker(scenario.object.shape, query_distance=0.01)
+        self.checker = CollisionChecker(scenario.object.shape, query_distance=QUERY_DISTANCE)
         self.epsilon = scenario.epsilon
         self.delta = scenario.sgi.delta
         self.joint_margin = scenario.sgi.joint_margin
