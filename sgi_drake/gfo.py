@@ -219,7 +219,7 @@ class GfoSolver:
                             active_set, max_iterations=5, chord=False)
         if res.residual > POLISHED or _check_active_set(res, G, self.friction, active_set.states, 1e-9):
             return None
-        return self._result(res, active_set, G, polish_iterations=res.iterations, warm=True)
+        return self._result(res, active_set, G, warm=True)
 
     def _cold_solve(self, G: np.ndarray, w_ext: np.ndarray) -> GfoResult:
         from pydrake.solvers import SolutionResult
@@ -258,9 +258,9 @@ class GfoSolver:
         if best[0].residual > POLISHED:
             best = self._try_apex(f, lam, mu, G, w_ext, best)
         res, active_set = best
-        return self._result(res, active_set, G, polish_iterations=res.iterations)
+        return self._result(res, active_set, G)
 
-    def _result(self, res, active_set, G, polish_iterations: int, warm: bool = False) -> GfoResult:
+    def _result(self, res, active_set, G, warm: bool = False) -> GfoResult:
         friction = self.friction
         f3 = res.f.reshape(-1, 3)
         mu_out = res.mu.copy()
@@ -280,9 +280,8 @@ class GfoSolver:
             kkt_residual=res.residual,
             kkt_condition=res.condition,
             solver="warm Newton" if warm else self.solver_name,
-            polish_iterations=polish_iterations,
+            polish_iterations=res.iterations,
         )
-
 
     def _try_apex(self, f, lam, mu, G, w_ext, best):
         """When the polish fails, weakly loaded contacts (‖f_i‖ < 1e-3·F) may be at the
