@@ -382,6 +382,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
 
     from .evaluation import fingertip_targets, joint_torques, rpy_matrix
     from .kinematics import COUPLING, HandKinematics, finger_position_indices, set_finger_positions
+    from .systems import add_visualizer
 
     ev = evaluation
     spec = scenario.object
@@ -428,11 +429,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     builder.Connect(to_desired.get_output_port(), plant.get_desired_state_input_port(hand))
     builder.Connect(controller.get_object_support_output_port(), plant.get_applied_spatial_force_input_port())
     builder.Connect(plant.get_state_output_port(obj), controller.get_object_state_input_port())
-    visualizer = None
-    if meshcat is not None:
-        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
-
-        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams())
+    visualizer = add_visualizer(builder, scene_graph, meshcat)
     diagram = builder.Build()
     diagram.set_name("hold_check")
     return HoldRig(diagram, plant, hand, body, controller, visualizer, q_open, tau_grasp,

@@ -302,15 +302,19 @@ def build_sgi_diagram(scenario, mode="corrected", period=0.05, max_iterations=No
 
     builder = DiagramBuilder()
     sgi_hand = add_sgi_hand(builder, scenario, mode, period, max_iterations)
-    visualizer = None
-    if meshcat is not None:
-        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
-
-        visualizer = MeshcatVisualizer.AddToBuilder(builder, sgi_hand.scene_graph, meshcat,
-                                                    MeshcatVisualizerParams())
+    visualizer = add_visualizer(builder, sgi_hand.scene_graph, meshcat)
     diagram = builder.Build()
     diagram.set_name("sgi_hand")
     return diagram, sgi_hand, visualizer
+
+
+def add_visualizer(builder, scene_graph, meshcat):
+    """A MeshcatVisualizer of ``scene_graph`` in ``builder``, or None without ``meshcat``."""
+    if meshcat is None:
+        return None
+    from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+
+    return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams())
 
 
 def start_recording(meshcat, visualizer) -> None:
