@@ -1,9 +1,18 @@
-"""Shared helpers: random grasps on random convex shapes, and the cvxpy oracle."""
+"""Shared helpers: the CLI runner, random grasps on random convex shapes, and the cvxpy oracle."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
+
+
+def run_cli(*args, stdin: str | None = None, timeout: float = 120):
+    """Run ``sgi-drake ARGS`` in a fresh interpreter (the real entry point), capturing text."""
+    return subprocess.run([sys.executable, "-m", "sgi_drake.cli", *map(str, args)], input=stdin,
+                          capture_output=True, text=True, timeout=timeout)
 
 
 def random_convex_grasp(rng: np.random.Generator, num_contacts: int):

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 GOOD = {"mass": 0.2, "gravity": [0, 0, -9.81], "com": [0, 0, 0], "friction": 0.8,
         "contacts": [{"position": [0.03, 0, 0], "normal": [-1, 0, 0]},
@@ -18,8 +19,7 @@ INFEASIBLE = {**GOOD, "contacts": [{"position": [0.03, 0, 0], "normal": [-1, 0, 
 
 
 def run(*args, stdin: str | None = None):
-    return subprocess.run([sys.executable, "-m", "sgi_drake.cli", *args], input=stdin,
-                          capture_output=True, text=True, timeout=120)
+    return run_cli(*args, stdin=stdin, timeout=120)
 
 
 def test_one_grasp_from_file(tmp_path):

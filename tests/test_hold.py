@@ -4,12 +4,11 @@ drop, and bad input is refused by name."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from sgi_drake.grasp import external_wrench
 from sgi_drake.hold import (
@@ -114,8 +113,7 @@ def test_bad_arguments_are_named(cylinder, kwargs, field):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "sgi_drake.cli", "hold", *args], capture_output=True,
-                          text=True, timeout=300)
+    return run_cli("hold", *args, timeout=300)
 
 
 def test_cli_json_report():
@@ -150,8 +148,7 @@ def test_cli_scenario_whose_grasp_cannot_hold_is_bad_input(tmp_path, command):
     path = tmp_path / "slippery.yaml"
     path.write_text(text)
     extra = ["--out", str(tmp_path / "out"), "--quiet"] if command == "run" else []
-    proc = subprocess.run([sys.executable, "-m", "sgi_drake.cli", command, str(path), *extra],
-                          capture_output=True, text=True, timeout=300)
+    proc = run_cli(command, path, *extra, timeout=300)
     assert proc.returncode == 2
     assert f"{path}: its initial grasp is not valid: GFO infeasible" in proc.stderr
     assert "Traceback" not in proc.stderr

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from sgi_drake.scenario import load_scenario
 from sgi_drake.sgi import TERMINATIONS, Sgi
@@ -81,8 +82,7 @@ def test_iteration_cap():
 
 
 def _run_cli(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "sgi_drake.cli", *args], capture_output=True,
-                          text=True, timeout=timeout)
+    return run_cli(*args, timeout=timeout)
 
 
 def test_run_writes_summary_trace_and_figures(tmp_path):

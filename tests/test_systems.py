@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from sgi_drake.scenario import load_scenario
 
@@ -110,11 +111,9 @@ def test_headless_chromium_shows_the_scene_offline(tmp_path, cylinder):
 
 
 def test_diagram_command_writes_graphviz(tmp_path):
-    import sys
 
     out = tmp_path / "picture"
-    proc = subprocess.run([sys.executable, "-m", "sgi_drake.cli", "diagram", str(DIAGRAMS / "cylinder.yaml"),
-                           "--out", str(out)], capture_output=True, text=True, timeout=120)
+    proc = run_cli("diagram", DIAGRAMS / "cylinder.yaml", "--out", out, timeout=120)
     assert proc.returncode == 0, proc.stderr
     written = out.with_suffix(".svg") if shutil.which("dot") else out.with_suffix(".dot")
     text = written.read_text()
@@ -122,12 +121,10 @@ def test_diagram_command_writes_graphviz(tmp_path):
 
 
 def test_simulate_rejects_bad_options():
-    import sys
 
     cases = ((["--time-cap", "0"], "--time-cap"), (["--max-iterations", "0"], "--max-iterations"))
     for args, message in cases:
-        command = [sys.executable, "-m", "sgi_drake.cli", "simulate", str(DIAGRAMS / "cylinder.yaml"), *args]
-        proc = subprocess.run(command, capture_output=True, text=True, timeout=120)
+        proc = run_cli("simulate", DIAGRAMS / "cylinder.yaml", *args, timeout=120)
         assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
 
 
