@@ -137,6 +137,17 @@ def _rotation(rotvec) -> np.ndarray:
     return Rotation.from_rotvec(rotvec).as_matrix()
 
 
+def _in_hand(frames, R_HO, p_HO, radius: float):
+    """Sphere-centre targets (5, 3) and contact directions d_H (5, 3) in H of contact
+    ``frames`` (p_OC, R_OC) with the object at (R_HO, p_HO)."""
+    targets = np.array([R_HO @ (p - radius * R[:, 2]) + p_HO for p, R in frames])
+    return targets, np.array([R_HO @ R[:, 2] for _, R in frames])
+
+
+def _grasp_matrix(frames) -> np.ndarray:
+    return grasp_matrix(np.array([p for p, _ in frames]), np.array([R for _, R in frames]))
+
+
 class Repair:
     """Penalty of a grasp (object pose offset and contacts) for a continuous search:
     zero when every finger reaches its pad contact with joint margin, the GFO holds the
@@ -161,8 +172,7 @@ class Repair:
         if any(self.surface.coordinate_error(u, v) for u, v in uv):
             return 1e3
         R_HO, p_HO, frames = self.grasp(x)
-        targets = np.array([R_HO @ (p - self.kin.radius * R[:, 2]) + p_HO for p, R in frames])
-        d_H = np.array([R_HO @ R[:, 2] for _, R in frames])
+        targets, d_H = _in_hand(frames, R_HO, p_HO, self.kin.radius)
         q, err = self.kin.newton_ik(targets, self.q, max_iterations=30)
         if not err.max() < 1e-9:
             return 1e2 + float(err.sum())
@@ -178,8 +188,7 @@ class Repair:
         report = self.checker.check(q, RigidTransform(RotationMatrix(R_HO), p_HO))
         cost += self.collision_weight * max(0.0, self.clearance - report.min_distance) ** 2
         cost += self.collision_weight * report.tip_penetration**2
-        G = grasp_matrix(np.array([p for p, _ in frames]), np.array([R for _, R in frames]))
-        result = self.gfo.solve(G, self.w_ext)
+        result = self.gfo.solve(_grasp_matrix(frames), self.w_ext)
         if not result.optimal:
             cost += 1.0
         else:
@@ -315,7 +324,7 @@ def search(name: str, weights=(1.0, 1.0, 1.0)):
         if result.fun > 1e-3:
             if not OBJECTS[name].get("refine"):
                 continue
-            targets = np.array([R_HO @ (p - kin.radius * R[:, 2]) + p_HO for p, R in frames])
+            targets, _ = _in_hand(frames, R_HO, p_HO, kin.radius)
             q_powell, _ = kin.newton_ik(targets, repair.q)
             refiner = refiner or ClearanceRefiner(name, ACCEPT_MARGIN + 0.01, spec_min_flexion(name),
                                                   OBJECTS[name]["pad_angle"])
@@ -329,11 +338,9 @@ def search(name: str, weights=(1.0, 1.0, 1.0)):
             uv = np.array([nearest_coordinates(surface, R_HO.T @ (c - p_HO)) for c in centers])
             frames = [surface.frame(u, v) for u, v in uv]
             repair.q = q_refined
-        targets = np.array([R_HO @ (p - kin.radius * R[:, 2]) + p_HO for p, R in frames])
+        targets, d_H = _in_hand(frames, R_HO, p_HO, kin.radius)
         q, err = kin.newton_ik(targets, repair.q)
-        G = grasp_matrix(np.array([p for p, _ in frames]), np.array([R for _, R in frames]))
-        gfo_result = gfo.solve(G, w_ext)
-        d_H = np.array([R_HO @ R[:, 2] for _, R in frames])
+        gfo_result = gfo.solve(_grasp_matrix(frames), w_ext)
         X_HO = RigidTransform(RotationMatrix(R_HO), p_HO)
         report = checker.check(q, X_HO)
         # The final checks, looser than the penalty's targets.
