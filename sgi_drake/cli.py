@@ -41,45 +41,39 @@ def _read_text(path: str) -> str:
 
 
 def _gfo_records(path: str, text: str):
-    """(line number, parsed object or error message) for each grasp in the input."""
+    """(line number, grasp text) for each grasp in the input; lines count ``\n`` only."""
     if path.endswith(".jsonl"):
-        items = [(n, line) for n, line in enumerate(text.splitlines(), 1) if line.strip()]
+        items = [(n, line) for n, line in enumerate(text.split("\n"), 1) if line.strip()]
         if not items:
             raise InputError(f"{path}: no grasps (the file is empty)")
-    elif path == "-" or path.endswith(".json"):
-        items = [(1, text)]
-    else:
-        raise InputError(f"{path}: expected a .json or .jsonl file, or - for stdin")
-    for line_no, chunk in items:
-        try:
-            yield line_no, json.loads(chunk), None
-        except json.JSONDecodeError as err:
-            line = line_no + err.lineno - 1
-            yield line, None, f"malformed JSON: {err.msg} (column {err.colno})"
+        return items
+    if path == "-" or path.endswith(".json"):
+        return [(1, text)]
+    raise InputError(f"{path}: expected a .json or .jsonl file, or - for stdin")
 
 
 def cmd_gfo(args) -> int:
     from .gfo import GfoSolver
-    from .grasp_io import GraspInputError, grasp_from_json
+    from .grasp_io import GraspInputError, grasp_from_json, parse_json
 
     text = _read_text(args.file)
-    solvers: dict = {}
+    solvers: dict = {}  # one program per (number of contacts, friction)
     outcomes = []
-    for line_no, obj, error in _gfo_records(args.file, text):
-        if error is None:
-            try:
-                grasp = grasp_from_json(obj)
-            except GraspInputError as err:
-                error = str(err)
-        if error is not None:
-            print(f"{args.file}:{line_no}: {error}", file=sys.stderr)
+    for line_no, chunk in _gfo_records(args.file, text):
+        try:
+            grasp = grasp_from_json(parse_json(chunk))
+        except GraspInputError as err:
+            print(f"{args.file}:{line_no + err.line - 1}: {err}", file=sys.stderr)
             outcomes.append("bad")
             continue
-        key = (grasp.num_contacts, grasp.friction[0])
-        solver = solvers.setdefault(key, GfoSolver(grasp.num_contacts, grasp.friction))
+        key = (grasp.num_contacts, float(grasp.friction[0]))
+        solver = solvers.get(key)
+        if solver is None:
+            solver = solvers[key] = GfoSolver(grasp.num_contacts, grasp.friction)
         result = solver.solve(grasp.G(), grasp.w_ext())
-        print(json.dumps(result.to_json()), flush=True)
+        print(json.dumps({"line": line_no, **result.to_json()}), flush=False)
         outcomes.append(result.status)
+    sys.stdout.flush()
     if "bad" in outcomes:
         return EXIT_BAD_INPUT
     if len(outcomes) == 1 and outcomes[0] == "infeasible":

@@ -16,12 +16,12 @@ Example: add GFO to a program of your own and solve it::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .grasp import Grasp
-from .kkt import ACTIVE, INACTIVE, ZERO_FORCE, ActiveSet, newton_polish
+from .kkt import ACTIVE, INACTIVE, ZERO_FORCE, ActiveSet, kkt_residual, newton_polish, relative_residual
 
 # A contact whose force is below this fraction of F is at the cone's apex.
 ZERO_FORCE_TOL = 1e-6
@@ -29,6 +29,8 @@ ZERO_FORCE_TOL = 1e-6
 REGULAR_CONDITION = 1e10
 # A polish that reaches this relative KKT residual has found the exact optimum.
 POLISHED = 1e-10
+# An answer is ``optimal`` only if every part of its certificate is below this (relative).
+CERTIFY_TOL = 1e-9
 
 
 @dataclass
@@ -85,7 +87,9 @@ class GfoResult:
     [ft1, ft2, fn] in C_i; ``forces_world`` (nc, 3) the same forces in the grasp's frame;
     ``lam`` (6,) and ``mu`` (nc,) the multipliers of L = F + λᵀ(G f + w_ext) + Σ μ_i g_i;
     ``contacts`` the state of each contact; ``kkt_residual`` the relative KKT residual
-    after the Newton polish; ``kkt_condition`` the reduced KKT matrix's condition number.
+    after the Newton polish; ``kkt_condition`` the reduced KKT matrix's condition number
+    (inf when the answer is the solver's own, unpolished point); ``certificate`` the
+    optimality certificate (``certify``) that every ``optimal`` answer passed.
     """
 
     status: str
@@ -100,6 +104,7 @@ class GfoResult:
     kkt_condition: float = float("nan")
     solver: str = ""
     polish_iterations: int = 0
+    certificate: Certificate | None = None
 
     @property
     def optimal(self) -> bool:
@@ -131,6 +136,7 @@ class GfoResult:
             "contacts": list(self.contacts),
             "kkt_residual": self.kkt_residual,
             "kkt_regular": self.kkt_regular,
+            "certificate": self.certificate.to_json(),
         }
 
 
@@ -181,11 +187,108 @@ def _check_active_set(res, G, friction, states, tol) -> list[str] | None:
     return None if new == list(states) else new
 
 
+@dataclass(frozen=True)
+class Certificate:
+    """How far a primal-dual point (f, λ, μ) is from optimal, each part relative.
+
+    ``equilibrium`` ‖G f + w_ext‖∞ / ‖w_ext‖∞; ``cone`` max_i (‖ft_i‖ − μ fn_i)⁺ / F;
+    ``dual`` the dual infeasibility max(‖(Gᵀλ)_t,i‖ − μ_i, −μ_i, ‖(Gᵀλ)_n − μ·μ_i‖₂ − 1);
+    ``gap`` |F − λᵀw_ext| / F, the duality gap (the dual function is λᵀw_ext on the
+    dual feasible set, so F* ≥ λᵀw_ext). All four ≤ ``CERTIFY_TOL`` prove that F is
+    within about that fraction of the optimum, whatever the active set.
+    Computed in the scaled problem (forces by the load, lengths by the grasp's size).
+    """
+
+    equilibrium: float
+    cone: float
+    dual: float
+    gap: float
+
+    @property
+    def worst(self) -> float:
+        return max(self.equilibrium, self.cone, self.dual, self.gap)
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.worst <= CERTIFY_TOL)
+
+    def reason(self) -> str:
+        parts = {"equilibrium": self.equilibrium, "friction cone": self.cone,
+                 "dual feasibility": self.dual, "duality gap": self.gap}
+        name, value = max(parts.items(), key=lambda kv: kv[1])
+        return f"{name} violated by {value:.2g} (relative; certificate tolerance {CERTIFY_TOL:g})"
+
+    def to_json(self) -> dict:
+        return {"equilibrium": self.equilibrium, "cone": self.cone, "dual": self.dual, "gap": self.gap}
+
+
+def certify(f, lam, mu, G, w_ext, friction) -> Certificate:
+    """The optimality certificate of (f (nc, 3) or (3nc,), λ (6,), μ (nc,)) for the GFO
+    with grasp matrix ``G`` and load ``w_ext``: primal and dual feasibility and the gap."""
+    f3 = np.reshape(f, (-1, 3))
+    F = float(np.sqrt(f3[:, 2] @ f3[:, 2]))
+    w_scale = float(np.abs(w_ext).max())
+    if not (np.all(np.isfinite(f3)) and np.all(np.isfinite(lam)) and np.all(np.isfinite(mu))) or F <= 0:
+        inf = float("inf")
+        return Certificate(inf, inf, inf, inf)
+    equilibrium = float(np.abs(G @ f3.reshape(-1) + w_ext).max()) / w_scale
+    cone = float(max(0.0, (np.sqrt(np.sum(f3[:, :2] ** 2, axis=1)) - friction * f3[:, 2]).max())) / F
+    c = (G.T @ lam).reshape(-1, 3)
+    dual = max(float((np.sqrt(np.sum(c[:, :2] ** 2, axis=1)) - mu).max()), float((-mu).max()),
+               float(np.linalg.norm(c[:, 2] - friction * mu)) - 1.0, 0.0)
+    gap = abs(F - float(lam @ w_ext)) / F
+    return Certificate(equilibrium, cone, dual, gap)
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """Units for the solver: forces by the load ``force`` [N], lengths by the grasp's
+    size ``length`` [m] (the farthest contact from the centre of mass).
+
+    The scaled problem is G' = D G, w' = D w / force with D = diag(1, 1, 1, 1/L, 1/L, 1/L);
+    its solution maps back as f = force·f', λ = D λ', μ = μ'. Interior-point tolerances are
+    absolute, so without this a 1e-30 kg or a 1e12 kg grasp gets a wrong answer.
+    """
+
+    force: float
+    length: float
+
+    @classmethod
+    def of(cls, G: np.ndarray, w_ext: np.ndarray) -> Scaling:
+        # The torque block of contact i is [p_i]× R_i, whose Frobenius norm is √2 ‖p_i‖.
+        blocks = G[3:].reshape(3, -1, 3)
+        length = float(np.sqrt(np.max(np.sum(blocks**2, axis=(0, 2))) / 2.0))
+        if not length > 0 or not np.isfinite(length):
+            length = 1.0
+        force = max(float(np.linalg.norm(w_ext[:3])), float(np.linalg.norm(w_ext[3:])) / length)
+        return cls(force, length)
+
+    @property
+    def D(self) -> np.ndarray:
+        return np.repeat([1.0, 1.0 / self.length], 3)
+
+    def problem(self, G: np.ndarray, w_ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        D = self.D
+        return G * D[:, None], w_ext * D / self.force
+
+    def scaled(self, result: GfoResult) -> GfoResult:
+        """A result in SI units (a warm start, say) in this scaling's units."""
+        return replace(result, forces_local=result.forces_local / self.force, lam=result.lam / self.D,
+                       F=result.F / self.force)
+
+    def unscaled(self, result: GfoResult) -> GfoResult:
+        if not result.optimal:
+            return result
+        return replace(result, F=result.F * self.force, forces_local=result.forces_local * self.force,
+                       forces_world=result.forces_world * self.force, lam=result.lam * self.D)
+
+
 class GfoSolver:
     """GFO for a fixed number of contacts and friction: one program, many solves.
 
-    ``solve(G, w_ext)`` updates the equilibrium coefficients, solves (Clarabel by
-    default), reads the duals, classifies the contacts and polishes by Newton.
+    ``solve(G, w_ext)`` scales the problem, updates the equilibrium coefficients, solves
+    (Clarabel by default), reads the duals, classifies the contacts, polishes by Newton and
+    certifies the answer (``certify``) before calling it ``optimal``.
     """
 
     def __init__(self, num_contacts: int, friction, solver=None):
@@ -200,18 +303,31 @@ class GfoSolver:
         self.solver_name = self.solver.solver_id().name()
 
     def solve(self, G: np.ndarray, w_ext: np.ndarray, warm: GfoResult | None = None) -> GfoResult:
-        """Solve the GFO for grasp matrix ``G`` and load ``w_ext`` (object frame).
+        """Solve the GFO for grasp matrix ``G`` and load ``w_ext`` (object frame, SI).
 
         With ``warm``, a nearby optimum (say, SGI's previous step), Newton on its active
         set is tried first; its answer is kept only if it satisfies every KKT condition
-        (stationarity to POLISHED, the signs of μ, the cones, the apex duals), which for
-        this convex program makes it the optimum. Otherwise Clarabel solves it.
+        (stationarity to POLISHED, the signs of μ, the cones, the apex duals) and the
+        certificate, which for this convex program makes it the optimum. Otherwise
+        Clarabel solves it. Every ``optimal`` answer carries a passing ``certificate``.
         """
+        G = np.asarray(G, dtype=float)
+        w_ext = np.asarray(w_ext, dtype=float)
+        if G.shape != (6, 3 * self.num_contacts) or w_ext.shape != (6,):
+            raise ValueError(f"G must be (6, {3 * self.num_contacts}) and w_ext (6,), "
+                             f"got {G.shape} and {w_ext.shape}")
+        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(w_ext))):
+            return GfoResult("failed", "G or w_ext has a non-finite entry", solver=self.solver_name)
+        scaling = Scaling.of(G, w_ext)
+        if not (scaling.force > 0 and np.isfinite(scaling.force)):
+            return GfoResult("failed", f"the load w_ext has norm {scaling.force:g}: F* = 0 and λ is "
+                             "undefined", solver=self.solver_name)
+        Gs, ws = scaling.problem(G, w_ext)
         if warm is not None and warm.optimal:
-            result = self._warm_solve(G, w_ext, warm)
+            result = self._warm_solve(Gs, ws, scaling.scaled(warm))
             if result is not None:
-                return result
-        return self._cold_solve(G, w_ext)
+                return scaling.unscaled(result)
+        return scaling.unscaled(self._cold_solve(Gs, ws))
 
     def _warm_solve(self, G, w_ext, warm: GfoResult) -> GfoResult | None:
         active_set = warm.active_set
@@ -219,14 +335,15 @@ class GfoSolver:
                             active_set, max_iterations=5, chord=False)
         if res.residual > POLISHED or _check_active_set(res, G, self.friction, active_set.states, 1e-9):
             return None
-        return self._result(res, active_set, G, warm=True)
+        result = self._result(res, active_set, G, w_ext, warm=True)
+        return result if result.optimal else None
 
-    def _cold_solve(self, G: np.ndarray, w_ext: np.ndarray) -> GfoResult:
+    def _cold_solve(self, G: np.ndarray, w_ext: np.ndarray, options=None) -> GfoResult:
         from pydrake.solvers import SolutionResult
 
         b = self.bindings
         b.update(G, w_ext)
-        result = self.solver.Solve(self.prog)
+        result = self.solver.Solve(self.prog, None, options)
         code = result.get_solution_result()
         if code in (SolutionResult.kInfeasibleConstraints, SolutionResult.kInfeasibleOrUnbounded):
             return GfoResult(
@@ -236,10 +353,47 @@ class GfoSolver:
                 solver=self.solver_name,
             )
         if not result.is_success():
+            if options is None:
+                return self._tight_solve(G, w_ext, f"{self.solver_name} returned {code.name}")
             return GfoResult("failed", f"{self.solver_name} returned {code.name}", solver=self.solver_name)
         f = result.GetSolution(b.forces)
         lam = -result.GetDualSolution(b.equilibrium)
-        return self._polish(f, lam, cone_multipliers(f, lam, G, self.friction), G, w_ext)
+        polished = self._polish(f, lam, cone_multipliers(f, lam, G, self.friction), G, w_ext)
+        if polished.optimal:
+            return polished
+        # The solver's own point, with its cone duals, if it certifies.
+        mu = np.array([result.GetDualSolution(c)[0] for c in b.friction_cones])
+        own = self._own_point(f, lam, mu, G, w_ext, polished)
+        if own.optimal or options is not None:
+            return own
+        return self._tight_solve(G, w_ext, own.reason)
+
+    def _tight_solve(self, G, w_ext, why: str) -> GfoResult:
+        """Solve again at the solver's tightest tolerances (Clarabel only)."""
+        if self.solver_name != "Clarabel":
+            return GfoResult("failed", why, solver=self.solver_name)
+        from pydrake.solvers import SolverOptions
+
+        options = SolverOptions()
+        for name in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
+            options.SetOption(self.solver.solver_id(), name, 1e-12)
+        options.SetOption(self.solver.solver_id(), "max_iter", 400)
+        result = self._cold_solve(G, w_ext, options)
+        if not result.optimal and result.status == "failed":
+            result = replace(result, reason=f"{why}; at tolerance 1e-12: {result.reason}")
+        return result
+
+    def _own_point(self, f, lam, mu, G, w_ext, polished: GfoResult) -> GfoResult:
+        certificate = certify(f, lam, mu, G, w_ext, self.friction)
+        if not certificate.ok:
+            return GfoResult("failed", f"no point certified optimal: the Newton polish: {polished.reason}; "
+                             f"the solver's own point: {certificate.reason()}", solver=self.solver_name)
+        f3 = np.reshape(f, (-1, 3))
+        active_set = ActiveSet(tuple(classify_contacts(f3, mu, self.friction)))
+        f_fixed = np.where(np.repeat(active_set.loaded, 3), f3.reshape(-1), 0.0)
+        r = kkt_residual(f_fixed, lam, mu * active_set.active, G, w_ext, self.friction, active_set)
+        return self._certified(f3, lam, mu, G, active_set.states, certificate,
+                               relative_residual(r, active_set, w_ext), float("inf"), 0, self.solver_name)
 
     def _polish(self, f, lam, mu, G, w_ext) -> GfoResult:
         friction = self.friction
@@ -258,15 +412,26 @@ class GfoSolver:
         if best[0].residual > POLISHED:
             best = self._try_apex(f, lam, mu, G, w_ext, best)
         res, active_set = best
-        return self._result(res, active_set, G)
+        return self._result(res, active_set, G, w_ext)
 
-    def _result(self, res, active_set, G, warm: bool = False) -> GfoResult:
+    def _result(self, res, active_set, G, w_ext, warm: bool = False) -> GfoResult:
+        """The polished point as a result: ``optimal`` only if it certifies."""
         friction = self.friction
         f3 = res.f.reshape(-1, 3)
         mu_out = res.mu.copy()
         for i, state in enumerate(active_set.states):
             if state == ZERO_FORCE:
                 mu_out[i] = zero_force_multipliers(G, res.lam, friction, i)[0]
+        certificate = certify(f3, res.lam, mu_out, G, w_ext, friction)
+        solver = "warm Newton" if warm else self.solver_name
+        if not certificate.ok:
+            return GfoResult("failed", f"the polished point is not optimal: {certificate.reason()}",
+                             solver=solver)
+        return self._certified(f3, res.lam, mu_out, G, active_set.states, certificate, res.residual,
+                               res.condition, res.iterations, solver)
+
+    @staticmethod
+    def _certified(f3, lam, mu, G, states, certificate, residual, condition, iterations, solver) -> GfoResult:
         # G's force rows hold the contact frames: R_OC,i f_i is the force in O.
         forces_world = np.einsum("jik,ik->ij", G[:3].reshape(3, -1, 3), f3)
         return GfoResult(
@@ -274,13 +439,14 @@ class GfoSolver:
             F=float(np.linalg.norm(f3[:, 2])),
             forces_local=f3,
             forces_world=forces_world,
-            lam=res.lam,
-            mu=mu_out,
-            contacts=active_set.states,
-            kkt_residual=res.residual,
-            kkt_condition=res.condition,
-            solver="warm Newton" if warm else self.solver_name,
-            polish_iterations=res.iterations,
+            lam=lam,
+            mu=mu,
+            contacts=tuple(states),
+            kkt_residual=residual,
+            kkt_condition=condition,
+            solver=solver,
+            polish_iterations=iterations,
+            certificate=certificate,
         )
 
     def _try_apex(self, f, lam, mu, G, w_ext, best):

@@ -40,13 +40,21 @@ def frame_from_normal(normal) -> np.ndarray:
     t1 is the projection onto the tangent plane of the coordinate axis least aligned
     with n, so the basis is a smooth function of n away from ties.
     """
-    n = np.asarray(normal, dtype=float)
-    n = n / np.linalg.norm(n)
-    axis = np.zeros(3)
-    axis[np.argmin(np.abs(n))] = 1.0
-    t1 = axis - n * (axis @ n)
-    t1 /= np.linalg.norm(t1)
-    return np.column_stack([t1, np.cross(n, t1), n])
+    return frames_from_normals(np.reshape(normal, (1, 3)))[0]
+
+
+def frames_from_normals(normals) -> np.ndarray:
+    """``frame_from_normal`` for each row of ``normals`` (nc, 3): R_OC (nc, 3, 3)."""
+    n = np.asarray(normals, dtype=float)
+    n = n / np.sqrt(np.sum(n * n, axis=1))[:, None]
+    rows = np.arange(n.shape[0])
+    k = np.argmin(np.abs(n), axis=1)
+    # t1 = e_k − n n_k, normalised; t2 = n × t1.
+    t1 = -n * n[rows, k][:, None]
+    t1[rows, k] += 1.0
+    t1 /= np.sqrt(np.sum(t1 * t1, axis=1))[:, None]
+    t2 = np.cross(n, t1)
+    return np.stack([t1, t2, n], axis=2)
 
 
 @dataclass
@@ -77,7 +85,7 @@ class Grasp:
     @classmethod
     def from_normals(cls, positions, normals, **kwargs) -> Grasp:
         """A grasp from contact positions and inward normals (tangents chosen for you)."""
-        R_OC = np.array([frame_from_normal(n) for n in normals])
+        R_OC = frames_from_normals(np.reshape(normals, (-1, 3)))
         return cls(p_OC=positions, R_OC=R_OC, **kwargs)
 
     @property

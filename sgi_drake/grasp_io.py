@@ -10,6 +10,7 @@ A grasp, all in one frame, SI units::
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -21,15 +22,48 @@ CONTACT_FIELDS = ("position", "normal")
 
 
 class GraspInputError(ValueError):
-    """A grasp that is not valid input; the message names the field and the problem."""
+    """A grasp that is not valid input; the message names the field and the problem.
+
+    ``line`` is the line within the grasp's text where a JSON syntax error is (1 else).
+    """
+
+    def __init__(self, message: str, line: int = 1):
+        super().__init__(message)
+        self.line = line
+
+
+def parse_json(text: str):
+    """``json.loads`` that never raises anything but ``GraspInputError``: integers too long
+    for a double become inf (refused by the field checks), deep nesting is refused."""
+    try:
+        return json.loads(text, parse_int=_parse_int)
+    except json.JSONDecodeError as err:
+        raise GraspInputError(f"malformed JSON: {err.msg} (column {err.colno})", err.lineno) from None
+    except RecursionError:
+        raise GraspInputError("malformed JSON: nested too deeply") from None
+    except ValueError as err:  # a float literal out of range, etc.
+        raise GraspInputError(f"malformed JSON: {_quote(err)}") from None
+
+
+def _parse_int(text: str):
+    # Python refuses ints of more than 4300 digits and float() overflows beyond ~309.
+    return int(text) if len(text) <= 300 else float(text)
+
+
+def _quote(value, limit: int = 60) -> str:
+    text = str(value)
+    return text if len(text) <= limit else text[:limit] + "…"
 
 
 def _number(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise GraspInputError(f"field '{where}': expected a number, got {type(value).__name__}")
+    if isinstance(value, int):
+        value = float(value)  # ≤ 300 digits: always finite
     if not math.isfinite(value):
-        raise GraspInputError(f"field '{where}': {value} is not a finite number")
-    return float(value)
+        raise GraspInputError(f"field '{where}': {value} is not a finite number "
+                              "(or too large for a double)")
+    return value
 
 
 def _vector3(value, where: str) -> np.ndarray:
@@ -73,12 +107,24 @@ def grasp_from_json(obj) -> Grasp:
         where = f"contacts[{i}]"
         _fields(contact, CONTACT_FIELDS, where)
         positions.append(_vector3(contact["position"], f"{where}.position"))
-        normal = _vector3(contact["normal"], f"{where}.normal")
-        norm = np.linalg.norm(normal)
-        if norm < 1e-12:
-            raise GraspInputError(f"field '{where}.normal': is the zero vector")
-        normals.append(normal / norm)
+        normals.append(_vector3(contact["normal"], f"{where}.normal"))
+    positions, normals = np.array(positions), np.array(normals)
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.sqrt(np.sum(normals * normals, axis=1))
+        arms = np.sqrt(np.sum((positions - com) ** 2, axis=1))
+        load = mass * float(np.sqrt(gravity @ gravity))
+    for i in range(len(contacts)):
+        if not np.isfinite(norms[i]):
+            raise GraspInputError(f"field 'contacts[{i}].normal': its length overflows a double")
+        if norms[i] < 1e-12 * max(1.0, np.abs(normals[i]).max()) or norms[i] == 0:
+            raise GraspInputError(f"field 'contacts[{i}].normal': is the zero vector")
+        if not np.isfinite(arms[i]) or arms[i] > 1e150:
+            raise GraspInputError(f"field 'contacts[{i}].position': {arms[i]:.3g} m from 'com' is out "
+                                  "of range (torques would overflow a double)")
+    if not np.isfinite(load) or load > 1e150:
+        raise GraspInputError(f"field 'mass': the load mass × |gravity| = {load:.3g} N overflows")
+    if load < 1e-150:
+        raise GraspInputError(f"field 'mass': the load mass × |gravity| = {load:.3g} N underflows")
     return Grasp.from_normals(
-        np.array(positions), np.array(normals), mass=mass, gravity=gravity, friction=friction,
-        p_OCm=com,
+        positions, normals / norms[:, None], mass=mass, gravity=gravity, friction=friction, p_OCm=com,
     )

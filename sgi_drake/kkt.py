@@ -172,7 +172,7 @@ class PolishResult:
 
 
 def newton_polish(f, lam, mu, G, w_ext, friction, active_set: ActiveSet,
-                  tol: float = 1e-11, max_iterations: int = 12, chord: bool = True) -> PolishResult:
+                  tol: float = 1e-13, max_iterations: int = 12, chord: bool = True) -> PolishResult:
     """Newton steps on the reduced KKT system from a solver's (f, λ, μ).
 
     With ``chord`` the KKT matrix is factored once and refreshed only when a step stalls

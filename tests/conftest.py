@@ -36,19 +36,32 @@ def random_convex_grasp(rng: np.random.Generator, num_contacts: int):
 
 
 def cvxpy_gfo(G: np.ndarray, w_ext: np.ndarray, friction: np.ndarray):
-    """The same GFO in cvxpy + Clarabel: (status, F, f (nc, 3), λ, μ)."""
+    """The same GFO in cvxpy + Clarabel: (status, F, f (nc, 3), λ, μ).
+
+    Solved in units where the load and the moment arms are about 1 (Clarabel's
+    tolerances are absolute): w_ext/‖w_ext‖, torque rows divided by L = max |G_torque|;
+    scaled back, F and f by ‖w_ext‖, the torque part of λ by 1/L.
+    """
     import cvxpy as cp
 
+    load = float(np.linalg.norm(w_ext))
+    arm = float(np.abs(G[3:]).max()) or 1.0
+    row_scale = np.repeat([1.0, 1.0 / arm], 3)
+    G, w_ext = G * row_scale[:, None], w_ext * row_scale / load
     nc = G.shape[1] // 3
     f = cp.Variable((nc, 3))
     equilibrium = G @ cp.reshape(f, (3 * nc,), order="C") + w_ext == 0
     cones = [cp.SOC(friction[i] * f[i, 2], f[i, :2]) for i in range(nc)]
     problem = cp.Problem(cp.Minimize(cp.norm(f[:, 2])), [equilibrium, *cones])
-    problem.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    try:
+        problem.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    except cp.error.SolverError:  # Clarabel gave up at these tolerances: ask again at its defaults
+        problem.solve(solver="CLARABEL")
     if problem.status not in ("optimal", "optimal_inaccurate"):
         return problem.status, None, None, None, None
     mu = np.array([float(np.ravel(c.dual_value[0])[0]) for c in cones])
-    return "optimal", problem.value, f.value, np.asarray(equilibrium.dual_value), mu
+    lam = row_scale * np.asarray(equilibrium.dual_value)
+    return problem.status, load * problem.value, load * f.value, lam, mu
 
 
 @pytest.fixture

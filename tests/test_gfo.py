@@ -35,11 +35,12 @@ def test_matches_cvxpy_oracle_on_random_grasps():
             assert ours.status == "infeasible"
             assert status in ("infeasible", "infeasible_inaccurate")
             continue
-        assert status == "optimal"
+        assert status in ("optimal", "optimal_inaccurate")
         checked += 1
         assert ours.F == pytest.approx(F, rel=1e-7)
-        if ours.kkt_regular:
-            # Unique multipliers agree with the oracle's duals, to its accuracy (~1e-5).
+        if ours.kkt_regular and status == "optimal":
+            # Unique multipliers agree with the oracle's duals, to its accuracy (~1e-5);
+            # the finite-difference test below checks λ far tighter.
             np.testing.assert_allclose(ours.lam, lam, rtol=1e-4, atol=1e-5 * np.abs(lam).max())
             np.testing.assert_allclose(ours.mu, mu, atol=1e-4 * max(1.0, np.abs(mu).max()))
     assert checked >= 50
