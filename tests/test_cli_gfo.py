@@ -129,3 +129,68 @@ def test_help_is_fast_and_documents_exit_codes():
          "print(any(m.startswith('pydrake') for m in sys.modules))"],
         capture_output=True, text=True, timeout=60)
     assert probe.stdout.strip() == "False"
+
+
+def _line(**changes) -> str:
+    return json.dumps(_with(**changes))
+
+
+def test_jsonl_bad_lines_never_stop_the_batch(tmp_path):
+    """Huge integers, deep nesting and overflowing values are input errors naming FILE:LINE;
+    every valid line is answered, with its line number; lines count "\\n" only."""
+    good = json.dumps(GOOD)
+    lines = [
+        good,                                                     # 1
+        good.replace('"mass": 0.2', '"mass": ' + "9" * 400),      # 2: 400-digit integer
+        good.replace('"mass": 0.2', '"mass": ' + "9" * 5000),     # 3: 5000-digit integer
+        "[" * 100_000 + "]" * 100_000,                            # 4: 100 000-deep nesting
+        _line(mass=1e308),                                        # 5: m g overflows
+        _line(contacts__0__normal=[1e308, 1e308, 0]),             # 6: |n| overflows
+        _line(contacts__0__position=[1e308, 0, 0]),               # 7: torques overflow
+        good,                                                     # 8
+        _line(mass="a\x0cb\x0bc\x85d\u2028e"),                    # 9: separators inside a line
+        _line(mass=1e-30),                                        # 10: tiny but fine
+        "",                                                       # 11: blank, skipped
+        _line(mass=1e12),                                         # 12: huge but fine
+    ]
+    path = tmp_path / "batch.jsonl"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    out = run("gfo", str(path))
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr
+    answers = [json.loads(line) for line in out.stdout.splitlines()]
+    assert [a["line"] for a in answers] == [1, 8, 10, 12]
+    assert all(a["status"] == "optimal" for a in answers)
+    F0 = answers[0]["F"]
+    assert answers[2]["F"] == pytest.approx(F0 * 1e-30 / 0.2, rel=1e-9)
+    assert answers[3]["F"] == pytest.approx(F0 * 1e12 / 0.2, rel=1e-9)
+    errors = dict(line.split(": ", 1) for line in out.stderr.strip().splitlines())
+    assert sorted(errors) == sorted(f"{path}:{n}" for n in (2, 3, 4, 5, 6, 7, 9))
+    assert errors[f"{path}:2"].startswith("field 'mass'")
+    assert errors[f"{path}:3"].startswith("field 'mass'")
+    assert "nested too deeply" in errors[f"{path}:4"]
+    assert errors[f"{path}:5"].startswith("field 'mass'") and "overflows" in errors[f"{path}:5"]
+    assert errors[f"{path}:6"].startswith("field 'contacts[0].normal'")
+    assert errors[f"{path}:7"].startswith("field 'contacts[0].position'")
+    assert errors[f"{path}:9"].startswith("field 'mass': expected a number")
+
+
+def test_batch_builds_one_program_per_contact_count_and_friction(tmp_path, monkeypatch, capsys):
+    import sgi_drake.gfo as gfo
+    from sgi_drake.cli import main
+
+    built = []
+    real_init = gfo.GfoSolver.__init__
+
+    def counting_init(self, num_contacts, friction, solver=None):
+        built.append((num_contacts, float(np.ravel(friction)[0])))
+        real_init(self, num_contacts, friction, solver)
+
+    monkeypatch.setattr(gfo.GfoSolver, "__init__", counting_init)
+    four = {**GOOD, "contacts": GOOD["contacts"] + [{"position": [0, 0, 0.03], "normal": [0, 0, -1]}]}
+    grasps = [GOOD] * 5 + [four] * 3 + [{**GOOD, "friction": 0.5}] * 2 + [GOOD]
+    path = tmp_path / "b.jsonl"
+    path.write_text("\n".join(json.dumps(g) for g in grasps) + "\n")
+    assert main(["gfo", str(path)]) == 0
+    assert sorted(built) == [(3, 0.5), (3, 0.8), (4, 0.8)]
+    assert len(capsys.readouterr().out.splitlines()) == len(grasps)
