@@ -21,7 +21,16 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .grasp import Grasp
-from .kkt import ACTIVE, INACTIVE, ZERO_FORCE, ActiveSet, kkt_residual, newton_polish, relative_residual
+from .kkt import (
+    ACTIVE,
+    INACTIVE,
+    ZERO_FORCE,
+    ActiveSet,
+    PolishResult,
+    kkt_residual,
+    newton_polish,
+    relative_residual,
+)
 
 # A contact whose force is below this fraction of F is at the cone's apex.
 ZERO_FORCE_TOL = 1e-6
@@ -288,10 +297,12 @@ class GfoSolver:
 
     ``solve(G, w_ext)`` scales the problem, updates the equilibrium coefficients, solves
     (Clarabel by default), reads the duals, classifies the contacts, polishes by Newton and
-    certifies the answer (``certify``) before calling it ``optimal``.
+    certifies the answer (``certify``) before calling it ``optimal``. The Newton polish,
+    its sign checks and the certificate run compiled (``kkt_compiled``) unless
+    ``compiled=False``, which runs the NumPy reference (``kkt.newton_polish``) instead.
     """
 
-    def __init__(self, num_contacts: int, friction, solver=None):
+    def __init__(self, num_contacts: int, friction, solver=None, compiled: bool = True):
         from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
         self.num_contacts = num_contacts
@@ -301,6 +312,11 @@ class GfoSolver:
         self.bindings = add_grasp_force_optimization(self.prog, G0, np.zeros(6), self.friction)
         self.solver = solver or ClarabelSolver()
         self.solver_name = self.solver.solver_id().name()
+        self.compiled = compiled
+        if compiled:
+            from . import kkt_compiled
+
+            self._kernels = kkt_compiled
 
     def solve(self, G: np.ndarray, w_ext: np.ndarray, warm: GfoResult | None = None) -> GfoResult:
         """Solve the GFO for grasp matrix ``G`` and load ``w_ext`` (object frame, SI).
@@ -329,14 +345,34 @@ class GfoSolver:
                 return scaling.unscaled(result)
         return scaling.unscaled(self._cold_solve(Gs, ws))
 
+    def _newton(self, f, lam, mu, G, w_ext, states, max_iterations: int = 12, chord: bool = True):
+        """Newton on the active set ``states``, then its sign checks and certificate:
+        (PolishResult, μ with the apex duals, the corrected states or None, Certificate)."""
+        if self.compiled:
+            k = self._kernels
+            codes = k.codes(states)
+            f, lam, mu, residual, iterations, condition = k.polish(
+                np.ascontiguousarray(f, dtype=float).reshape(-1), np.asarray(lam, dtype=float),
+                np.asarray(mu, dtype=float), G, w_ext, self.friction, codes, 1e-13, max_iterations, chord)
+            mu_out, new, changed, cert = k.check(f, lam, mu, G, w_ext, self.friction, codes, 1e-9)
+            res = PolishResult(f, lam, mu, residual, iterations, condition)
+            return res, mu_out, (list(k.names(new)) if changed else None), Certificate(*map(float, cert))
+        res = newton_polish(np.reshape(f, -1), lam, mu, G, w_ext, self.friction, ActiveSet(tuple(states)),
+                            tol=1e-13, max_iterations=max_iterations, chord=chord)
+        corrected = _check_active_set(res, G, self.friction, states, 1e-9)
+        mu_out = res.mu.copy()
+        for i, state in enumerate(states):
+            if state == ZERO_FORCE:
+                mu_out[i] = zero_force_multipliers(G, res.lam, self.friction, i)[0]
+        return res, mu_out, corrected, certify(res.f, res.lam, mu_out, G, w_ext, self.friction)
+
     def _warm_solve(self, G, w_ext, warm: GfoResult) -> GfoResult | None:
-        active_set = warm.active_set
-        res = newton_polish(warm.forces_local.reshape(-1), warm.lam, warm.mu, G, w_ext, self.friction,
-                            active_set, max_iterations=5, chord=False)
-        if res.residual > POLISHED or _check_active_set(res, G, self.friction, active_set.states, 1e-9):
+        states = warm.contacts
+        res, mu_out, corrected, certificate = self._newton(
+            warm.forces_local, warm.lam, warm.mu, G, w_ext, states, max_iterations=5, chord=False)
+        if res.residual > POLISHED or corrected is not None or not certificate.ok:
             return None
-        result = self._result(res, active_set, G, w_ext, warm=True)
-        return result if result.optimal else None
+        return self._certified(res, mu_out, G, states, certificate, "warm Newton")
 
     def _cold_solve(self, G: np.ndarray, w_ext: np.ndarray, options=None) -> GfoResult:
         from pydrake.solvers import SolutionResult
@@ -392,81 +428,65 @@ class GfoSolver:
         active_set = ActiveSet(tuple(classify_contacts(f3, mu, self.friction)))
         f_fixed = np.where(np.repeat(active_set.loaded, 3), f3.reshape(-1), 0.0)
         r = kkt_residual(f_fixed, lam, mu * active_set.active, G, w_ext, self.friction, active_set)
-        return self._certified(f3, lam, mu, G, active_set.states, certificate,
-                               relative_residual(r, active_set, w_ext), float("inf"), 0, self.solver_name)
+        res = PolishResult(f3.reshape(-1), lam, mu, relative_residual(r, active_set, w_ext), 0, float("inf"))
+        return self._certified(res, mu, G, active_set.states, certificate, self.solver_name)
 
     def _polish(self, f, lam, mu, G, w_ext) -> GfoResult:
-        friction = self.friction
-        states = classify_contacts(f, mu, friction)
+        """Newton from the solver's point on the guessed active set, corrected up to
+        three times by the sign checks; weakly loaded contacts tried at the apex."""
+        states = classify_contacts(f, mu, self.friction)
         best = None
         for _ in range(4):
-            active_set = ActiveSet(tuple(states))
-            res = newton_polish(f.reshape(-1), lam, mu, G, w_ext, friction, active_set)
-            if best is None or res.residual < best[0].residual:
-                best = (res, active_set)
-            corrected = _check_active_set(res, G, friction, states, 1e-9)
-            if corrected is None:
-                best = (res, active_set)
+            attempt = (*self._newton(f, lam, mu, G, w_ext, states), states)
+            if best is None or attempt[0].residual < best[0].residual or attempt[2] is None:
+                best = attempt
+            if attempt[2] is None:
                 break
-            states = corrected
+            states = attempt[2]
         if best[0].residual > POLISHED:
             best = self._try_apex(f, lam, mu, G, w_ext, best)
-        res, active_set = best
-        return self._result(res, active_set, G, w_ext)
-
-    def _result(self, res, active_set, G, w_ext, warm: bool = False) -> GfoResult:
-        """The polished point as a result: ``optimal`` only if it certifies."""
-        friction = self.friction
-        f3 = res.f.reshape(-1, 3)
-        mu_out = res.mu.copy()
-        for i, state in enumerate(active_set.states):
-            if state == ZERO_FORCE:
-                mu_out[i] = zero_force_multipliers(G, res.lam, friction, i)[0]
-        certificate = certify(f3, res.lam, mu_out, G, w_ext, friction)
-        solver = "warm Newton" if warm else self.solver_name
+        res, mu_out, _, certificate, states = best
         if not certificate.ok:
             return GfoResult("failed", f"the polished point is not optimal: {certificate.reason()}",
-                             solver=solver)
-        return self._certified(f3, res.lam, mu_out, G, active_set.states, certificate, res.residual,
-                               res.condition, res.iterations, solver)
-
-    @staticmethod
-    def _certified(f3, lam, mu, G, states, certificate, residual, condition, iterations, solver) -> GfoResult:
-        # G's force rows hold the contact frames: R_OC,i f_i is the force in O.
-        forces_world = np.einsum("jik,ik->ij", G[:3].reshape(3, -1, 3), f3)
-        return GfoResult(
-            status="optimal",
-            F=float(np.linalg.norm(f3[:, 2])),
-            forces_local=f3,
-            forces_world=forces_world,
-            lam=lam,
-            mu=mu,
-            contacts=tuple(states),
-            kkt_residual=residual,
-            kkt_condition=condition,
-            solver=solver,
-            polish_iterations=iterations,
-            certificate=certificate,
-        )
+                             solver=self.solver_name)
+        return self._certified(res, mu_out, G, states, certificate, self.solver_name)
 
     def _try_apex(self, f, lam, mu, G, w_ext, best):
         """When the polish fails, weakly loaded contacts (‖f_i‖ < 1e-3·F) may be at the
         apex: fix them at zero force one by one, weakest first, and keep what polishes."""
         f3 = np.reshape(f, (-1, 3))
         ratio = np.linalg.norm(f3, axis=1) / np.linalg.norm(f3[:, 2])
-        states = list(best[1].states)
+        states = list(best[4])
         for i in np.argsort(ratio):
             if ratio[i] >= 1e-3 or states[i] == ZERO_FORCE:
                 continue
             states[i] = ZERO_FORCE
-            active_set = ActiveSet(tuple(states))
-            res = newton_polish(f.reshape(-1), lam, mu, G, w_ext, self.friction, active_set)
-            if (res.residual < best[0].residual
-                    and _check_active_set(res, G, self.friction, states, 1e-9) is None):
-                best = (res, active_set)
-                if res.residual <= POLISHED:
+            attempt = (*self._newton(f, lam, mu, G, w_ext, states), list(states))
+            if attempt[0].residual < best[0].residual and attempt[2] is None:
+                best = attempt
+                if attempt[0].residual <= POLISHED:
                     break
         return best
+
+    @staticmethod
+    def _certified(res, mu, G, states, certificate, solver) -> GfoResult:
+        f3 = np.reshape(res.f, (-1, 3))
+        # G's force rows hold the contact frames: R_OC,i f_i is the force in O.
+        forces_world = np.einsum("jik,ik->ij", G[:3].reshape(3, -1, 3), f3)
+        return GfoResult(
+            status="optimal",
+            F=float(np.sqrt(f3[:, 2] @ f3[:, 2])),
+            forces_local=f3,
+            forces_world=forces_world,
+            lam=res.lam,
+            mu=mu,
+            contacts=tuple(states),
+            kkt_residual=float(res.residual),
+            kkt_condition=float(res.condition),
+            solver=solver,
+            polish_iterations=int(res.iterations),
+            certificate=certificate,
+        )
 
 
 def solve_gfo(grasp: Grasp, solver: GfoSolver | None = None) -> GfoResult:
