@@ -20,8 +20,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-TARGETS = {"gfo_median_us": 200.0, "gfo_speedup_vs_cvxpy": 4.0, "sensitivity_speedup_vs_fd": 10.0,
-           "sensitivity_rel_error": 1e-5, "sgi_iteration_median_ms": 3.0}
+# Issue #11's targets (ratios from one run, side by side), and #3's for the sensitivities.
+TARGETS = {"gfo_cold_speedup_vs_cvxpy": 8.0, "gfo_warm_median_us": 30.0, "cli_batch_speedup_vs_cvxpy": 4.0,
+           "sensitivity_speedup_vs_fd": 10.0, "sensitivity_rel_error": 1e-5, "sgi_iteration_median_ms": 1.0}
+AT_MOST = ("gfo_warm_median_us", "sensitivity_rel_error", "sgi_iteration_median_ms")
 
 
 def _stats(times_s) -> dict:
@@ -111,10 +113,20 @@ def bench_gfo(n: int) -> dict:
     reference = _cvxpy_parametric(5, 0.8, tol=1e-12)
     F_ref = np.array([reference(G, w)[0] for G, w in grasps])
     reused = GfoSolver(5, 0.8)
+    program = GfoSolver(5, 0.8, fast=False)
+    numpy_reference = GfoSolver(5, 0.8, compiled=False)
     scs = GfoSolver(5, 0.8, solver=ScsSolver())
 
     def ours(G, w):
         r = reused.solve(G, w)
+        return r.F, r.forces_local.reshape(-1)
+
+    def ours_program(G, w):
+        r = program.solve(G, w)
+        return r.F, r.forces_local.reshape(-1)
+
+    def ours_numpy(G, w):
+        r = numpy_reference.solve(G, w)
         return r.F, r.forces_local.reshape(-1)
 
     def cold(G, w):
@@ -142,8 +154,11 @@ def bench_gfo(n: int) -> dict:
         return r.F, r.forces_local.reshape(-1)
 
     methods = {
-        "sgi-drake, reused program + Newton polish": (ours, grasps, F_ref),
-        "sgi-drake, cold program + Newton polish": (cold, grasps, F_ref),
+        "sgi-drake, cold: compiled interior point + Newton polish": (ours, grasps, F_ref),
+        "sgi-drake, cold: reused MathematicalProgram (Clarabel) + compiled polish": (ours_program, grasps,
+                                                                                     F_ref),
+        "sgi-drake, cold: reused MathematicalProgram + NumPy polish (reference)": (ours_numpy, grasps, F_ref),
+        "sgi-drake, cold: new GfoSolver per grasp": (cold, grasps, F_ref),
         "sgi-drake, warm Newton along an SGI-like path": (warm, path, path_ref),
         "cvxpy + Clarabel, DPP parameters, re-solve": (_cvxpy_parametric(5, 0.8), grasps, F_ref),
         "Drake + SCS, reused program + Newton polish": (drake_scs, grasps, F_ref),
@@ -160,6 +175,53 @@ def bench_gfo(n: int) -> dict:
                      "max_rel_error_F": float(rel.max()), "max_equilibrium_residual": float(max(residual)),
                      "off_by_more_than_1e-4": int(np.sum(rel > 1e-4))}
     return out
+
+
+def bench_cli_batch(lines: int) -> dict:
+    """`sgi-drake gfo` on a .jsonl of ``lines`` perturbed cylinder grasps, end to end, minus
+    the time of a one-line run (start-up), per grasp; beside cvxpy's re-solve per grasp."""
+    import subprocess
+    import tempfile
+
+    from sgi_drake.grasp import Grasp
+    from sgi_drake.surfaces import Cylinder, surface_frames
+
+    rng = np.random.default_rng(3)
+    rows = []
+    for _ in range(lines):
+        uv = _UV0 + rng.normal(scale=[0.05, 0.003], size=_UV0.shape)
+        p_OC, R_OC = surface_frames(Cylinder(0.03, 0.15), uv)
+        rows.append(json.dumps({"mass": 0.2, "gravity": [0, 0, -9.81], "com": [0, 0, 0], "friction": 0.8,
+                                "contacts": [{"position": p.tolist(), "normal": R[:, 2].tolist()}
+                                             for p, R in zip(p_OC, R_OC, strict=True)]}))
+    command = [sys.executable, "-m", "sgi_drake.cli", "gfo"]
+    with tempfile.TemporaryDirectory() as tmp:
+        one, many = Path(tmp, "one.jsonl"), Path(tmp, "many.jsonl")
+        one.write_text(rows[0] + "\n")
+        many.write_text("\n".join(rows) + "\n")
+        subprocess.run([*command, str(one)], capture_output=True, check=True)  # compile caches
+        walls = {}
+        for name, path in (("one", one), ("many", many)):
+            t0 = time.perf_counter()
+            out = subprocess.run([*command, str(path)], capture_output=True, text=True, check=True)
+            walls[name] = time.perf_counter() - t0
+            answers = [json.loads(a) for a in out.stdout.splitlines()]
+    assert len(answers) == lines and all(a["status"] == "optimal" for a in answers)
+    solve = _cvxpy_parametric(5, 0.8)
+    cvx_times = []
+    for row in rows[: min(lines, 300)]:
+        grasp = json.loads(row)
+        g = Grasp.from_normals([c["position"] for c in grasp["contacts"]],
+                               [c["normal"] for c in grasp["contacts"]], mass=0.2, gravity=[0, 0, -9.81],
+                               friction=0.8)
+        t0 = time.perf_counter()
+        solve(g.G(), g.w_ext())
+        cvx_times.append(time.perf_counter() - t0)
+    per_grasp = (walls["many"] - walls["one"]) / (lines - 1)
+    cvx = float(np.median(cvx_times))
+    return {"lines": lines, "wall_s": walls["many"], "startup_s": walls["one"],
+            "per_grasp_us": per_grasp * 1e6,
+            "cvxpy_per_grasp_us": cvx * 1e6, "speedup_vs_cvxpy": cvx / per_grasp}
 
 
 # --- 2. Sensitivities -------------------------------------------------------------------------
@@ -362,6 +424,11 @@ def markdown(results: dict) -> str:
     for name, r in results["sgi"].items():
         lines.append(f"| {name} | {r['iterations']} | {r['termination']} | {r['median_ms']:.2f} | "
                      f"{r['p95_ms']:.2f} | {r['run_s']:.2f} | {r['z0']:.4f} → {r['z']:.4f} |")
+    b = results["cli_batch"]
+    lines += ["", f"## 1b. `sgi-drake gfo` on a {b['lines']}-line .jsonl", "",
+              f"{b['wall_s']:.2f} s end to end, {b['startup_s']:.2f} s for a one-line run: "
+              f"{b['per_grasp_us']:.0f} µs a grasp, against {b['cvxpy_per_grasp_us']:.0f} µs for a cvxpy + "
+              f"Clarabel DPP re-solve: {b['speedup_vs_cvxpy']:.1f}× faster."]
     sc = results["scaling"]
     lines += ["", "## 4. Scaling (random convex grasps)", "",
               "| contacts | GFO median µs | GFO sensitivity µs |", "|---|---|---|"]
@@ -386,11 +453,12 @@ def main(argv=None) -> int:
     parser.add_argument("--json", metavar="FILE")
     parser.add_argument("--out", default=str(ROOT / "benchmarks"),
                         help="folder for results.md and the plot")
-    parser.add_argument("--only", choices=("gfo", "sensitivity", "sgi", "scaling", "black_box"),
+    parser.add_argument("--only", choices=("gfo", "cli_batch", "sensitivity", "sgi", "scaling", "black_box"),
                         help="run one part and print its numbers (writes no files)")
     args = parser.parse_args(argv)
     n = 30 if args.quick else 200
-    parts = {"gfo": lambda: bench_gfo(n), "sensitivity": lambda: bench_sensitivity(5 if args.quick else 40),
+    parts = {"gfo": lambda: bench_gfo(n), "cli_batch": lambda: bench_cli_batch(300 if args.quick else 3000),
+             "sensitivity": lambda: bench_sensitivity(5 if args.quick else 40),
              "sgi": bench_sgi, "scaling": lambda: bench_scaling(5 if args.quick else 30),
              "black_box": lambda: bench_black_box(300 if args.quick else 3000)}
     if args.only:
@@ -399,16 +467,18 @@ def main(argv=None) -> int:
     results = {"quick": args.quick, "machine": f"{platform.machine()}, {platform.python_version()}",
                **{name: run() for name, run in parts.items()}}
     gfo = results["gfo"]
-    ours = gfo["sgi-drake, reused program + Newton polish"]["median_us"]
     cvx = gfo["cvxpy + Clarabel, DPP parameters, re-solve"]["median_us"]
-    measured = {"gfo_median_us": ours, "gfo_speedup_vs_cvxpy": cvx / ours,
-                "sensitivity_speedup_vs_fd": results["sensitivity"]["speedup"],
-                "sensitivity_rel_error": results["sensitivity"]["max_rel_error"],
-                "sgi_iteration_median_ms": results["sgi"]["cylinder/corrected"]["median_ms"]}
-    at_most = ("gfo_median_us", "sensitivity_rel_error", "sgi_iteration_median_ms")
+    measured = {
+        "gfo_cold_speedup_vs_cvxpy": cvx / gfo["sgi-drake, cold: compiled interior point + Newton polish"][
+            "median_us"],
+        "gfo_warm_median_us": gfo["sgi-drake, warm Newton along an SGI-like path"]["median_us"],
+        "cli_batch_speedup_vs_cvxpy": results["cli_batch"]["speedup_vs_cvxpy"],
+        "sensitivity_speedup_vs_fd": results["sensitivity"]["speedup"],
+        "sensitivity_rel_error": results["sensitivity"]["max_rel_error"],
+        "sgi_iteration_median_ms": results["sgi"]["cylinder/corrected"]["median_ms"]}
     results["targets"] = {
-        k: {"goal": ("≤ " if k in at_most else "≥ ") + f"{TARGETS[k]:g}", "measured": v,
-            "met": bool(v <= TARGETS[k] if k in at_most else v >= TARGETS[k])}
+        k: {"goal": ("≤ " if k in AT_MOST else "≥ ") + f"{TARGETS[k]:g}", "measured": v,
+            "met": bool(v <= TARGETS[k] if k in AT_MOST else v >= TARGETS[k])}
         for k, v in measured.items()}
     from sgi_drake.report import atomic_write
 

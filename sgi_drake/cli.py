@@ -53,10 +53,13 @@ def _gfo_records(path: str, text: str):
 
 
 def cmd_gfo(args) -> int:
+    import orjson
+
     from .gfo import GfoSolver
     from .grasp_io import GraspInputError, grasp_from_json, parse_json
 
     text = _read_text(args.file)
+    out = sys.stdout.buffer
     solvers: dict = {}  # one program per (number of contacts, friction)
     outcomes = []
     for line_no, chunk in _gfo_records(args.file, text):
@@ -71,9 +74,9 @@ def cmd_gfo(args) -> int:
         if solver is None:
             solver = solvers[key] = GfoSolver(grasp.num_contacts, grasp.friction)
         result = solver.solve(grasp.G(), grasp.w_ext())
-        print(json.dumps({"line": line_no, **result.to_json()}), flush=False)
+        out.write(orjson.dumps({"line": line_no, **result.to_json()}, option=orjson.OPT_APPEND_NEWLINE))
         outcomes.append(result.status)
-    sys.stdout.flush()
+    out.flush()
     if "bad" in outcomes:
         return EXIT_BAD_INPUT
     if len(outcomes) == 1 and outcomes[0] == "infeasible":

@@ -280,17 +280,6 @@ class Scaling:
         D = self.D
         return G * D[:, None], w_ext * D / self.force
 
-    def scaled(self, result: GfoResult) -> GfoResult:
-        """A result in SI units (a warm start, say) in this scaling's units."""
-        return replace(result, forces_local=result.forces_local / self.force, lam=result.lam / self.D,
-                       F=result.F / self.force)
-
-    def unscaled(self, result: GfoResult) -> GfoResult:
-        if not result.optimal:
-            return result
-        return replace(result, F=result.F * self.force, forces_local=result.forces_local * self.force,
-                       forces_world=result.forces_world * self.force, lam=result.lam * self.D)
-
 
 class GfoSolver:
     """GFO for a fixed number of contacts and friction: one program, many solves.
@@ -300,9 +289,12 @@ class GfoSolver:
     certifies the answer (``certify``) before calling it ``optimal``. The Newton polish,
     its sign checks and the certificate run compiled (``kkt_compiled``) unless
     ``compiled=False``, which runs the NumPy reference (``kkt.newton_polish``) instead.
+    A cold solve first tries the compiled interior point (``gfo_ipm``, ``fast=True``);
+    only a point that does not certify goes to the program's solver.
     """
 
-    def __init__(self, num_contacts: int, friction, solver=None, compiled: bool = True):
+    def __init__(self, num_contacts: int, friction, solver=None, compiled: bool = True,
+                 fast: bool = True):
         from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
         self.num_contacts = num_contacts
@@ -313,10 +305,13 @@ class GfoSolver:
         self.solver = solver or ClarabelSolver()
         self.solver_name = self.solver.solver_id().name()
         self.compiled = compiled
+        self.fast = fast and compiled
         if compiled:
-            from . import kkt_compiled
+            from . import gfo_ipm, kkt_compiled
 
             self._kernels = kkt_compiled
+            self._ipm = gfo_ipm.ipm_solve
+            self._codes: dict = {}  # state names → kernel codes
 
     def solve(self, G: np.ndarray, w_ext: np.ndarray, warm: GfoResult | None = None) -> GfoResult:
         """Solve the GFO for grasp matrix ``G`` and load ``w_ext`` (object frame, SI).
@@ -332,31 +327,40 @@ class GfoSolver:
         if G.shape != (6, 3 * self.num_contacts) or w_ext.shape != (6,):
             raise ValueError(f"G must be (6, {3 * self.num_contacts}) and w_ext (6,), "
                              f"got {G.shape} and {w_ext.shape}")
-        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(w_ext))):
+        if self.compiled:
+            Gs, ws, force, length = self._kernels.scaled_problem(G, w_ext)
+            scaling = Scaling(force, length)
+        else:
+            scaling = Scaling.of(G, w_ext) if np.all(np.isfinite(G)) else Scaling(np.nan, 1.0)
+            Gs, ws = scaling.problem(G, w_ext)
+        if not np.isfinite(scaling.force):
             return GfoResult("failed", "G or w_ext has a non-finite entry", solver=self.solver_name)
-        scaling = Scaling.of(G, w_ext)
-        if not (scaling.force > 0 and np.isfinite(scaling.force)):
-            return GfoResult("failed", f"the load w_ext has norm {scaling.force:g}: F* = 0 and λ is "
-                             "undefined", solver=self.solver_name)
-        Gs, ws = scaling.problem(G, w_ext)
+        if not scaling.force > 0:
+            return GfoResult("failed", "the load w_ext is zero: F* = 0 and λ is undefined",
+                             solver=self.solver_name)
+        self._scaling = scaling
         if warm is not None and warm.optimal:
-            result = self._warm_solve(Gs, ws, scaling.scaled(warm))
+            result = self._warm_solve(Gs, ws, warm)
             if result is not None:
-                return scaling.unscaled(result)
-        return scaling.unscaled(self._cold_solve(Gs, ws))
+                return result
+        return self._cold_solve(Gs, ws)
 
     def _newton(self, f, lam, mu, G, w_ext, states, max_iterations: int = 12, chord: bool = True):
         """Newton on the active set ``states``, then its sign checks and certificate:
         (PolishResult, μ with the apex duals, the corrected states or None, Certificate)."""
         if self.compiled:
             k = self._kernels
-            codes = k.codes(states)
-            f, lam, mu, residual, iterations, condition = k.polish(
+            key = tuple(states)
+            codes = self._codes.get(key)
+            if codes is None:
+                codes = self._codes[key] = k.codes(states)
+            f, lam, mu, residual, iterations, condition, mu_out, new, changed, cert = k.polish_and_check(
                 np.ascontiguousarray(f, dtype=float).reshape(-1), np.asarray(lam, dtype=float),
-                np.asarray(mu, dtype=float), G, w_ext, self.friction, codes, 1e-13, max_iterations, chord)
-            mu_out, new, changed, cert = k.check(f, lam, mu, G, w_ext, self.friction, codes, 1e-9)
+                np.asarray(mu, dtype=float), G, w_ext, self.friction, codes, 1e-13, max_iterations, chord,
+                1e-9)
             res = PolishResult(f, lam, mu, residual, iterations, condition)
-            return res, mu_out, (list(k.names(new)) if changed else None), Certificate(*map(float, cert))
+            return (res, mu_out, (list(k.names(new)) if changed else None),
+                    Certificate(float(cert[0]), float(cert[1]), float(cert[2]), float(cert[3])))
         res = newton_polish(np.reshape(f, -1), lam, mu, G, w_ext, self.friction, ActiveSet(tuple(states)),
                             tol=1e-13, max_iterations=max_iterations, chord=chord)
         corrected = _check_active_set(res, G, self.friction, states, 1e-9)
@@ -367,14 +371,27 @@ class GfoSolver:
         return res, mu_out, corrected, certify(res.f, res.lam, mu_out, G, w_ext, self.friction)
 
     def _warm_solve(self, G, w_ext, warm: GfoResult) -> GfoResult | None:
+        """Newton from ``warm`` (SI units; G and w_ext scaled) on its active set."""
         states = warm.contacts
+        scaling = self._scaling
         res, mu_out, corrected, certificate = self._newton(
-            warm.forces_local, warm.lam, warm.mu, G, w_ext, states, max_iterations=5, chord=False)
+            warm.forces_local / scaling.force, warm.lam / scaling.D, warm.mu, G, w_ext, states,
+            max_iterations=5, chord=False)
         if res.residual > POLISHED or corrected is not None or not certificate.ok:
             return None
         return self._certified(res, mu_out, G, states, certificate, "warm Newton")
 
     def _cold_solve(self, G: np.ndarray, w_ext: np.ndarray, options=None) -> GfoResult:
+        if self.fast and options is None:
+            f, lam, mu, _, _ = self._ipm(G, w_ext, self.friction)
+            if np.isfinite(f.sum() + lam.sum() + mu.sum()):
+                result = self._polish(f.reshape(-1, 3), lam, mu, G, w_ext, "interior point")
+                if result.optimal:
+                    return result
+        return self._program_solve(G, w_ext, options)
+
+    def _program_solve(self, G: np.ndarray, w_ext: np.ndarray, options=None) -> GfoResult:
+        """The MathematicalProgram's solve (Clarabel), polished and certified."""
         from pydrake.solvers import SolutionResult
 
         b = self.bindings
@@ -414,7 +431,7 @@ class GfoSolver:
         for name in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
             options.SetOption(self.solver.solver_id(), name, 1e-12)
         options.SetOption(self.solver.solver_id(), "max_iter", 400)
-        result = self._cold_solve(G, w_ext, options)
+        result = self._program_solve(G, w_ext, options)
         if not result.optimal and result.status == "failed":
             result = replace(result, reason=f"{why}; at tolerance 1e-12: {result.reason}")
         return result
@@ -431,10 +448,14 @@ class GfoSolver:
         res = PolishResult(f3.reshape(-1), lam, mu, relative_residual(r, active_set, w_ext), 0, float("inf"))
         return self._certified(res, mu, G, active_set.states, certificate, self.solver_name)
 
-    def _polish(self, f, lam, mu, G, w_ext) -> GfoResult:
+    def _polish(self, f, lam, mu, G, w_ext, solver: str | None = None) -> GfoResult:
         """Newton from the solver's point on the guessed active set, corrected up to
         three times by the sign checks; weakly loaded contacts tried at the apex."""
-        states = classify_contacts(f, mu, self.friction)
+        if self.compiled:
+            k = self._kernels
+            states = list(k.names(k.classify(np.reshape(f, -1), mu, self.friction, ZERO_FORCE_TOL)))
+        else:
+            states = classify_contacts(f, mu, self.friction)
         best = None
         for _ in range(4):
             attempt = (*self._newton(f, lam, mu, G, w_ext, states), states)
@@ -446,10 +467,11 @@ class GfoSolver:
         if best[0].residual > POLISHED:
             best = self._try_apex(f, lam, mu, G, w_ext, best)
         res, mu_out, _, certificate, states = best
+        solver = solver or self.solver_name
         if not certificate.ok:
             return GfoResult("failed", f"the polished point is not optimal: {certificate.reason()}",
-                             solver=self.solver_name)
-        return self._certified(res, mu_out, G, states, certificate, self.solver_name)
+                             solver=solver)
+        return self._certified(res, mu_out, G, states, certificate, solver)
 
     def _try_apex(self, f, lam, mu, G, w_ext, best):
         """When the polish fails, weakly loaded contacts (‖f_i‖ < 1e-3·F) may be at the
@@ -468,19 +490,26 @@ class GfoSolver:
                     break
         return best
 
-    @staticmethod
-    def _certified(res, mu, G, states, certificate, solver) -> GfoResult:
-        f3 = np.reshape(res.f, (-1, 3))
-        # G's force rows hold the contact frames: R_OC,i f_i is the force in O.
-        forces_world = np.einsum("jik,ik->ij", G[:3].reshape(3, -1, 3), f3)
+    def _certified(self, res, mu, G, states, certificate, solver) -> GfoResult:
+        """The certified point of the scaled problem as a result in SI units."""
+        force, length = self._scaling.force, self._scaling.length
+        if self.compiled:
+            f3, forces_world, lam, F = self._kernels.unscale(G, res.f, res.lam, force, length)
+        else:
+            f3 = np.reshape(res.f, (-1, 3)) * force
+            # G's force rows hold the contact frames: R_OC,i f_i is the force in O.
+            forces_world = np.einsum("jik,ik->ij", G[:3].reshape(3, -1, 3), f3)
+            lam = res.lam.copy()
+            lam[3:] /= length
+            F = np.sqrt(f3[:, 2] @ f3[:, 2])
         return GfoResult(
             status="optimal",
-            F=float(np.sqrt(f3[:, 2] @ f3[:, 2])),
+            F=float(F),
             forces_local=f3,
             forces_world=forces_world,
-            lam=res.lam,
+            lam=lam,
             mu=mu,
-            contacts=tuple(states),
+            contacts=states if isinstance(states, tuple) else tuple(states),
             kkt_residual=float(res.residual),
             kkt_condition=float(res.condition),
             solver=solver,

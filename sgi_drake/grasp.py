@@ -25,6 +25,19 @@ def grasp_matrix(p_OC: np.ndarray, R_OC: np.ndarray, p_OCm=(0.0, 0.0, 0.0)) -> n
     the centre of mass, all in the object frame O.
     """
     p_OCm = np.asarray(p_OCm)
+    if np.asarray(p_OC).dtype != object and np.asarray(R_OC).dtype != object:
+        # Floats, vectorised: column k of contact i is [R_i e_k; (p_i − c) × R_i e_k].
+        R = np.asarray(R_OC, dtype=float)
+        r = np.asarray(p_OC, dtype=float) - p_OCm
+        nc = R.shape[0]
+        G = np.empty((6, 3 * nc))
+        G[:3] = R.transpose(1, 0, 2).reshape(3, -1)
+        rx, ry, rz = r[:, 0:1], r[:, 1:2], r[:, 2:3]
+        cx, cy, cz = R[:, 0, :], R[:, 1, :], R[:, 2, :]
+        G[3] = (ry * cz - rz * cy).reshape(-1)
+        G[4] = (rz * cx - rx * cz).reshape(-1)
+        G[5] = (rx * cy - ry * cx).reshape(-1)
+        return G
     blocks = [np.vstack([R, skew(p - p_OCm) @ R]) for p, R in zip(p_OC, R_OC, strict=True)]
     return np.hstack(blocks)
 
@@ -46,15 +59,20 @@ def frame_from_normal(normal) -> np.ndarray:
 def frames_from_normals(normals) -> np.ndarray:
     """``frame_from_normal`` for each row of ``normals`` (nc, 3): R_OC (nc, 3, 3)."""
     n = np.asarray(normals, dtype=float)
-    n = n / np.sqrt(np.sum(n * n, axis=1))[:, None]
+    n = n / np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
     rows = np.arange(n.shape[0])
     k = np.argmin(np.abs(n), axis=1)
     # t1 = e_k − n n_k, normalised; t2 = n × t1.
     t1 = -n * n[rows, k][:, None]
     t1[rows, k] += 1.0
-    t1 /= np.sqrt(np.sum(t1 * t1, axis=1))[:, None]
-    t2 = np.cross(n, t1)
-    return np.stack([t1, t2, n], axis=2)
+    t1 /= np.sqrt(np.einsum("ij,ij->i", t1, t1))[:, None]
+    R = np.empty((n.shape[0], 3, 3))
+    R[:, :, 0] = t1
+    R[:, 0, 1] = n[:, 1] * t1[:, 2] - n[:, 2] * t1[:, 1]
+    R[:, 1, 1] = n[:, 2] * t1[:, 0] - n[:, 0] * t1[:, 2]
+    R[:, 2, 1] = n[:, 0] * t1[:, 1] - n[:, 1] * t1[:, 0]
+    R[:, :, 2] = n
+    return R
 
 
 @dataclass

@@ -66,10 +66,24 @@ def _number(value, where: str) -> float:
     return value
 
 
-def _vector3(value, where: str) -> np.ndarray:
+_NUMBER_TYPES = (int, float)
+_CONTACT_KEYS = frozenset(CONTACT_FIELDS)
+# Coordinates beyond this would overflow a double in G's torques or in a normal's norm.
+COORDINATE_LIMIT = 1e150
+
+
+def _vector3(value, where: str) -> list:
+    """A list of 3 finite numbers (checked here) within ±COORDINATE_LIMIT."""
+    if (type(value) is list and len(value) == 3 and type(value[0]) in _NUMBER_TYPES
+            and type(value[1]) in _NUMBER_TYPES and type(value[2]) in _NUMBER_TYPES):
+        if all(-COORDINATE_LIMIT <= v <= COORDINATE_LIMIT for v in value):  # False for nan
+            return value
     if not isinstance(value, list) or len(value) != 3:
         raise GraspInputError(f"field '{where}': expected a list of 3 numbers")
-    return np.array([_number(v, f"{where}[{k}]") for k, v in enumerate(value)])
+    numbers = [_number(v, f"{where}[{k}]") for k, v in enumerate(value)]
+    big = max(abs(v) for v in numbers)
+    raise GraspInputError(f"field '{where}': |{_quote(f'{big:g}')}| is out of range (at most "
+                          f"{COORDINATE_LIMIT:g}; products would overflow a double)")
 
 
 def _fields(obj, allowed: tuple[str, ...], where: str) -> None:
@@ -94,7 +108,7 @@ def grasp_from_json(obj) -> Grasp:
     if friction <= 0:
         raise GraspInputError(f"field 'friction': must be > 0, got {friction}")
     gravity = _vector3(obj["gravity"], "gravity")
-    if not np.any(gravity):
+    if not any(gravity):
         raise GraspInputError("field 'gravity': is zero, so no force is needed and λ is undefined")
     com = _vector3(obj["com"], "com")
     contacts = obj["contacts"]
@@ -104,27 +118,22 @@ def grasp_from_json(obj) -> Grasp:
         raise GraspInputError(f"field 'contacts': need at least 2 contacts, got {len(contacts)}")
     positions, normals = [], []
     for i, contact in enumerate(contacts):
-        where = f"contacts[{i}]"
-        _fields(contact, CONTACT_FIELDS, where)
-        positions.append(_vector3(contact["position"], f"{where}.position"))
-        normals.append(_vector3(contact["normal"], f"{where}.normal"))
-    positions, normals = np.array(positions), np.array(normals)
-    with np.errstate(over="ignore", invalid="ignore"):
-        norms = np.sqrt(np.sum(normals * normals, axis=1))
-        arms = np.sqrt(np.sum((positions - com) ** 2, axis=1))
-        load = mass * float(np.sqrt(gravity @ gravity))
-    for i in range(len(contacts)):
-        if not np.isfinite(norms[i]):
-            raise GraspInputError(f"field 'contacts[{i}].normal': its length overflows a double")
-        if norms[i] < 1e-12 * max(1.0, np.abs(normals[i]).max()) or norms[i] == 0:
-            raise GraspInputError(f"field 'contacts[{i}].normal': is the zero vector")
-        if not np.isfinite(arms[i]) or arms[i] > 1e150:
-            raise GraspInputError(f"field 'contacts[{i}].position': {arms[i]:.3g} m from 'com' is out "
-                                  "of range (torques would overflow a double)")
-    if not np.isfinite(load) or load > 1e150:
+        if not (type(contact) is dict and contact.keys() == _CONTACT_KEYS):
+            _fields(contact, CONTACT_FIELDS, f"contacts[{i}]")
+        positions.append(_vector3(contact["position"], f"contacts[{i}].position"))
+        normals.append(_vector3(contact["normal"], f"contacts[{i}].normal"))
+    normals = np.array(normals, dtype=float)
+    norms = np.sqrt(np.einsum("ij,ij->i", normals, normals))
+    tiny = norms < 1e-12 * np.abs(normals).max(axis=1)
+    if np.any(tiny) or np.any(norms == 0):
+        i = int(np.flatnonzero(tiny | (norms == 0))[0])
+        raise GraspInputError(f"field 'contacts[{i}].normal': is the zero vector")
+    load = mass * math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
+    if not math.isfinite(load) or load > 1e150:
         raise GraspInputError(f"field 'mass': the load mass × |gravity| = {load:.3g} N overflows")
     if load < 1e-150:
         raise GraspInputError(f"field 'mass': the load mass × |gravity| = {load:.3g} N underflows")
     return Grasp.from_normals(
-        positions, normals / norms[:, None], mass=mass, gravity=gravity, friction=friction, p_OCm=com,
+        np.array(positions, dtype=float), normals / norms[:, None], mass=mass, gravity=gravity,
+        friction=friction, p_OCm=com,
     )

@@ -17,9 +17,11 @@ from .kkt import ACTIVE, INACTIVE, ZERO_FORCE
 STATE_CODES = {ACTIVE: 0, INACTIVE: 1, ZERO_FORCE: 2}
 STATE_NAMES = (ACTIVE, INACTIVE, ZERO_FORCE)
 _ACTIVE, _INACTIVE, _ZERO = 0, 1, 2
+# NumPy's error model: x/0 is inf or nan (as in the reference), not ZeroDivisionError.
+_jit = njit(cache=True, error_model="numpy")
 
 
-@njit(cache=True)
+@_jit
 def _layout(states):
     """Force indices (loaded contacts' f), active contacts, and the reduced size."""
     nc = states.size
@@ -45,7 +47,7 @@ def _layout(states):
     return force_indices, active
 
 
-@njit(cache=True)
+@_jit
 def _unpack(x, nc, force_indices, active):
     n_f = force_indices.size
     f = np.zeros(3 * nc)
@@ -58,7 +60,7 @@ def _unpack(x, nc, force_indices, active):
     return f, lam, mu
 
 
-@njit(cache=True)
+@_jit
 def _pack(f, lam, mu, force_indices, active):
     n_f = force_indices.size
     x = np.empty(n_f + 6 + active.size)
@@ -70,7 +72,7 @@ def _pack(f, lam, mu, force_indices, active):
     return x
 
 
-@njit(cache=True)
+@_jit
 def _residual(x, G, w, friction, force_indices, active):
     nc = friction.size
     f, lam, mu = _unpack(x, nc, force_indices, active)
@@ -97,7 +99,7 @@ def _residual(x, G, w, friction, force_indices, active):
     return r
 
 
-@njit(cache=True)
+@_jit
 def _relative(r, n_f, w):
     w_max = max(np.max(np.abs(w)), 1e-300)
     rest = np.max(np.abs(r[n_f:])) / w_max
@@ -106,7 +108,7 @@ def _relative(r, n_f, w):
     return max(np.max(np.abs(r[:n_f])), rest)
 
 
-@njit(cache=True)
+@_jit
 def _matrix(x, G, friction, force_indices, active):
     nc = friction.size
     f, lam, mu = _unpack(x, nc, force_indices, active)
@@ -154,12 +156,13 @@ def _matrix(x, G, friction, force_indices, active):
     return out
 
 
-@njit(cache=True)
+@_jit
 def _lu(K):
     """LU with partial pivoting: PK = LU in one array; singular when a pivot is 0."""
     n = K.shape[0]
     A = K.copy()
     piv = np.arange(n)
+    pivot_row = np.empty(n)
     singular = False
     for k in range(n):
         p = k
@@ -176,16 +179,19 @@ def _lu(K):
                 A[k, j], A[p, j] = A[p, j], A[k, j]
             piv[k], piv[p] = piv[p], piv[k]
         inv = 1.0 / A[k, k]
+        m = n - k - 1
+        for j in range(m):  # a separate buffer lets the inner loop vectorise
+            pivot_row[j] = A[k, k + 1 + j]
         for i in range(k + 1, n):
             A[i, k] *= inv
             lik = A[i, k]
             if lik != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= lik * A[k, j]
+                for j in range(m):
+                    A[i, k + 1 + j] -= lik * pivot_row[j]
     return A, piv, singular
 
 
-@njit(cache=True)
+@_jit
 def _lu_solve(A, piv, b):
     n = b.size
     y = np.empty(n)
@@ -201,7 +207,7 @@ def _lu_solve(A, piv, b):
     return y
 
 
-@njit(cache=True)
+@_jit
 def _lu_solve_transposed(A, piv, b):
     """Kᵀ z = b with PK = LU: Uᵀ u = b, Lᵀ v = u, z = Pᵀ v."""
     n = b.size
@@ -219,7 +225,7 @@ def _lu_solve_transposed(A, piv, b):
     return z
 
 
-@njit(cache=True)
+@_jit
 def _condition(K, A, piv, singular):
     """κ₁(K) with Hager's estimate of ‖K⁻¹‖₁ (as LAPACK's dgecon); inf when singular."""
     if singular:
@@ -227,25 +233,35 @@ def _condition(K, A, piv, singular):
     n = K.shape[0]
     norm_K = 0.0
     for j in range(n):
-        norm_K = max(norm_K, np.sum(np.abs(K[:, j])))
+        column = 0.0
+        for i in range(n):
+            column += abs(K[i, j])
+        norm_K = max(norm_K, column)
     x = np.full(n, 1.0 / n)
+    xi = np.empty(n)
     estimate = 0.0
     for _ in range(5):
         y = _lu_solve(A, piv, x)
-        estimate = np.sum(np.abs(y))
-        xi = np.sign(y)
-        xi[xi == 0.0] = 1.0
+        estimate = 0.0
+        for i in range(n):
+            estimate += abs(y[i])
+            xi[i] = 1.0 if y[i] >= 0.0 else -1.0
         z = _lu_solve_transposed(A, piv, xi)
-        j = np.argmax(np.abs(z))
-        if abs(z[j]) <= z @ x:
+        j = 0
+        zx = 0.0
+        for i in range(n):
+            zx += z[i] * x[i]
+            if abs(z[i]) > abs(z[j]):
+                j = i
+        if abs(z[j]) <= zx:
             break
-        x = np.zeros(n)
+        x[:] = 0.0
         x[j] = 1.0
     c = norm_K * estimate
     return c if np.isfinite(c) else np.inf
 
 
-@njit(cache=True)
+@_jit
 def polish(f, lam, mu, G, w, friction, states, tol, max_iterations, chord):
     """``kkt.newton_polish`` compiled: (f, λ, μ, residual, iterations, condition)."""
     nc = friction.size
@@ -302,7 +318,7 @@ def polish(f, lam, mu, G, w, friction, states, tol, max_iterations, chord):
     return f_out, lam_out, mu_out, res, iterations, condition
 
 
-@njit(cache=True)
+@_jit
 def check(f, lam, mu, G, w, friction, states, tol):
     """Sign checks and certificate of a polished point: (μ with apex duals, corrected
     states, whether they changed, certificate [equilibrium, cone, dual, gap])."""
@@ -332,7 +348,36 @@ def check(f, lam, mu, G, w, friction, states, tol):
     return mu_out, new, changed, certificate(f, lam, mu_out, G, w, friction)
 
 
-@njit(cache=True)
+@_jit
+def polish_and_check(f, lam, mu, G, w, friction, states, tol, max_iterations, chord, sign_tol):
+    """``polish`` then ``check`` in one call (the warm path's whole numerical work)."""
+    f, lam, mu, res, iterations, condition = polish(f, lam, mu, G, w, friction, states, tol,
+                                                    max_iterations, chord)
+    mu_out, new, changed, cert = check(f, lam, mu, G, w, friction, states, sign_tol)
+    return f, lam, mu, res, iterations, condition, mu_out, new, changed, cert
+
+
+@_jit
+def unscale(G, f, lam, force, length):
+    """SI results from the scaled problem's f, λ: f (nc, 3), R_OC f (nc, 3), λ, F."""
+    nc = f.size // 3
+    f3 = np.empty((nc, 3))
+    world = np.empty((nc, 3))
+    F = 0.0
+    for i in range(nc):
+        for k in range(3):
+            f3[i, k] = f[3 * i + k] * force
+        F += f3[i, 2] ** 2
+        # G's force rows hold the contact frames: R_OC,i f_i is the force in O.
+        for r in range(3):
+            world[i, r] = G[r, 3 * i] * f3[i, 0] + G[r, 3 * i + 1] * f3[i, 1] + G[r, 3 * i + 2] * f3[i, 2]
+    lam_si = lam.copy()
+    for r in range(3, 6):
+        lam_si[r] /= length
+    return f3, world, lam_si, np.sqrt(F)
+
+
+@_jit
 def certificate(f, lam, mu, G, w, friction):
     """``gfo.certify`` compiled: [equilibrium, cone, dual, gap], each relative."""
     out = np.full(4, np.inf)
@@ -356,6 +401,55 @@ def certificate(f, lam, mu, G, w, friction):
     out[2] = max(dual, np.sqrt(normal) - 1.0)
     out[3] = abs(F - lam @ w) / F
     return out
+
+
+@_jit
+def classify(f, mu, friction, zero_force_tol):
+    """``gfo.classify_contacts`` compiled, as state codes."""
+    nc = friction.size
+    F = 0.0
+    for i in range(nc):
+        F += f[3 * i + 2] ** 2
+    F = np.sqrt(F)
+    out = np.empty(nc, dtype=np.int64)
+    for i in range(nc):
+        t = np.sqrt(f[3 * i] ** 2 + f[3 * i + 1] ** 2)
+        norm = np.sqrt(t * t + f[3 * i + 2] ** 2)
+        if norm <= zero_force_tol * F:
+            out[i] = _ZERO
+        elif mu[i] * F > friction[i] * f[3 * i + 2] - t:
+            out[i] = _ACTIVE
+        else:
+            out[i] = _INACTIVE
+    return out
+
+
+@_jit
+def scaled_problem(G, w):
+    """``gfo.Scaling`` compiled: (G', w', force, length); force is nan if an entry of G
+    or w is not finite, 0 for a zero load."""
+    nc = G.shape[1] // 3
+    length = 0.0
+    finite = np.all(np.isfinite(G)) and np.all(np.isfinite(w))
+    for i in range(nc):
+        s = 0.0
+        for r in range(3, 6):
+            for c in range(3 * i, 3 * i + 3):
+                s += G[r, c] ** 2
+        length = max(length, s)
+    length = np.sqrt(length / 2.0)
+    if not (length > 0.0 and np.isfinite(length)):
+        length = 1.0
+    force = max(np.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2),
+                np.sqrt(w[3] ** 2 + w[4] ** 2 + w[5] ** 2) / length)
+    if not finite or not np.isfinite(force):
+        return G.copy(), w.copy(), np.nan, length
+    Gs = G.copy()
+    ws = w / max(force, 1e-300)
+    for r in range(3, 6):
+        Gs[r, :] /= length
+        ws[r] /= length
+    return Gs, ws, force, length
 
 
 def codes(states) -> np.ndarray:

@@ -105,31 +105,34 @@ def test_certificate_rejects_wrong_points():
     assert result.certificate.worst <= CERTIFY_TOL
 
 
-def test_an_uncertified_polish_is_not_called_optimal(monkeypatch):
-    """Break the Newton polish (it returns a point off the optimum): the solver must fall
-    back to a certified point or say `failed`, never report the wrong point as optimal."""
-    import sgi_drake.gfo as gfo
+@pytest.mark.parametrize("compiled", [True, False])
+def test_an_uncertified_polish_is_not_called_optimal(monkeypatch, compiled):
+    """Break the Newton polish (it returns a point off the optimum, with its sign checks
+    passing): the solver must fall back to a certified point (the solver's own) or say
+    `failed`, never report the wrong point as optimal."""
+    from sgi_drake.gfo import certify as real_certify
 
-    real = gfo.newton_polish
+    real = GfoSolver._newton
 
-    def sabotaged(f, lam, mu, *args, **kwargs):
-        res = real(f, lam, mu, *args, **kwargs)
-        return replace(res, f=1.05 * res.f, mu=-res.mu)
+    def sabotaged(self, f, lam, mu, G, w_ext, states, *args, **kwargs):
+        res, mu_out, _, _ = real(self, f, lam, mu, G, w_ext, states, *args, **kwargs)
+        res = replace(res, f=1.05 * res.f, mu=-res.mu)
+        return res, -mu_out, None, real_certify(res.f, res.lam, -mu_out, G, w_ext, self.friction)
 
-    monkeypatch.setattr(gfo, "newton_polish", sabotaged)
+    monkeypatch.setattr(GfoSolver, "_newton", sabotaged)
     rng = np.random.default_rng(2)
-    exact = []
+    optimal = 0
     for _ in range(20):
         grasp = random_convex_grasp(rng, 5)
-        exact.append((grasp, GfoSolver(5, grasp.friction)))
-    for grasp, solver in exact:
-        result = solver.solve(grasp.G(), grasp.w_ext())
+        result = GfoSolver(5, grasp.friction, compiled=compiled).solve(grasp.G(), grasp.w_ext())
         if result.optimal:
+            optimal += 1
             assert result.certificate.ok and result.solver == "Clarabel"
             status, F, *_ = cvxpy_gfo(grasp.G(), grasp.w_ext(), grasp.friction)
             assert result.F == pytest.approx(F, rel=1e-6)
         else:
             assert result.status in ("infeasible", "failed") and result.reason
+    assert optimal >= 5  # the tight re-solve's own point certifies
 
 
 def _feasible(rng, n):

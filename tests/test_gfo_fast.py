@@ -1,0 +1,87 @@
+"""The compiled paths (interior point, Newton kernels) against the MathematicalProgram path
+and the NumPy reference, on the same grasps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import cvxpy_gfo, random_convex_grasp
+
+from sgi_drake.gfo import GfoSolver
+from sgi_drake.gfo_ipm import _max_step, _nt, _smv
+
+
+def _grasps(seed: int, count: int):
+    rng = np.random.default_rng(seed)
+    return [random_convex_grasp(rng, int(rng.integers(3, 13))) for _ in range(count)]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_interior_point_agrees_with_the_program_and_cvxpy(seed):
+    used = {"interior point": 0}
+    for grasp in _grasps(seed, 80):
+        G, w = grasp.G(), grasp.w_ext()
+        fast = GfoSolver(grasp.num_contacts, grasp.friction).solve(G, w)
+        program = GfoSolver(grasp.num_contacts, grasp.friction, fast=False).solve(G, w)
+        reference = GfoSolver(grasp.num_contacts, grasp.friction, compiled=False).solve(G, w)
+        assert fast.status == program.status == reference.status
+        if not fast.optimal:
+            continue
+        used[fast.solver] = used.get(fast.solver, 0) + 1
+        assert program.solver == "Clarabel" and reference.solver == "Clarabel"
+        for other in (program, reference):
+            assert fast.F == pytest.approx(other.F, rel=1e-12)
+            np.testing.assert_allclose(fast.forces_local, other.forces_local, rtol=0, atol=1e-10 * fast.F)
+            assert fast.contacts == other.contacts
+            if fast.kkt_regular:
+                np.testing.assert_allclose(fast.lam, other.lam, rtol=1e-8,
+                                           atol=1e-10 * np.abs(fast.lam).max())
+        status, F, *_ = cvxpy_gfo(G, w, grasp.friction)
+        assert fast.F == pytest.approx(F, rel=1e-7)
+    # The interior point answers nearly all feasible grasps without a conic solver call.
+    assert used["interior point"] >= 0.9 * sum(used.values())
+
+
+def test_warm_newton_along_a_path_matches_cold_solves():
+    rng = np.random.default_rng(4)
+    grasp = random_convex_grasp(rng, 5)
+    solver = GfoSolver(5, grasp.friction)
+    cold_solver = GfoSolver(5, grasp.friction, fast=False)
+    last = solver.solve(grasp.G(), grasp.w_ext())
+    assert last.optimal
+    warm_used = 0
+    for step in range(60):
+        p = grasp.p_OC + 2e-5 * step * np.array([1.0, -0.5, 0.3])
+        G = type(grasp)(p_OC=p, R_OC=grasp.R_OC, mass=grasp.mass, gravity=grasp.gravity,
+                        friction=grasp.friction, p_OCm=grasp.p_OCm).G()
+        last = solver.solve(G, grasp.w_ext(), warm=last)
+        cold = cold_solver.solve(G, grasp.w_ext())
+        assert last.optimal and cold.optimal
+        warm_used += last.solver == "warm Newton"
+        assert last.F == pytest.approx(cold.F, rel=1e-12)
+        np.testing.assert_allclose(last.lam, cold.lam, rtol=1e-8, atol=1e-10 * np.abs(cold.lam).max())
+    assert warm_used >= 55
+
+
+def test_nesterov_todd_scaling_and_step_to_the_boundary():
+    rng = np.random.default_rng(9)
+    for _ in range(50):
+        x = np.concatenate([[0.0], rng.normal(size=2)])
+        x[0] = np.linalg.norm(x[1:]) + rng.uniform(0.01, 2)
+        s = np.concatenate([[0.0], rng.normal(size=2)])
+        s[0] = np.linalg.norm(s[1:]) + rng.uniform(0.01, 2)
+        W, Wi, lam = _nt(*x, *s)
+        full = np.array([[W[0], W[1], W[2]], [W[1], W[3], W[4]], [W[2], W[4], W[5]]])
+        inverse = np.array([[Wi[0], Wi[1], Wi[2]], [Wi[1], Wi[3], Wi[4]], [Wi[2], Wi[4], Wi[5]]])
+        np.testing.assert_allclose(full @ inverse, np.eye(3), atol=1e-10)
+        np.testing.assert_allclose(full @ x, lam, atol=1e-12)  # W x = λ …
+        np.testing.assert_allclose(inverse @ s, lam, atol=1e-10)  # … = W⁻¹ s
+        np.testing.assert_allclose(_smv(W, *x), lam, atol=1e-12)
+        d = rng.normal(size=3)
+        alpha = _max_step(*x, *d)
+        y = x + alpha * d
+        if alpha < 1.0:  # exactly on the boundary
+            assert y[0] == pytest.approx(np.linalg.norm(y[1:]), abs=1e-9)
+        for a in np.linspace(0, alpha, 7)[:-1]:
+            z = x + a * d
+            assert z[0] > np.linalg.norm(z[1:]) - 1e-12
