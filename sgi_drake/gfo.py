@@ -38,6 +38,9 @@ ZERO_FORCE_TOL = 1e-6
 REGULAR_CONDITION = 1e10
 # A polish that reaches this relative KKT residual has found the exact optimum.
 POLISHED = 1e-10
+# Newton polishes to this relative KKT residual (a few ulps): F* is then exact to ~1e-15,
+# which finite differences of re-solved problems (h ~ 1e-6) need.
+POLISH_TOL = 1e-15
 # An answer is ``optimal`` only if every part of its certificate is below this (relative).
 CERTIFY_TOL = 1e-9
 
@@ -356,13 +359,13 @@ class GfoSolver:
                 codes = self._codes[key] = k.codes(states)
             f, lam, mu, residual, iterations, condition, mu_out, new, changed, cert = k.polish_and_check(
                 np.ascontiguousarray(f, dtype=float).reshape(-1), np.asarray(lam, dtype=float),
-                np.asarray(mu, dtype=float), G, w_ext, self.friction, codes, 1e-13, max_iterations, chord,
+                np.asarray(mu, dtype=float), G, w_ext, self.friction, codes, POLISH_TOL, max_iterations, chord,
                 1e-9)
             res = PolishResult(f, lam, mu, residual, iterations, condition)
             return (res, mu_out, (list(k.names(new)) if changed else None),
                     Certificate(float(cert[0]), float(cert[1]), float(cert[2]), float(cert[3])))
         res = newton_polish(np.reshape(f, -1), lam, mu, G, w_ext, self.friction, ActiveSet(tuple(states)),
-                            tol=1e-13, max_iterations=max_iterations, chord=chord)
+                            tol=POLISH_TOL, max_iterations=max_iterations, chord=chord)
         corrected = _check_active_set(res, G, self.friction, states, 1e-9)
         mu_out = res.mu.copy()
         for i, state in enumerate(states):
