@@ -115,7 +115,7 @@ def bench_gfo(n: int) -> dict:
     reused = GfoSolver(5, 0.8)
     program = GfoSolver(5, 0.8, fast=False)
     numpy_reference = GfoSolver(5, 0.8, compiled=False)
-    scs = GfoSolver(5, 0.8, solver=ScsSolver())
+    scs = GfoSolver(5, 0.8, solver=ScsSolver(), fast=False)
 
     def ours(G, w):
         r = reused.solve(G, w)
