@@ -11,6 +11,8 @@ EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
 EXIT_SOLVER_FAILED = 4
+EXIT_BUSY = 5
+EXIT_INTERRUPTED = 130
 
 EPILOG = """exit codes:
   0  success (for `run`: a finished run, whatever its termination reason; for `hold`:
@@ -20,12 +22,17 @@ EPILOG = """exit codes:
   3  gfo: the single grasp given is infeasible (no force closure for its load)
      (for `hold`, no forces holding the object at the --friction-margin given is exit 2)
   4  gfo: the solver failed on the single grasp given
-  130  interrupted (Ctrl-C or SIGTERM); no half-written output file is left
+  5  run/demo: another run is writing the same --out folder now (nothing was done)
+  130  interrupted (Ctrl-C or SIGTERM); no half-written output file or folder is left
 """
 
 
 class InputError(Exception):
     """Bad input: printed as one line on stderr, exit code 2."""
+
+
+class BusyError(Exception):
+    """The output folder is being written by another run: exit code 5."""
 
 
 def _read_text(path: str) -> str:
@@ -60,6 +67,7 @@ def cmd_gfo(args) -> int:
 
     text = _read_text(args.file)
     out = sys.stdout.buffer
+    from .report import SCHEMA_VERSION
     solvers: dict = {}  # one program per (number of contacts, friction)
     outcomes = []
     for line_no, chunk in _gfo_records(args.file, text):
@@ -74,7 +82,8 @@ def cmd_gfo(args) -> int:
         if solver is None:
             solver = solvers[key] = GfoSolver(grasp.num_contacts, grasp.friction)
         result = solver.solve(grasp.G(), grasp.w_ext())
-        out.write(orjson.dumps({"line": line_no, **result.to_json()}, option=orjson.OPT_APPEND_NEWLINE))
+        out.write(orjson.dumps({"schema_version": SCHEMA_VERSION, "line": line_no, **result.to_json()},
+                               option=orjson.OPT_APPEND_NEWLINE))
         outcomes.append(result.status)
     out.flush()
     if "bad" in outcomes:
@@ -87,12 +96,36 @@ def cmd_gfo(args) -> int:
 
 
 def _load_scenario(path: str):
+    """The scenario at ``path``, with its initial joint angles inside the joint limits."""
     from .scenario import ScenarioError, load_scenario
 
     try:
-        return load_scenario(path)
+        scenario = load_scenario(path)
     except ScenarioError as err:
         raise InputError(str(err)) from None
+    if scenario.initial_q:
+        import numpy as np
+
+        kin = scenario.problem().kinematics
+        q = np.asarray(scenario.initial_q)
+        bad = np.flatnonzero((q < kin.lower) | (q > kin.upper))
+        if bad.size:
+            i = int(bad[0])
+            raise InputError(f"{path}: initial_q[{i}]: {q[i]:.4g} rad is outside the joint's limits "
+                             f"[{kin.lower[i]:.4g}, {kin.upper[i]:.4g}]")
+    return scenario
+
+
+def _check_initial_margins(path: str, sgi) -> None:
+    """Exit 2 before a run whose initial grasp already breaks the scenario's margins."""
+    first = sgi.records[0]
+    g = sgi.scenario.sgi
+    if first.min_joint_margin < g.joint_margin:
+        raise InputError(f"{path}: the initial grasp has a joint {first.min_joint_margin:.4g} rad from its "
+                         f"limit, inside the scenario's joint_margin {g.joint_margin:g} rad")
+    if first.min_collision_distance < g.collision_margin:
+        raise InputError(f"{path}: the initial grasp's clearance {first.min_collision_distance * 1e3:.3g} mm "
+                         f"is below the scenario's collision_margin {g.collision_margin * 1e3:g} mm")
 
 
 def _parse_p(text: str | None, scenario):
@@ -106,8 +139,11 @@ def _parse_p(text: str | None, scenario):
         values = [float(v) for v in text.split(",")]
     except ValueError:
         raise InputError(f"--p: expected {NUM_PARAMETERS} comma-separated numbers") from None
-    if len(values) != NUM_PARAMETERS or not all(np.isfinite(values)):
-        raise InputError(f"--p: expected {NUM_PARAMETERS} finite numbers, got {len(values)}")
+    if len(values) != NUM_PARAMETERS:
+        raise InputError(f"--p: expected {NUM_PARAMETERS} numbers, got {len(values)}")
+    bad = [i for i, v in enumerate(values) if not np.isfinite(v)]
+    if bad:
+        raise InputError(f"--p: value {bad[0] + 1} ({values[bad[0]]}) is not a finite number")
     return np.array(values)
 
 
@@ -121,10 +157,15 @@ def cmd_sensitivity(args) -> int:
     try:
         s = sensitivity(scenario, p)
     except (GfoInfeasibleError, IkError) as err:
-        raise InputError(f"--p: no valid grasp there: {err}") from None
+        where = "--p: no valid grasp there" if args.p is not None else \
+            f"{args.scenario}: its initial grasp is not valid"
+        raise InputError(f"{where}: {err}") from None
     ev = s.evaluation
     if args.json:
-        out = {"scenario": scenario.name, "parameters": scenario.parameter_names(),
+        from .report import SCHEMA_VERSION
+
+        out = {"schema_version": SCHEMA_VERSION, "scenario": scenario.name,
+               "parameters": scenario.parameter_names(),
                "p": ev.p.tolist(), "z": ev.z, "F": ev.F,
                "inv_manipulability": ev.inv_manipulability,
                "joint_limit_measure": ev.joint_limit_measure, "q": ev.q.tolist(),
@@ -165,19 +206,58 @@ class Progress:
             sys.stderr.write("\n")
 
 
-def run_one(scenario, mode: str, out_dir, quiet: bool, max_iterations: int | None = None):
+def run_one(scenario, mode: str, out_dir, quiet: bool, max_iterations: int | None = None, extra=None):
+    """SGI on ``scenario`` into ``out_dir``, written whole or not at all (``run_directory``);
+    ``extra(folder, result)`` may add files to it before it is published."""
+    from pathlib import Path
+
     from .report import verify_final, write_outputs
     from .sgi import Sgi
 
-    total = max_iterations or scenario.sgi.max_iterations
-    progress = Progress(total, f"{scenario.name} ({mode})", not quiet)
-    try:
-        result = Sgi(scenario, mode, max_iterations, progress).run()
-    finally:
-        progress.close()
-    verification = verify_final(scenario, result)
-    files = write_outputs(out_dir, scenario, result, verification)
-    return result, files
+    out_dir = Path(out_dir)
+    with _output_folder(out_dir) as folder:
+        total = max_iterations or scenario.sgi.max_iterations
+        progress = Progress(total, f"{scenario.name} ({mode})", not quiet)
+        sgi = Sgi(scenario, mode, max_iterations, progress)
+        try:
+            sgi.start()
+            _check_initial_margins(scenario.source or scenario.name, sgi)
+            while sgi.step() is not None:
+                pass
+        finally:
+            progress.close()
+        result = sgi.result()
+        verification = verify_final(scenario, result)
+        files = write_outputs(folder, scenario, result, verification)
+        if extra is not None:
+            extra(folder, result)
+    return result, {name: out_dir / path.name for name, path in files.items()}
+
+
+def _output_folder(out_dir):
+    """``report.run_directory`` with its errors as the CLI's (exit 2, or 5 when busy)."""
+    from contextlib import contextmanager
+
+    from .report import OutputBusy, OutputError, run_directory
+
+    @contextmanager
+    def folder():
+        try:
+            context = run_directory(out_dir)
+            tmp = context.__enter__()
+        except OutputBusy as err:
+            raise BusyError(str(err)) from None
+        except OutputError as err:
+            raise InputError(str(err)) from None
+        try:
+            yield tmp
+        except BaseException:
+            if not context.__exit__(*sys.exc_info()):
+                raise
+        else:
+            context.__exit__(None, None, None)
+
+    return folder()
 
 
 def _print_result(result, files) -> None:
@@ -194,50 +274,61 @@ def _on_sigterm(signum, frame):
 
 
 def cmd_run(args) -> int:
-    import signal
     from pathlib import Path
 
-    signal.signal(signal.SIGTERM, _on_sigterm)
     scenario = _load_scenario(args.scenario)
     _check_max_iterations(args.max_iterations)
-    out = Path(args.out) if args.out else Path("results") / scenario.name
+    if args.out is not None and not args.out.strip():
+        raise InputError("--out: an empty path (leave --out out for results/<name>)")
+    out = Path(args.out) if args.out is not None else Path("results") / scenario.name
     result, files = run_one(scenario, args.mode, out, args.quiet, args.max_iterations)
     _print_result(result, files)
     return EXIT_OK
 
 
 def cmd_demo(args) -> int:
-    import signal
     from pathlib import Path
 
-    from .scenario import load_scenario
-
-    signal.signal(signal.SIGTERM, _on_sigterm)
-    root = Path(__file__).resolve().parents[1] / "diagrams"
     from .hold import hold_check
-    from .report import atomic_write
+    from .report import SCHEMA_VERSION, atomic_write, check_writable_file
+    from .resources import diagrams_dir
 
+    root = diagrams_dir()
+    if not str(args.out).strip():
+        raise InputError("--out: an empty path")
+    html = Path(args.out) / "cylinder" / "recording.html"
+    try:
+        check_writable_file(Path(args.out) / ".probe", "--out")
+    except Exception as err:
+        raise InputError(str(err)) from None
     for name in ("cylinder", "sphere"):
         for mode in ("corrected", "paper"):
-            scenario = load_scenario(root / f"{name}.yaml")
+            scenario = _load_scenario(str(root / f"{name}.yaml"))
             out = Path(args.out) / (name if mode == "corrected" else f"{name}-paper")
-            result, files = run_one(scenario, mode, out, args.quiet)
-            _print_result(result, files)
-            if mode == "corrected":  # do the initial and the improved grasp hold the object?
+            messages = []
+
+            def hold_files(folder, result, scenario=scenario, messages=messages):
+                # Do the initial and the improved grasp hold the object? (into the run's folder)
                 holds = {g: hold_check(scenario, ev, g).to_json()
                          for g, ev in (("initial", result.initial), ("final", result.final))}
-                atomic_write(out / "hold.json", json.dumps(holds, indent=1) + "\n")
+                holds = {"schema_version": SCHEMA_VERSION, **holds}
+                atomic_write(folder / "hold.json", json.dumps(holds, indent=1) + "\n")
                 parts = [f"{g} {'held' if h['held'] else 'NOT held'} (drift "
                          f"{h['translation_drift_m'] * 1e3:.2f} mm, Σ τ² {h['joint_effort']:.4g})"
-                         for g, h in holds.items()]
-                print(f"{name} hold check: {'; '.join(parts)}; wrote {out / 'hold.json'}")
+                         for g, h in ((g, holds[g]) for g in ("initial", "final"))]
+                messages.append(f"{scenario.name} hold check: {'; '.join(parts)}")
+
+            result, files = run_one(scenario, mode, out, args.quiet,
+                                    extra=hold_files if mode == "corrected" else None)
+            _print_result(result, files)
+            for message in messages:
+                print(f"{message}; wrote {out / 'hold.json'}")
     # The cylinder's simulated run, recorded for offline viewing next to its figures.
     from pydrake.geometry import StartMeshcat
 
     from .systems import simulate
 
-    scenario = load_scenario(root / "cylinder.yaml")
-    html = Path(args.out) / "cylinder" / "recording.html"
+    scenario = _load_scenario(str(root / "cylinder.yaml"))
     report = simulate(scenario, meshcat=StartMeshcat(), html_path=html)
     print(f"cylinder simulated: {report.termination} after {report.iterations} iterations, "
           f"{report.sim_time:.2f} s simulated in {report.wall_time:.2f} s; wrote {html}")
@@ -245,14 +336,17 @@ def cmd_demo(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    import signal
+    import math
     import time
 
-    signal.signal(signal.SIGTERM, _on_sigterm)
     scenario = _load_scenario(args.scenario)
-    if args.time_cap <= 0:
-        raise InputError("--time-cap: must be > 0")
+    if not (math.isfinite(args.time_cap) and 0 < args.time_cap <= 3600):
+        raise InputError("--time-cap: must be > 0 and at most 3600 s")
+    if not (math.isfinite(args.period) and 1e-3 <= args.period <= 10):
+        raise InputError("--period: must be in [0.001, 10] s")
     _check_max_iterations(args.max_iterations)
+    if args.html is not None:
+        _check_file(args.html, "--html")
     meshcat = None
     if args.html or args.meshcat:
         from pydrake.geometry import StartMeshcat
@@ -285,12 +379,14 @@ def cmd_diagram(args) -> int:
     from pathlib import Path
 
     from .report import atomic_write
+    from .resources import diagrams_dir
     from .systems import build_sgi_diagram
 
-    scenario = _load_scenario(args.scenario)
+    scenario = _load_scenario(args.scenario or str(diagrams_dir() / "cylinder.yaml"))
+    out = Path(args.out)
+    _check_file(out.with_suffix(".svg"), "--out")
     diagram, _, _ = build_sgi_diagram(scenario, max_iterations=1)
     dot = diagram.GetGraphvizString(max_depth=1)
-    out = Path(args.out)
     if shutil.which("dot"):
         svg = subprocess.run(["dot", "-Tsvg"], input=dot.encode(), capture_output=True, check=True).stdout
         atomic_write(out.with_suffix(".svg"), svg)
@@ -302,17 +398,30 @@ def cmd_diagram(args) -> int:
 
 
 def cmd_hold(args) -> int:
-    import signal
-
-    signal.signal(signal.SIGTERM, _on_sigterm)
     scenario = _load_scenario(args.scenario)
     from .evaluation import GfoInfeasibleError
-    from .hold import HoldInputError, check_arguments, grasp_evaluation, hold_check
+    from .hold import (
+        TIME_STEP,
+        HoldInputError,
+        check_arguments,
+        grasp_evaluation,
+        hold_check,
+        hold_check_directions,
+    )
+    from .report import SCHEMA_VERSION
 
+    time_step = TIME_STEP if args.time_step is None else args.time_step
     try:  # before the SGI run that --grasp final needs
-        check_arguments(args.grasp, args.duration, args.friction, args.mass, args.friction_margin)
+        check_arguments(args.grasp, args.duration, args.friction, args.mass, args.friction_margin,
+                        time_step)
+        if args.gravity_directions is not None and not 1 <= args.gravity_directions <= 6:
+            raise HoldInputError("gravity_directions", f"expected 1 to 6, got {args.gravity_directions}")
     except HoldInputError as err:
         raise InputError(f"--{err.field.replace('_', '-')}: {err.reason}") from None
+    if args.html is not None:
+        if args.gravity_directions is not None:
+            raise InputError("--html: records one simulation; not with --gravity-directions")
+        _check_file(args.html, "--html")
 
     meshcat = None
     if args.html:
@@ -320,28 +429,66 @@ def cmd_hold(args) -> int:
 
         meshcat = StartMeshcat()
     evaluation = grasp_evaluation(scenario, args.grasp)
+    options = {"duration": args.duration, "friction": args.friction, "mass": args.mass,
+               "friction_margin": args.friction_margin, "time_step": time_step}
     try:
-        report = hold_check(scenario, evaluation, args.grasp, args.duration, args.friction, args.mass,
-                            args.friction_margin, meshcat=meshcat, html_path=args.html)
+        if args.gravity_directions is not None:
+            reports = hold_check_directions(scenario, evaluation, args.grasp, args.gravity_directions,
+                                            **options)
+        else:
+            reports = [hold_check(scenario, evaluation, args.grasp, meshcat=meshcat, html_path=args.html,
+                                  **options)]
     except GfoInfeasibleError as err:
         raise InputError(f"--friction-margin {args.friction_margin:g}: {err}") from None
-    r = report
     if args.json:
-        print(json.dumps({"scenario": scenario.name, **r.to_json()}))
+        if args.gravity_directions is None:
+            out = {"schema_version": SCHEMA_VERSION, "scenario": scenario.name, **reports[0].to_json()}
+        else:
+            out = {"schema_version": SCHEMA_VERSION, "scenario": scenario.name, "grasp": args.grasp,
+                   "held": all(r.held for r in reports), "directions": [r.to_json() for r in reports]}
+        print(json.dumps(out))
         return EXIT_OK
-    verdict = "held" if r.held else f"NOT held (out of bounds after {r.held_for_s:.2f} s"
-    if r.dropped_at_s is not None:
-        verdict += f", dropped: 5 cm away after {r.dropped_at_s:.2f} s, simulation stopped)"
-    elif not r.held:
-        verdict += ")"
-    print(f"{scenario.name}, {r.grasp} grasp: {verdict}; drift {r.translation_drift_m * 1e3:.3f} mm, "
-          f"{r.rotation_drift_deg:.3f} deg over {r.duration_s:g} s (bound 2 mm, 2 deg); "
-          f"max slip {r.max_slip_m * 1e3:.3f} mm; joint effort {r.joint_effort:.4g} N²m²; "
-          f"contact forces within {r.force_error_n:.3f} N of f_cmd "
-          f"(μ {r.friction:g} simulated, f_cmd for μ/{r.friction_margin:g}, mass {r.mass:g} kg)")
+    for r in reports:
+        _print_hold(scenario, r, args.gravity_directions is not None)
+    if args.gravity_directions is not None:
+        held = sum(r.held for r in reports)
+        print(f"{scenario.name}, {args.grasp} grasp: held in {held} of {len(reports)} gravity directions")
     if args.html:
         print(f"wrote {args.html}")
     return EXIT_OK
+
+
+def _print_hold(scenario, r, direction: bool) -> None:
+    import numpy as np
+
+    if r.held:
+        verdict = "held"
+    elif r.in_bounds:
+        verdict = (f"NOT held (in bounds for {r.duration_s:g} s, but its creep reaches "
+                   f"{r.projected_drift_m * 1e3:.2f} mm, {r.projected_rotation_deg:.2f} deg at "
+                   f"{r.horizon_s:g} s)")
+    else:
+        verdict = f"NOT held (out of bounds after {r.held_for_s:.2f} s"
+        if r.dropped_at_s is not None:
+            verdict += f", dropped: 5 cm away after {r.dropped_at_s:.2f} s, simulation stopped"
+        verdict += ")"
+    gravity = f" (gravity {np.round(r.gravity, 3).tolist()} m/s²)" if direction else ""
+    print(f"{scenario.name}, {r.grasp} grasp{gravity}: {verdict}; drift "
+          f"{r.translation_drift_m * 1e3:.3f} mm, "
+          f"{r.rotation_drift_deg:.3f} deg over {r.duration_s:g} s (bound 2 mm, 2 deg), creep "
+          f"{r.creep_rate_m_per_s * 1e3:.4f} mm/s; max slip {r.max_slip_m * 1e3:.3f} mm; joint effort "
+          f"{r.joint_effort:.4g} N²m²; contact forces within {r.force_error_n:.3f} N of f_cmd "
+          f"(μ {r.friction:g} simulated, f_cmd for μ/{r.friction_margin:g}, mass {r.mass:g} kg, "
+          f"h {r.time_step_s:g} s)")
+
+
+def _check_file(path, what: str) -> None:
+    from .report import OutputError, check_writable_file
+
+    try:
+        check_writable_file(path, what)
+    except OutputError as err:
+        raise InputError(str(err)) from None
 
 
 def _command(sub, name: str, help: str, description: str | None = None):
@@ -418,7 +565,9 @@ def build_parser() -> argparse.ArgumentParser:
         "Simulate the grasp with the object free under gravity: the palm fixed at the grasp's "
         "wrist pose, fingers under soft PD toward the touching configuration plus τ = Jᵀf_cmd "
         "(f_cmd: the GFO forces for friction μ/--friction-margin), the object handed over by a "
-        "fading fixture, then held --duration s by the contacts alone (point contact, SAP, 1 ms). "
+        "fading fixture, then held --duration s by the contacts alone (point contact, SAP, "
+        "--time-step). Held: within 2 mm and 2 deg for the whole hold and, at the creep measured "
+        "over its second half, still at 60 s. "
         "Reports drift, slip, joint effort Σ τ² and simulated vs commanded contact forces; "
         "exit 0 whenever the check ran, whatever it found. --friction / --mass change only the "
         "simulated object (a grasp weaker than planned).")
@@ -431,12 +580,19 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("--mass", type=float, help="simulated mass [kg] (default: the scenario's)")
     hold.add_argument("--friction-margin", type=float, default=1.25,
                       help="friction safety factor of the commanded forces (default 1.25)")
+    hold.add_argument("--time-step", type=float, default=None,
+                      help="the plant's time step [s] (default 0.00025; SAP's friction creep grows "
+                      "with it)")
+    hold.add_argument("--gravity-directions", type=int, default=None, metavar="N",
+                      help="the field's gravity test: gravity along +x, -x, +y, -y, +z, -z of the "
+                      "object (the first N of them), forces re-planned for each")
     hold.add_argument("--json", action="store_true", help="print the report as JSON")
     hold.add_argument("--html", metavar="FILE", help="save the Meshcat recording as HTML")
     hold.set_defaults(func=cmd_hold)
 
     dia = _command(sub, "diagram", "write the Diagram's Graphviz picture (SVG, or .dot without Graphviz)")
-    dia.add_argument("scenario", metavar="SCENARIO", nargs="?", default="diagrams/cylinder.yaml")
+    dia.add_argument("scenario", metavar="SCENARIO", nargs="?", default=None,
+                     help="default: the shipped cylinder scenario")
     dia.add_argument("--out", default="diagrams/sgi_diagram", help="output path without extension")
     dia.set_defaults(func=cmd_diagram)
 
@@ -456,23 +612,47 @@ def _is_grasp_error(err: Exception) -> bool:
             or (kinematics is not None and isinstance(err, kinematics.IkError)))
 
 
+def _negative_values(argv: list[str]) -> list[str]:
+    """``--p -0.5,…`` as ``--p=-0.5,…``: argparse takes a value that starts with "-" and is
+    not a plain number for an option."""
+    out = []
+    i = 0
+    while i < len(argv):
+        if argv[i] == "--p" and i + 1 < len(argv) and argv[i + 1].startswith("-"):
+            out.append(f"--p={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    import signal
+
+    # First, before any heavy import: SIGTERM ends a command as Ctrl-C does (exit 130, and
+    # the atomic writes clean up after themselves).
+    if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
+        parser = build_parser()
+        args = parser.parse_args(_negative_values(sys.argv[1:] if argv is None else list(argv)))
         return args.func(args)
     except InputError as err:
         print(f"sgi-drake: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BusyError as err:
+        print(f"sgi-drake: {err}", file=sys.stderr)
+        return EXIT_BUSY
+    except KeyboardInterrupt:
+        print("sgi-drake: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except Exception as err:
         if not _is_grasp_error(err):
             raise
         where = getattr(args, "scenario", None) or "the scenario"
         print(f"sgi-drake: {where}: its initial grasp is not valid: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("sgi-drake: interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":

@@ -359,8 +359,8 @@ class GfoSolver:
                 codes = self._codes[key] = k.codes(states)
             f, lam, mu, residual, iterations, condition, mu_out, new, changed, cert = k.polish_and_check(
                 np.ascontiguousarray(f, dtype=float).reshape(-1), np.asarray(lam, dtype=float),
-                np.asarray(mu, dtype=float), G, w_ext, self.friction, codes, POLISH_TOL, max_iterations, chord,
-                1e-9)
+                np.asarray(mu, dtype=float), G, w_ext, self.friction, codes, POLISH_TOL, max_iterations,
+                chord, 1e-9)
             res = PolishResult(f, lam, mu, residual, iterations, condition)
             return (res, mu_out, (list(k.names(new)) if changed else None),
                     Certificate(float(cert[0]), float(cert[1]), float(cert[2]), float(cert[3])))

@@ -50,7 +50,7 @@ import numpy as np
 
 from .models import FINGERS, FINGERTIP_RADIUS, add_hand, add_object, make_parser
 
-TIME_STEP = 1e-3  # s
+TIME_STEP = 2.5e-4  # s: SAP's friction creep grows with the step (module notes)
 STIFFNESS = 1e5  # N/m, per geometry
 RELAXATION_TIME = 2e-3  # s
 CLOSE_TIME = 0.15  # s
@@ -66,6 +66,12 @@ HOLD_ROTATION_DEG = 2.0
 DROPPED_M = 0.05  # the simulation stops once the object is this far away
 FORCE_TOLERANCE_N = 0.1  # |f_sim − f_cmd| per component, settled
 MAX_DURATION = 600.0  # s: ~4 min of wall time; longer only measures SAP's creep
+HORIZON_S = 60.0  # s: ``held`` also asks that the measured creep keeps the object in bounds this long
+MAX_FRICTION = 10.0
+MAX_MASS = 1000.0  # kg
+MAX_FRICTION_MARGIN = 100.0
+TIME_STEP_RANGE = (1e-5, 5e-3)  # s
+GRAVITY_DIRECTIONS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
 GRASPS = ("initial", "final")
 
 
@@ -78,18 +84,26 @@ class HoldInputError(ValueError):
 
 
 def check_arguments(grasp: str = "final", duration: float = 2.0, friction=None, mass=None,
-                    friction_margin: float = FRICTION_MARGIN) -> None:
+                    friction_margin: float = FRICTION_MARGIN, time_step: float = TIME_STEP) -> None:
     """Raise HoldInputError unless the hold check's arguments are in range (friction and
     mass may be None: the scenario's)."""
     if grasp not in GRASPS:
-        raise HoldInputError("grasp", f"expected one of {', '.join(GRASPS)}, got {grasp!r}")
-    for name, value in (("duration", duration), ("friction", friction), ("mass", mass),
-                        ("friction_margin", friction_margin)):
-        if value is not None and not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            shown = f"{value:g}" if isinstance(value, int | float) else repr(value)
+        raise HoldInputError("grasp", f"expected one of {', '.join(GRASPS)}, got {str(grasp)[:40]!r}")
+    for name, value, top in (("duration", duration, MAX_DURATION), ("friction", friction, MAX_FRICTION),
+                             ("mass", mass, MAX_MASS), ("friction_margin", friction_margin,
+                                                        MAX_FRICTION_MARGIN),
+                             ("time_step", time_step, TIME_STEP_RANGE[1])):
+        if value is None:
+            continue
+        if isinstance(value, bool) or not (isinstance(value, int | float) and math.isfinite(value)
+                                           and value > 0):
+            shown = f"{value:g}" if isinstance(value, int | float) else repr(value)[:40]
             raise HoldInputError(name, f"must be a finite number > 0, got {shown}")
-    if duration > MAX_DURATION:
-        raise HoldInputError("duration", f"at most {MAX_DURATION:g} s, got {duration:g}")
+        if value > top:
+            unit = {"duration": " s", "mass": " kg", "time_step": " s"}.get(name, "")
+            raise HoldInputError(name, f"at most {top:g}{unit}, got {value:g}")
+    if time_step < TIME_STEP_RANGE[0]:
+        raise HoldInputError("time_step", f"at least {TIME_STEP_RANGE[0]:g} s, got {time_step:g}")
 
 
 @dataclass
@@ -97,9 +111,13 @@ class HoldReport:
     """What the check measured (SI units; forces on the object, per fingertip, in W = O).
 
     ``translation_drift_m`` / ``rotation_drift_deg``: the largest distance and rotation of
-    the object from its grasp pose during the hold; ``held`` = both within 2 mm and 2° for
-    the whole hold. ``joint_effort``: Σ τ² of the 15 finger actuators [N²·m²] (Jᵀf, PD and
-    weight compensation), mean over the settled window; ``feedforward_effort``: Σ (Jᵀf_cmd)².
+    the object from its grasp pose during the hold; ``in_bounds`` = both within 2 mm and 2°
+    for the whole hold; ``creep_rate_m_per_s`` / ``creep_rate_deg_per_s`` their rates over
+    the hold's second half; ``projected_drift_m`` / ``projected_rotation_deg`` where that
+    creep takes them at ``horizon_s`` (60 s); ``held`` = in bounds and still in bounds at the
+    horizon, a verdict that does not depend on how long the hold was simulated.
+    ``joint_effort``: Σ τ² of the 15 finger actuators [N²·m²] (Jᵀf, PD and weight
+    compensation), mean over the settled window; ``feedforward_effort``: Σ (Jᵀf_cmd)².
     ``contact_forces``: simulated, mean over the settled window; ``gfo_forces``: f_cmd.
     ``max_slip_m``: the largest motion of a fingertip centre relative to the object (O).
     ``held_for_s``: hold time within the bounds; ``dropped_at_s``: when the object was
@@ -129,14 +147,22 @@ class HoldReport:
     design_mass: float
     time_step_s: float
     wall_time_s: float
+    in_bounds: bool = True
+    creep_rate_m_per_s: float = 0.0
+    creep_rate_deg_per_s: float = 0.0
+    projected_drift_m: float = 0.0
+    projected_rotation_deg: float = 0.0
+    horizon_s: float = 0.0
+    gravity: list = field(default_factory=list)
     history: list = field(default_factory=list, repr=False)  # (t [s], drift [m], rotation [deg]), 10 ms apart
 
     def to_json(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k != "history"}
         out["history"] = {"t_s": [h[0] for h in self.history], "drift_m": [h[1] for h in self.history],
                           "rotation_deg": [h[2] for h in self.history]}
-        out["contact_model"] = (f"point contact, SAP, h = {TIME_STEP:g} s, stiffness {STIFFNESS:g} N/m per "
-                                f"geometry, relaxation time {RELAXATION_TIME:g} s, fingertip spheres "
+        out["contact_model"] = (f"point contact, SAP, h = {self.time_step_s:g} s, stiffness "
+                                f"{STIFFNESS:g} N/m per geometry, relaxation time {RELAXATION_TIME:g} s, "
+                                "fingertip spheres "
                                 f"r = {FINGERTIP_RADIUS:g} m")
         return out
 
@@ -325,16 +351,17 @@ def grasp_evaluation(scenario, grasp: str):
     return run_sgi(scenario, "corrected").final
 
 
-def commanded_forces(scenario, evaluation, friction_margin: float = FRICTION_MARGIN):
-    """The GFO optimum at the grasp's contacts with friction μ/``friction_margin`` (a
-    GfoResult); raises GfoInfeasibleError when no forces hold the object with that margin."""
+def commanded_forces(scenario, evaluation, friction_margin: float = FRICTION_MARGIN, gravity=None):
+    """The GFO optimum at the grasp's contacts with friction μ/``friction_margin`` for
+    ``gravity`` (in O; default the scenario's), a GfoResult; raises GfoInfeasibleError when
+    no forces hold the object with that margin."""
     from .evaluation import GfoInfeasibleError
     from .gfo import GfoSolver
     from .grasp import external_wrench
 
     mu = scenario.object.friction / friction_margin
-    result = GfoSolver(len(FINGERS), mu).solve(evaluation.G, external_wrench(scenario.object.mass,
-                                                                             scenario.gravity))
+    gravity = scenario.gravity if gravity is None else gravity
+    result = GfoSolver(len(FINGERS), mu).solve(evaluation.G, external_wrench(scenario.object.mass, gravity))
     if not result.optimal:
         raise GfoInfeasibleError(f"no grasp forces hold the object at these contacts with friction "
                                  f"μ/{friction_margin:g} = {mu:.4g}: {result.status} ({result.reason})")
@@ -358,21 +385,32 @@ class HoldRig:
 
 def _open_configuration(kin, t_H, d_H, q_touch) -> np.ndarray:
     """Finger joints with each fingertip OPEN_DISTANCE back along its contact normal (less
-    where the finger cannot reach that far back; at worst q_touch itself)."""
+    where the finger cannot reach that far back inside its joint limits; at worst its
+    q_touch). A start beyond a limit would be snapped back by SAP's limit constraint, a kick
+    that grows as the time step shrinks (0.5 mm of hand-over motion at 0.25 ms, measured)."""
     from .kinematics import IkError
 
+    q_open = np.array(q_touch, float).reshape(5, 3)
+    chosen = np.zeros(5, dtype=bool)
+    lower, upper = kin.lower.reshape(5, 3), kin.upper.reshape(5, 3)
     for distance in (OPEN_DISTANCE, OPEN_DISTANCE / 2, OPEN_DISTANCE / 4):
         try:
-            return kin.solve_ik(t_H - distance * d_H, q_touch)
+            q = kin.solve_ik(t_H - distance * d_H, q_touch).reshape(5, 3)
         except IkError:
             continue
-    return np.array(q_touch, float)
+        inside = np.all((q >= lower) & (q <= upper), axis=1) & ~chosen
+        q_open[inside] = q[inside]
+        chosen |= inside
+        if chosen.all():
+            break
+    return q_open.reshape(-1)
 
 
 def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: float,
-                       meshcat=None) -> HoldRig:
+                       meshcat=None, time_step: float = TIME_STEP, gravity=None) -> HoldRig:
     """The hold check's Diagram for the grasp ``evaluation`` commanding ``forces_W`` (5, 3),
-    with the simulated object's ``friction`` and ``mass`` (see the module notes)."""
+    with the simulated object's ``friction`` and ``mass`` (see the module notes), the plant's
+    step ``time_step`` [s] and ``gravity`` (3, in W = O; default the scenario's)."""
     from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
     from pydrake.math import RigidTransform, RotationMatrix
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
@@ -387,10 +425,11 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     ev = evaluation
     spec = scenario.object
     builder = DiagramBuilder()
-    config = MultibodyPlantConfig(time_step=TIME_STEP, contact_model="point",
+    config = MultibodyPlantConfig(time_step=time_step, contact_model="point",
                                   discrete_contact_approximation="sap")
     plant, scene_graph = AddMultibodyPlant(config, builder)
-    plant.mutable_gravity_field().set_gravity_vector(np.asarray(scenario.gravity, float))
+    gravity = np.asarray(scenario.gravity if gravity is None else gravity, float)
+    plant.mutable_gravity_field().set_gravity_vector(gravity)
     parser = make_parser(plant)
     hand = add_hand(plant, parser)
     obj = add_object(plant, spec.shape, parser)
@@ -419,7 +458,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     tau_gravity = -(plant.CalcGravityGeneralizedForces(context)[velocities] @ COUPLING).reshape(-1)
     inertia = body.default_rotational_inertia().CalcPrincipalMomentsOfInertia().max() * mass / spec.mass
     controller = builder.AddSystem(make_hold_controller_class()(
-        q_open, ev.q, tau_grasp, tau_gravity, body, mass, scenario.gravity, inertia))
+        q_open, ev.q, tau_grasp, tau_gravity, body, mass, gravity, inertia))
     controller.set_name("hold")
     to_actuators = builder.AddSystem(MatrixGain(permutation))
     to_desired = builder.AddSystem(MatrixGain(np.kron(np.eye(2), permutation)))
@@ -438,7 +477,8 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
 
 def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float = 2.0,
                friction: float | None = None, mass: float | None = None,
-               friction_margin: float = FRICTION_MARGIN, meshcat=None, html_path=None) -> HoldReport:
+               friction_margin: float = FRICTION_MARGIN, meshcat=None, html_path=None,
+               time_step: float = TIME_STEP, gravity=None) -> HoldReport:
     """Simulate the hand holding ``scenario``'s object in ``evaluation`` (default: the
     ``grasp``'s) for ``duration`` s after the hand-over; see the module notes.
 
@@ -446,6 +486,8 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     the commanded forces stay those for the scenario's μ/``friction_margin`` and mass, so a
     lower μ or a heavier object is a grasp weaker than planned. With ``meshcat`` the run is
     recorded, with ``html_path`` saved as one self-contained HTML file (atomically).
+    ``time_step`` is the plant's step [s]; ``gravity`` (3, in O) replaces the scenario's, the
+    commanded forces re-planned for it (the 6-direction test, ``hold_check_directions``).
     """
     from pydrake.math import RigidTransform
     from pydrake.systems.analysis import Simulator
@@ -453,15 +495,16 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     from .kinematics import finger_position_indices, set_finger_positions
     from .systems import save_recording, start_recording
 
-    check_arguments(grasp, duration, friction, mass, friction_margin)
+    check_arguments(grasp, duration, friction, mass, friction_margin, time_step)
     ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
     spec = scenario.object
     friction = spec.friction if friction is None else float(friction)
     mass = spec.mass if mass is None else float(mass)
-    f_cmd = commanded_forces(scenario, ev, friction_margin).forces_world
+    gravity = np.asarray(scenario.gravity if gravity is None else gravity, float)
+    f_cmd = commanded_forces(scenario, ev, friction_margin, gravity).forces_world
 
     wall = time.perf_counter()
-    rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass, meshcat)
+    rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass, meshcat, time_step, gravity)
     plant, body = rig.plant, rig.body
     simulator = Simulator(rig.diagram)
     context = simulator.get_mutable_context()
@@ -520,7 +563,13 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     force_error = float(np.abs(contact - f_cmd).max())
     drift_max = max(h[1] for h in history)
     angle_max = max(h[2] for h in history)
-    held = bool(drift_max <= HOLD_TRANSLATION_M and angle_max <= HOLD_ROTATION_DEG)
+    creep, creep_angle = creep_rates(history)
+    in_bounds = bool(drift_max <= HOLD_TRANSLATION_M and angle_max <= HOLD_ROTATION_DEG)
+    # Would it still be in bounds at HORIZON at the creep it ends with?
+    ahead = max(0.0, HORIZON_S - history[-1][0])
+    projected = (history[-1][1] + max(creep, 0.0) * ahead, history[-1][2] + max(creep_angle, 0.0) * ahead)
+    held = bool(in_bounds and dropped_at is None and projected[0] <= HOLD_TRANSLATION_M
+                and projected[1] <= HOLD_ROTATION_DEG)
     return HoldReport(
         grasp=grasp, held=held, translation_drift_m=drift_max, rotation_drift_deg=angle_max,
         joint_effort=float(np.mean(efforts)),
@@ -531,4 +580,31 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
         held_for_s=duration if left_at is None else left_at, dropped_at_s=dropped_at,
         duration_s=float(duration), friction=friction,
         design_friction=spec.friction / friction_margin, friction_margin=float(friction_margin),
-        mass=mass, design_mass=spec.mass, time_step_s=TIME_STEP, wall_time_s=wall, history=history)
+        mass=mass, design_mass=spec.mass, time_step_s=float(time_step), wall_time_s=wall,
+        in_bounds=in_bounds, creep_rate_m_per_s=creep, creep_rate_deg_per_s=creep_angle,
+        projected_drift_m=projected[0], projected_rotation_deg=projected[1], horizon_s=HORIZON_S,
+        gravity=gravity.tolist(), history=history)
+
+
+def creep_rates(history) -> tuple[float, float]:
+    """The drift's and rotation's rates [m/s, deg/s] over the hold's second half: a least
+    squares line through the samples (the creep SAP's regularised friction leaves)."""
+    h = np.asarray(history, float)
+    late = h[h[:, 0] >= h[-1, 0] / 2]
+    if len(late) < 3 or late[-1, 0] <= late[0, 0]:
+        return 0.0, 0.0
+    slope = np.polyfit(late[:, 0], late[:, 1:], 1)[0]
+    return float(slope[0]), float(slope[1])
+
+
+def hold_check_directions(scenario, evaluation=None, grasp: str = "final", directions: int = 6,
+                          **kwargs) -> list[HoldReport]:
+    """The field's gravity test (DexGraspNet): gravity of the scenario's magnitude along
+    +x, −x, +y, −y, +z, −z of O in turn (``directions`` of them), each with its own
+    re-planned commanded forces; one HoldReport per direction."""
+    if directions not in (1, 2, 3, 4, 5, 6):
+        raise HoldInputError("gravity_directions", f"expected 1 to 6, got {directions!r}")
+    ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
+    g = float(np.linalg.norm(scenario.gravity))
+    return [hold_check(scenario, ev, grasp, gravity=g * np.asarray(d, float), **kwargs)
+            for d in GRAVITY_DIRECTIONS[:directions]]

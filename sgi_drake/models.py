@@ -21,12 +21,14 @@ FINGERTIP_RADIUS = 0.0105
 
 def models_dir() -> Path:
     """The folder holding ``package.xml`` of the ``sgi_drake`` model package."""
+    from .resources import data_dir
+
     override = os.environ.get("SGI_DRAKE_MODELS")
-    path = Path(override) if override else Path(__file__).resolve().parents[1] / "models"
+    path = Path(override) if override else data_dir("models")
     if not (path / "package.xml").is_file():
         raise FileNotFoundError(
             f"sgi_drake models not found: {path / 'package.xml'} is missing "
-            "(set SGI_DRAKE_MODELS to the models/ folder of an sgi-drake checkout)"
+            "(reinstall sgi-drake, or set SGI_DRAKE_MODELS to a models/ folder)"
         )
     return path
 

@@ -8,6 +8,7 @@ import io
 import json
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +24,98 @@ def atomic_write(path: Path, data: bytes | str) -> None:
     try:
         with os.fdopen(fd, "wb") as stream:
             stream.write(data.encode() if isinstance(data, str) else data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+# The files a run folder may hold: ``run_directory`` replaces only folders made of these.
+RUN_FILES = frozenset({"trace.csv", "summary.json", "costs.png", "hand.png", "hold.json",
+                       "recording.html"})
+
+
+class OutputError(Exception):
+    """An output path that cannot be written (named, with the reason)."""
+
+
+class OutputBusy(OutputError):
+    """Another run is writing the same output folder."""
+
+
+def check_writable_file(path: Path, what: str) -> None:
+    """Raise OutputError unless a file can be written at ``path`` (before any work)."""
+    path = Path(path)
+    if str(path) in ("", "."):
+        raise OutputError(f"{what}: an empty path")
+    if path.is_dir():
+        raise OutputError(f"{what} {path}: is a directory")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=path.parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise OutputError(f"{what} {path}: cannot write there: {err.strerror}") from None
+
+
+@contextmanager
+def run_directory(out: Path):
+    """A temporary folder beside ``out`` to write a run's files into; when the block ends
+    without an error it replaces ``out`` as a whole (so ``out`` never mixes two runs' files),
+    otherwise it is removed. A lock on ``out`` is held meanwhile: a second run into the
+    same folder raises OutputBusy. Checked before any work: ``out`` is a folder (or absent)
+    holding only a run's files (``RUN_FILES``), under a writable folder."""
+    import fcntl
+    import shutil
+
+    out = Path(out)
+    if str(out) in ("", "."):
+        raise OutputError("--out: an empty path")
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: is a file, not a folder")
+    if out.is_dir():
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in RUN_FILES)
+        if foreign:
+            raise OutputError(f"--out {out}: holds files that are not a run's ({', '.join(foreign[:3])}"
+                              f"{', …' if len(foreign) > 3 else ''}); a run replaces its folder whole, "
+                              "so choose another")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(out.parent / f".{out.name}.lock", "a")  # noqa: SIM115 (held until the end)
+    except OSError as err:
+        raise OutputError(f"--out {out}: cannot write there: {err.strerror}") from None
+    try:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputBusy(f"--out {out}: another run is writing this folder now") from None
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+        except OSError as err:
+            raise OutputError(f"--out {out}: cannot write there: {err.strerror}") from None
+        try:
+            yield tmp
+            os.chmod(tmp, 0o777 & ~_umask())
+            if out.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+                os.replace(out, old / out.name)
+                os.replace(tmp, out)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    finally:
+        lock.close()
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
 
 
 def trace_columns(parameter_names: list[str]) -> list[str]:
@@ -56,22 +142,48 @@ def trace_csv(result, parameter_names: list[str]) -> str:
     return out.getvalue()
 
 
-def _grasp_summary(ev) -> dict:
-    return {"p": ev.p.tolist(), "q": ev.q.tolist(), "z": ev.z, "F": ev.F,
-            "inv_manipulability": ev.inv_manipulability, "joint_limit_measure": ev.joint_limit_measure,
-            "forces_local": ev.forces_local.tolist(), "contacts": list(ev.gfo.contacts)}
+SCHEMA_VERSION = "1.0"  # of summary.json, hold.json, the gfo and sensitivity JSON (sgi_drake/schemas)
 
 
-def summary(result, verification: dict | None = None) -> dict:
+def _grasp_summary(ev, scenario=None) -> dict:
+    out = {"p": ev.p.tolist(), "q": ev.q.tolist(), "z": ev.z, "F": ev.F,
+           "inv_manipulability": ev.inv_manipulability, "joint_limit_measure": ev.joint_limit_measure,
+           "forces_local": ev.forces_local.tolist(), "contacts": list(ev.gfo.contacts)}
+    if scenario is not None:
+        from .evaluation import joint_torques, rpy_matrix, split_parameters
+        from .surfaces import surface_frames
+
+        uv, p_OH, rpy = split_parameters(ev.p)
+        p_OC, R_OC = surface_frames(scenario.surface, uv)
+        X_OH = np.eye(4)
+        X_OH[:3, :3], X_OH[:3, 3] = rpy_matrix(*rpy), p_OH
+        out.update({"contact_points": p_OC.tolist(), "contact_normals": R_OC[:, :, 2].tolist(),
+                    "forces_world": ev.forces_world.tolist(), "X_OH": X_OH.tolist(),
+                    "joint_torques": joint_torques(ev).tolist()})
+    return out
+
+
+def summary(result, verification: dict | None = None, scenario=None) -> dict:
+    """summary.json (schema: sgi_drake/schemas/summary.schema.json)."""
     out = {
+        "schema_version": SCHEMA_VERSION,
         "scenario": result.scenario, "mode": result.mode, "iterations": result.iterations,
         "termination": result.termination, "detail": result.detail,
-        "initial": _grasp_summary(result.initial), "final": _grasp_summary(result.final),
-        "min_joint_margin": result.min_joint_margin,
+        "initial": _grasp_summary(result.initial, scenario), "final": _grasp_summary(result.final, scenario),
+        "min_joint_limit_margin": result.min_joint_margin,
+        "min_joint_margin": result.min_joint_margin,  # the name before schema 1.0, kept
         "min_collision_distance": result.min_collision_distance,
         "max_equilibrium_residual": result.max_equilibrium_residual,
         "wall_time_s": result.wall_time_s,
     }
+    if scenario is not None:
+        w, g = scenario.weights, scenario.sgi
+        out.update({"scenario_file": scenario.source, "parameters": scenario.parameter_names(),
+                    "weights": {"w1": w.w1, "w2": w.w2, "w3": w.w3},
+                    "sgi_settings": {"epsilon_contact": list(g.epsilon_contact),
+                                     "epsilon_wrist": list(g.epsilon_wrist), "delta": g.delta,
+                                     "max_iterations": g.max_iterations, "joint_margin": g.joint_margin,
+                                     "collision_margin": g.collision_margin}})
     if verification is not None:
         out["verification"] = verification
     return out
@@ -111,7 +223,17 @@ def cost_figure(result, weights) -> bytes:
     ax.plot(it, [weights.w1 * r.F for r in result.records], label="w1·F (force)")
     ax.plot(it, [weights.w2 * r.inv_manipulability for r in result.records], label="w2/M (manipulability)")
     ax.plot(it, [weights.w3 * r.joint_limit_measure for r in result.records], label="w3·Q (joint limits)")
-    ax.plot(it, [r.z for r in result.records], "k--", label="z")
+    if result.mode == "paper":  # the state is propagated, never re-solved: show both
+        ax.plot(it, [r.z for r in result.records], "k--", label="z (first-order propagated)")
+        ax.plot(it, [r.z_true for r in result.records], ":", color="tab:red", lw=2,
+                label="z (true, re-solved at p)")
+    else:
+        ax.plot(it, [r.z for r in result.records], "k--", label="z")
+    if result.iterations == 0:
+        ax.text(0.5, 0.5, f"0 iterations: {result.termination}\n{result.detail}", transform=ax.transAxes,
+                ha="center", va="center", fontsize=11, wrap=True,
+                bbox={"facecolor": "white", "edgecolor": "grey"})
+        ax.set_xlim(-1, 1)
     ax.set_xlabel("iteration")
     ax.set_ylabel("weighted cost")
     ax.set_title(f"{result.scenario}, {result.mode} mode: {result.termination}")
@@ -193,5 +315,5 @@ def write_outputs(out_dir: Path, scenario, result, verification: dict | None = N
     atomic_write(files["trace"], trace_csv(result, names))
     atomic_write(files["costs"], cost_figure(result, scenario.weights))
     atomic_write(files["hand"], hand_figure(scenario, result))
-    atomic_write(files["summary"], json.dumps(summary(result, verification), indent=2) + "\n")
+    atomic_write(files["summary"], json.dumps(summary(result, verification, scenario), indent=2) + "\n")
     return files

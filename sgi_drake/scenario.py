@@ -7,6 +7,7 @@ value raises ``ScenarioError`` naming the file and the key.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
@@ -21,6 +22,17 @@ WRIST_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 class ScenarioError(ValueError):
     """A scenario file that is not valid; the message names the file and the key."""
+
+
+# A scenario is a few kB; anything larger is not one (and YAML would take its time).
+MAX_SCENARIO_BYTES = 1_000_000
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+def shown(value, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters: error messages never quote a whole input."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 @dataclass
@@ -120,17 +132,17 @@ def _check_type(value, kind, where: str):
         return {str(k): _check_type(v, item, f"{where}.{k}") for k, v in value.items()}
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{where}: expected a number, got {value!r}")
+            raise ScenarioError(f"{where}: expected a number, got {shown(value)}")
         if not math.isfinite(value):
             raise ScenarioError(f"{where}: {value} is not finite")
         return float(value)
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{where}: expected an integer, got {value!r}")
+            raise ScenarioError(f"{where}: expected an integer, got {shown(value)}")
         return value
     if kind is str:
         if not isinstance(value, str):
-            raise ScenarioError(f"{where}: expected a string, got {value!r}")
+            raise ScenarioError(f"{where}: expected a string, got {shown(value)}")
         return value
     return _build(kind, value, where)
 
@@ -142,7 +154,8 @@ def _build(cls, data, where: str):
     prefix = f"{where}." if where else ""
     unknown = sorted(set(data) - set(hints))
     if unknown:
-        raise ScenarioError(f"{prefix}{unknown[0]}: unknown key (expected one of {', '.join(hints)})")
+        raise ScenarioError(f"{prefix}{shown(unknown[0], 40)[1:-1]}: unknown key "
+                            f"(expected one of {', '.join(hints)})")
     values = {}
     types = {"list[float]": list[float], "dict[str, list[float]]": dict[str, list[float]],
              "float": float, "int": int, "str": str, "ObjectSpec": ObjectSpec,
@@ -162,9 +175,12 @@ def _require(condition: bool, where: str, message: str) -> None:
 
 
 def _validate(s: Scenario) -> None:
+    _require(bool(_NAME.fullmatch(s.name)) and len(s.name) <= 100, "name",
+             f"must be a plain name (letters, digits, '.', '_', '-'; no path separators), got "
+             f"{shown(s.name)}: it names the results folder")
     o = s.object
     _require(o.shape in ("cylinder", "sphere"), "object.shape",
-             f"must be cylinder or sphere, got {o.shape!r}")
+             f"must be cylinder or sphere, got {shown(o.shape)}")
     _require(o.radius > 0, "object.radius", f"must be > 0, got {o.radius}")
     _require(o.mass > 0, "object.mass", f"must be > 0, got {o.mass}")
     _require(o.friction > 0, "object.friction", f"must be > 0, got {o.friction}")
@@ -195,19 +211,50 @@ def _validate(s: Scenario) -> None:
     _require(g.collision_margin >= -0.005, "sgi.collision_margin", "must be >= -0.005 m")
 
 
+def _yaml_loader():
+    import yaml
+
+    class NoAliasLoader(yaml.SafeLoader):
+        """SafeLoader without aliases: ``*name`` can expand a few bytes into gigabytes."""
+
+        def compose_node(self, parent, index):
+            if self.check_event(yaml.AliasEvent):
+                mark = self.peek_event().start_mark
+                raise ScenarioError(f"line {mark.line + 1}: YAML aliases (*name) are not allowed "
+                                    "in a scenario")
+            return super().compose_node(parent, index)
+
+    return NoAliasLoader
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario YAML file."""
     import yaml
 
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        if path.is_dir():
+            raise ScenarioError(f"{path}: is a directory, not a scenario file")
+        with open(path, "rb") as stream:
+            raw = stream.read(MAX_SCENARIO_BYTES + 1)
     except OSError as err:
         raise ScenarioError(f"{path}: cannot read: {err.strerror}") from None
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"{path}: larger than {MAX_SCENARIO_BYTES // 1000} kB: not a scenario file")
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{raw[err.start]:02x} at offset "
+                            f"{err.start})") from None
+    try:
+        data = yaml.load(text, Loader=_yaml_loader())  # noqa: S506 (a SafeLoader)
+    except ScenarioError as err:
+        raise ScenarioError(f"{path}: {err}") from None
     except yaml.YAMLError as err:
-        raise ScenarioError(f"{path}: malformed YAML: {err}".replace("\n", " ")) from None
+        message = " ".join(str(err).split())
+        raise ScenarioError(f"{path}: malformed YAML: {message[:200]}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: malformed YAML: nested too deeply") from None
     try:
         scenario = _build(Scenario, data, "")
         _validate(scenario)
