@@ -1,26 +1,39 @@
 # `make demo` and `make test` each work on a fresh clone: they create .venv when missing.
+# `make demo` installs what the package needs to run; `make test` adds the test extra.
+# Afterwards `source .venv/bin/activate` puts `sgi-drake` on your shell's PATH.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+RUNTIME := $(VENV)/.installed-runtime
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench bench-update clean
 
-$(STAMP): pyproject.toml
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
-	touch $(STAMP)
 
-demo: $(STAMP)
+$(RUNTIME): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e .
+	touch $(RUNTIME)
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP) $(RUNTIME)
+
+demo: $(RUNTIME)
 	$(BIN)/sgi-drake demo
 
 test: $(STAMP)
 	$(BIN)/ruff check sgi_drake tests benchmarks models
 	$(BIN)/python -m pytest -q
 
+# Writes results/bench/; `make bench-update` rewrites the committed benchmarks/results.md.
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+
+bench-update: $(STAMP)
+	$(BIN)/python benchmarks/run.py --update
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

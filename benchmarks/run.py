@@ -1,8 +1,9 @@
 """Benchmarks: speed and accuracy beside the alternatives, and how the cost grows.
 
-Run: ``.venv/bin/python benchmarks/run.py [--quick] [--json FILE]``. Writes
-``benchmarks/results.md`` (tables and ``benchmarks/scaling.png``) and, with --json, the same
-numbers as JSON. Everything is measured side by side in one run on this machine;
+Run: ``.venv/bin/python benchmarks/run.py [--quick] [--json FILE] [--update]``. Writes
+``results/bench/results.md`` (tables and ``scaling.png``) and, with --json, the same numbers
+as JSON; ``--update`` writes the committed ``benchmarks/results.md``, ``scaling.png`` and
+``results.json`` instead. Everything is measured side by side in one run on this machine;
 ``--quick`` uses fewer samples (under two minutes) and is the test suite's smoke test.
 """
 
@@ -451,8 +452,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="few samples; under two minutes")
     parser.add_argument("--json", metavar="FILE")
-    parser.add_argument("--out", default=str(ROOT / "benchmarks"),
-                        help="folder for results.md and the plot")
+    parser.add_argument("--out", default=None,
+                        help="folder for results.md, the plot and results.json (default results/bench)")
+    parser.add_argument("--update", action="store_true",
+                        help="write the committed benchmarks/results.md, scaling.png and results.json")
     parser.add_argument("--only", choices=("gfo", "cli_batch", "sensitivity", "sgi", "scaling", "black_box"),
                         help="run one part and print its numbers (writes no files)")
     args = parser.parse_args(argv)
@@ -482,12 +485,13 @@ def main(argv=None) -> int:
         for k, v in measured.items()}
     from sgi_drake.report import atomic_write
 
-    out = Path(args.out)
+    out = Path(args.out) if args.out else ROOT / ("benchmarks" if args.update else "results/bench")
     out.mkdir(parents=True, exist_ok=True)
     plot_scaling(results["scaling"], out / "scaling.png")
     atomic_write(out / "results.md", markdown(results))
-    if args.json:
-        atomic_write(Path(args.json), json.dumps(results, indent=2) + "\n")
+    if args.json or args.update:
+        target = Path(args.json) if args.json else out / "results.json"
+        atomic_write(target, json.dumps(results, indent=2) + "\n")
     print(markdown(results))
     return 0
 
