@@ -21,7 +21,7 @@ loaded contact on its friction cone's boundary: zero margin. Simulated, such a g
 at once and drops (all four scenario grasps do, README); with the safety factor it holds.
 
 Contact model: point contact (the GFO's hard-finger model: a point force in the friction
-cone), Drake's SAP solver (the J3 = J2 coupler constraint needs SAP), time step 1 ms. The
+cone), Drake's SAP solver (the J3 = J2 coupler constraint needs SAP), time step 0.25 ms. The
 fingertips are spheres (the distal capsule's end cap, r = 10.5 mm) here: sphere–cylinder
 and sphere–sphere penetration is closed-form, while capsule–cylinder goes through GJK/EPA
 whose normals were measured up to 5° off (a cone-boundary force then slips). Stiffness
@@ -29,8 +29,12 @@ whose normals were measured up to 5° off (a cone-boundary force then slips). St
 relaxation time 2 ms (dissipation 100 N·s/m per pair, about 1.6× critical for a 20 g
 fingertip, so a contact settles without ringing). Friction μ on every geometry, so the
 pair's combined μ is μ. SAP
-regularises friction, so a loaded contact creeps at a speed proportional to the time step:
-the object's drift over 2 s was 0.08 / 0.13 / 0.51 mm at 0.5 / 1 / 2 ms (cylinder, initial).
+regularises friction, so a loaded contact creeps at a speed that grows with the time step:
+the cylinder's final grasp creeps at 0.052 / 0.029 / 0.018 mm/s at 1 / 0.5 / 0.25 ms, and
+over 60 s it drops at 1 and 0.5 ms (the creep accelerates) and holds at 0.25 ms (1.25 mm).
+Hence the default step, and a verdict that includes the measured creep: ``held`` asks that
+the drift and rotation stay within the bounds for the whole hold and, at the rates of its
+second half, until HORIZON_S (60 s).
 The hand's contacts with itself are filtered: they are SGI's clearance check, not this one.
 
 Why soft PD and a fixture (measured on the cylinder): with the PD at 100 N·m/rad the

@@ -58,6 +58,23 @@ def test_final_cylinder_grasp_holds(cylinder, final_hold):
     json.dumps(r.to_json())  # JSON-clean
 
 
+def test_a_held_verdict_still_holds_at_60_s(cylinder, final_grasp, final_hold):
+    """The verdict does not depend on how long one looks: the 2 s check's projection of its
+    creep to 60 s agrees with a 60 s simulation, which still holds (at 1 ms it would not)."""
+    assert final_hold.held and final_hold.creep_rate_m_per_s > 0
+    long = hold_check(cylinder, final_grasp, "final", duration=60.0)
+    assert long.held and long.in_bounds and long.dropped_at_s is None
+    assert long.translation_drift_m <= HOLD_TRANSLATION_M
+    # The projection is within 30 % of what the long simulation found.
+    assert final_hold.projected_drift_m == pytest.approx(long.history[-1][1], rel=0.3)
+
+
+def test_a_coarse_step_creeps_out_of_the_verdict(cylinder, final_grasp):
+    coarse = hold_check(cylinder, final_grasp, "final", time_step=1e-3)
+    assert coarse.in_bounds and not coarse.held  # in bounds for 2 s, but not at 60 s
+    assert coarse.projected_drift_m > HOLD_TRANSLATION_M
+
+
 def test_final_grasp_needs_less_effort_than_initial(cylinder, final_hold):
     initial = hold_check(cylinder, grasp="initial")
     assert initial.held
