@@ -169,12 +169,15 @@ def bench_gfo(n: int) -> dict:
     for name, (fn, items, ref) in methods.items():
         fn(*items[0])
         results, times = _timed(fn, items)
-        F = np.array([r[0] for r in results])
-        residual = [np.abs(G @ r[1] + w).max() for (G, w), r in zip(items, results, strict=True)]
-        rel = np.abs(F - ref) / ref
+        # An answer that is not optimal (our solvers say `failed` rather than pass on an
+        # uncertified point) has no forces: it is counted, not compared.
+        ok = [i for i, r in enumerate(results) if r[1].size]
+        F = np.array([results[i][0] for i in ok])
+        residual = [np.abs(items[i][0] @ results[i][1] + items[i][1]).max() for i in ok]
+        rel = np.abs(F - ref[ok]) / ref[ok]
         out[name] = {**_stats(times), "median_rel_error_F": float(np.median(rel)),
                      "max_rel_error_F": float(rel.max()), "max_equilibrium_residual": float(max(residual)),
-                     "off_by_more_than_1e-4": int(np.sum(rel > 1e-4))}
+                     "off_by_more_than_1e-4": int(np.sum(rel > 1e-4)), "not_optimal": len(results) - len(ok)}
     return out
 
 
@@ -408,11 +411,11 @@ def markdown(results: dict) -> str:
              f"Machine: {results['machine']}. Command: `python benchmarks/run.py{quick}`.", "",
              "## 1. GFO (5-contact cylinder grasps)", "",
              "| method | median µs | p95 µs | median rel. err F | max rel. err F | max ‖Gf + w‖ "
-             "| off > 1e-4 |", "|---|---|---|---|---|---|---|"]
+             "| off > 1e-4 | not optimal |", "|---|---|---|---|---|---|---|---|"]
     for name, r in results["gfo"].items():
         lines.append(f"| {name} | {r['median_us']:.0f} | {r['p95_us']:.0f} | {r['median_rel_error_F']:.1e} | "
                      f"{r['max_rel_error_F']:.1e} | {r['max_equilibrium_residual']:.1e} | "
-                     f"{r['off_by_more_than_1e-4']} |")
+                     f"{r['off_by_more_than_1e-4']} | {r['not_optimal']} |")
     s = results["sensitivity"]
     lines += ["", "Accuracy is against cvxpy + Clarabel at 1e-12 tolerances.", "",
               "## 2. Sensitivities (cylinder, all 16 parameters)", "",

@@ -23,6 +23,7 @@ import numpy as np
 from .grasp import Grasp
 from .kkt import (
     ACTIVE,
+    CHORD_BELOW,
     INACTIVE,
     ZERO_FORCE,
     ActiveSet,
@@ -252,7 +253,6 @@ def certify(f, lam, mu, G, w_ext, friction) -> Certificate:
     return Certificate(equilibrium, cone, dual, gap)
 
 
-@dataclass(frozen=True)
 class Scaling:
     """Units for the solver: forces by the load ``force`` [N], lengths by the grasp's
     size ``length`` [m] (the farthest contact from the centre of mass).
@@ -262,8 +262,15 @@ class Scaling:
     absolute, so without this a 1e-30 kg or a 1e12 kg grasp gets a wrong answer.
     """
 
-    force: float
-    length: float
+    __slots__ = ("force", "length", "D")
+
+    def __init__(self, force: float, length: float):
+        self.force, self.length = float(force), float(length)
+        inverse = 1.0 / self.length
+        self.D = np.array([1.0, 1.0, 1.0, inverse, inverse, inverse])
+
+    def __repr__(self) -> str:
+        return f"Scaling(force={self.force!r}, length={self.length!r})"
 
     @classmethod
     def of(cls, G: np.ndarray, w_ext: np.ndarray) -> Scaling:
@@ -274,10 +281,6 @@ class Scaling:
             length = 1.0
         force = max(float(np.linalg.norm(w_ext[:3])), float(np.linalg.norm(w_ext[3:])) / length)
         return cls(force, length)
-
-    @property
-    def D(self) -> np.ndarray:
-        return np.repeat([1.0, 1.0 / self.length], 3)
 
     def problem(self, G: np.ndarray, w_ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         D = self.D
@@ -360,7 +363,7 @@ class GfoSolver:
             f, lam, mu, residual, iterations, condition, mu_out, new, changed, cert = k.polish_and_check(
                 np.ascontiguousarray(f, dtype=float).reshape(-1), np.asarray(lam, dtype=float),
                 np.asarray(mu, dtype=float), G, w_ext, self.friction, codes, POLISH_TOL, max_iterations,
-                chord, 1e-9)
+                chord, CHORD_BELOW, 1e-9)
             res = PolishResult(f, lam, mu, residual, iterations, condition)
             return (res, mu_out, (list(k.names(new)) if changed else None),
                     Certificate(float(cert[0]), float(cert[1]), float(cert[2]), float(cert[3])))

@@ -19,6 +19,9 @@ import numpy as np
 from scipy.linalg import lapack
 
 ACTIVE, INACTIVE, ZERO_FORCE = "active", "inactive", "zero_force"
+# Full Newton refactors K only while the relative residual is above this: below it one
+# chord step with the last factorisation already reaches machine precision.
+CHORD_BELOW = 1e-8
 
 
 @dataclass(frozen=True)
@@ -201,7 +204,7 @@ def newton_polish(f, lam, mu, G, w_ext, friction, active_set: ActiveSet,
             x, r, res = x_new, r_new, res_new
             iterations += 1
             fresh = False
-            if not chord and not least_squares and res > tol:
+            if not chord and not least_squares and res > max(tol, CHORD_BELOW):
                 K = kkt_matrix(*active_set.unpack(x), G, friction, active_set)
                 lu = None
             if least_squares:

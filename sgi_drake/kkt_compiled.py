@@ -262,8 +262,11 @@ def _condition(K, A, piv, singular):
 
 
 @_jit
-def polish(f, lam, mu, G, w, friction, states, tol, max_iterations, chord):
-    """``kkt.newton_polish`` compiled: (f, λ, μ, residual, iterations, condition)."""
+def polish(f, lam, mu, G, w, friction, states, tol, max_iterations, chord, chord_below):
+    """``kkt.newton_polish`` compiled: (f, λ, μ, residual, iterations, condition).
+
+    Constants come in as arguments: numba's on-disk cache does not see other modules'
+    globals change."""
     nc = friction.size
     force_indices, active = _layout(states)
     n_f = force_indices.size
@@ -298,7 +301,7 @@ def polish(f, lam, mu, G, w, friction, states, tol, max_iterations, chord):
             x, r, res = x_new, r_new, res_new
             iterations += 1
             fresh = False
-            if not chord and not least_squares and res > tol:
+            if not chord and not least_squares and res > max(tol, chord_below):
                 K = _matrix(x, G, friction, force_indices, active)
                 factored = False
             if least_squares:
@@ -349,10 +352,11 @@ def check(f, lam, mu, G, w, friction, states, tol):
 
 
 @_jit
-def polish_and_check(f, lam, mu, G, w, friction, states, tol, max_iterations, chord, sign_tol):
+def polish_and_check(f, lam, mu, G, w, friction, states, tol, max_iterations, chord, chord_below,
+                     sign_tol):
     """``polish`` then ``check`` in one call (the warm path's whole numerical work)."""
     f, lam, mu, res, iterations, condition = polish(f, lam, mu, G, w, friction, states, tol,
-                                                    max_iterations, chord)
+                                                    max_iterations, chord, chord_below)
     mu_out, new, changed, cert = check(f, lam, mu, G, w, friction, states, sign_tol)
     return f, lam, mu, res, iterations, condition, mu_out, new, changed, cert
 

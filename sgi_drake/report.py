@@ -212,7 +212,18 @@ def _png(fig) -> bytes:
 
 
 def cost_figure(result, weights) -> bytes:
-    """The paper's Fig. 4/6: the weighted cost components against iteration."""
+    """The paper's Fig. 4/6 as PNG bytes (``cost_plot``)."""
+    import matplotlib.pyplot as plt
+
+    fig = cost_plot(result, weights)
+    data = _png(fig)
+    plt.close(fig)
+    return data
+
+
+def cost_plot(result, weights):
+    """The paper's Fig. 4/6: the weighted cost components against iteration (a Figure); in
+    paper mode the true z beside the propagated one; a 0-iteration run says so."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -239,9 +250,7 @@ def cost_figure(result, weights) -> bytes:
     ax.set_title(f"{result.scenario}, {result.mode} mode: {result.termination}")
     ax.grid(alpha=0.3)
     ax.legend()
-    data = _png(fig)
-    plt.close(fig)
-    return data
+    return fig
 
 
 def hand_figure(scenario, result) -> bytes:

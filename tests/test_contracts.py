@@ -245,11 +245,12 @@ def test_sigterm_at_any_moment_leaves_the_old_or_the_new_run_whole(tmp_path, del
     _, stderr = proc.communicate(timeout=120)
     assert "Traceback" not in stderr and "ImportError" not in stderr, stderr
     names = sorted(p.name for p in out.iterdir())
-    if proc.returncode == 0:  # it finished first: the new run, whole
-        assert names == ["costs.png", "hand.png", "summary.json", "trace.csv"]
+    assert proc.returncode in (0, 130, -signal.SIGTERM), (proc.returncode, stderr)  # -15: before the handler
+    if names == ["costs.png", "hand.png", "summary.json", "trace.csv"]:
+        # The new run, whole (it was published before the signal arrived, or finished).
         assert "schema_version" in json.loads((out / "summary.json").read_text())
-    else:  # 130 from our handler, or -15 when the signal came before it was installed
-        assert proc.returncode in (130, -signal.SIGTERM), (proc.returncode, stderr)
+    else:  # interrupted before publishing: the old run, untouched
+        assert proc.returncode != 0
         assert {n: (out / n).read_text() for n in names} == old
     leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(".cyl.") and p.name != ".cyl.lock"]
     assert leftovers == []

@@ -159,3 +159,26 @@ def test_corrected_mode_stops_at_the_collision_margin_mid_run():
     assert result.termination == "collision" and result.iterations >= 2
     assert result.min_collision_distance >= s.sgi.collision_margin
     assert result.final.z < result.initial.z
+
+
+def test_cost_figure_shows_true_z_in_paper_mode_and_says_when_nothing_ran():
+    import matplotlib.pyplot as plt
+
+    from sgi_drake.report import cost_plot
+    from sgi_drake.sgi import Sgi
+
+    cylinder = load_scenario(DIAGRAMS / "cylinder.yaml")
+    result = Sgi(cylinder, "paper", max_iterations=3).run()
+    fig = cost_plot(result, cylinder.weights)
+    lines = {line.get_label(): line for line in fig.axes[0].get_lines()}
+    true_z = lines["z (true, re-solved at p)"].get_ydata()
+    assert list(true_z) == [r.z_true for r in result.records]
+    assert list(lines["z (first-order propagated)"].get_ydata()) == [r.z for r in result.records]
+    plt.close(fig)
+    sphere = load_scenario(DIAGRAMS / "sphere.yaml")
+    nothing = Sgi(sphere, "paper").run()
+    assert nothing.iterations == 0
+    fig = cost_plot(nothing, sphere.weights)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    assert any(t.startswith("0 iterations: collision") for t in texts)
+    plt.close(fig)
