@@ -269,8 +269,41 @@ def _print_result(result, files) -> None:
           f"wrote {files['summary'].parent}/")
 
 
+# Signals: SIGTERM and SIGINT end a command as Ctrl-C does (KeyboardInterrupt: exit 130,
+# the atomic writes clean up). While the heavy modules load they are only recorded, then
+# raised: a KeyboardInterrupt inside pydrake's C++ module initialisation comes out as
+# "ImportError: initialization failed" (measured), a traceback instead of exit 130.
+_SIGNALS = {"deferring": False, "pending": None}
+# What each command imports; loaded up front, under the deferral (pydrake's and numba's
+# initialisation is what a signal must not interrupt).
+_DRAKE_MODULES = ("pydrake.common.value", "pydrake.math", "pydrake.autodiffutils", "pydrake.solvers",
+                  "pydrake.geometry", "pydrake.multibody.tree", "pydrake.multibody.math",
+                  "pydrake.multibody.plant", "pydrake.multibody.parsing",
+                  "pydrake.multibody.inverse_kinematics", "pydrake.systems.framework",
+                  "pydrake.systems.analysis", "pydrake.systems.primitives", "numba")
+_HEAVY_IMPORTS = {"gfo": ("pydrake.solvers", "numba")}
+
+
 def _on_sigterm(signum, frame):
+    if _SIGNALS["deferring"]:
+        _SIGNALS["pending"] = signum
+        return
     raise KeyboardInterrupt
+
+
+def _load_heavy_modules(command: str) -> None:
+    """Import what ``command`` needs with signals deferred; a signal that came meanwhile
+    is raised (as KeyboardInterrupt) once the imports are complete."""
+    import importlib
+
+    _SIGNALS["deferring"] = True
+    try:
+        for name in _HEAVY_IMPORTS.get(command, _DRAKE_MODULES):
+            importlib.import_module(name)
+    finally:
+        _SIGNALS["deferring"] = False
+    if _SIGNALS["pending"] is not None:
+        raise KeyboardInterrupt
 
 
 def cmd_run(args) -> int:
@@ -630,13 +663,14 @@ def _negative_values(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     import signal
 
-    # First, before any heavy import: SIGTERM ends a command as Ctrl-C does (exit 130, and
-    # the atomic writes clean up after themselves).
-    if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
-        signal.signal(signal.SIGTERM, _on_sigterm)
+    # First, before any heavy import (see _SIGNALS).
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        if signal.getsignal(signum) in (signal.SIG_DFL, signal.default_int_handler, None):
+            signal.signal(signum, _on_sigterm)
     try:
         parser = build_parser()
         args = parser.parse_args(_negative_values(sys.argv[1:] if argv is None else list(argv)))
+        _load_heavy_modules(args.command)
         return args.func(args)
     except InputError as err:
         print(f"sgi-drake: {err}", file=sys.stderr)
@@ -655,5 +689,19 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
 
 
+def run() -> None:
+    """The console script: ``main``'s exit code, also after an interrupt. (An interrupt that
+    reached pydrake's C++ side can make the interpreter re-raise SIGINT as it exits, -2,
+    after the command has already cleaned up and said so: exit at once with 130 then.)"""
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        import os
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

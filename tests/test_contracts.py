@@ -234,18 +234,25 @@ def _old_run(out: Path) -> dict:
     return files
 
 
-@pytest.mark.parametrize("delay", [0.05, 0.6, 1.5, 2.5])
-def test_sigterm_at_any_moment_leaves_the_old_or_the_new_run_whole(tmp_path, delay):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+@pytest.mark.parametrize("delay", [0.05, 0.3, 0.45, 0.6, 1.5, 2.5])
+def test_a_signal_at_any_moment_leaves_the_old_or_the_new_run_whole(tmp_path, delay, signum):
+    """Including during pydrake's imports (where an interrupt used to come out as
+    "ImportError: initialization failed") and just before or after publishing."""
     out = tmp_path / "cyl"
     old = _old_run(out)
     proc = subprocess.Popen([sys.executable, "-m", "sgi_drake.cli", "run", str(CYLINDER), "--out", str(out),
                              "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(delay)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=120)
-    assert "Traceback" not in stderr and "ImportError" not in stderr, stderr
+    assert "ImportError" not in stderr, stderr
+    if proc.returncode == -signum:  # the default exit, before main() installed its handler
+        assert "Traceback" not in stderr or stderr.rstrip().endswith("KeyboardInterrupt"), stderr
+    else:
+        assert proc.returncode in (0, 130), (proc.returncode, stderr)
+        assert "Traceback" not in stderr, stderr
     names = sorted(p.name for p in out.iterdir())
-    assert proc.returncode in (0, 130, -signal.SIGTERM), (proc.returncode, stderr)  # -15: before the handler
     if names == ["costs.png", "hand.png", "summary.json", "trace.csv"]:
         # The new run, whole (it was published before the signal arrived, or finished).
         assert "schema_version" in json.loads((out / "summary.json").read_text())
