@@ -13,6 +13,29 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def cross(a, b, axis: int = -1) -> np.ndarray:
+    """``np.cross`` of 3-vectors along ``axis`` (both arrays, after broadcasting), without
+    its moveaxis overhead (~45 µs a call on small arrays; this is ~8 µs)."""
+    a, b = np.asarray(a), np.asarray(b)
+    ndim = max(a.ndim, b.ndim)
+    a = a.reshape((1,) * (ndim - a.ndim) + a.shape)
+    b = b.reshape((1,) * (ndim - b.ndim) + b.shape)
+    ax = axis % ndim
+
+    def part(x, i):
+        index = [slice(None)] * ndim
+        index[ax] = i
+        return x[tuple(index)]
+
+    a0, a1, a2 = part(a, 0), part(a, 1), part(a, 2)
+    b0, b1, b2 = part(b, 0), part(b, 1), part(b, 2)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b))
+    part(out, 0)[...] = a1 * b2 - a2 * b1
+    part(out, 1)[...] = a2 * b0 - a0 * b2
+    part(out, 2)[...] = a0 * b1 - a1 * b0
+    return out
+
+
 def skew(p: np.ndarray) -> np.ndarray:
     """The matrix [p]× with [p]× a = p × a."""
     return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .grasp import cross
 from .models import FINGERS, FINGERTIP_RADIUS, add_hand
 
 # The fingertip pad: contact directions within 60° of (−x + y)/√2 in the distal frame
@@ -153,7 +154,7 @@ class HandKinematics:
             axes.append(a)
             J_point.append(J_P)
             # Centre Jacobian: J_P minus the rotational lever of the offset, ω × offset.
-            J_center.append((J_P - np.cross(a.T, offset).T) @ COUPLING)
+            J_center.append((J_P - cross(a.T, offset).T) @ COUPLING)
         return FingerJacobians(np.array(centers), np.array(J_center), np.array(axes), np.array(J_point))
 
     # --- inverse kinematics ---------------------------------------------------------
@@ -291,9 +292,9 @@ def contact_jacobian_derivative(jac: FingerJacobians, radius: float, directions:
     a, J = jac.axes, jac.J_point  # (5, 3, 4)
     lo = np.minimum.outer(np.arange(4), np.arange(4))  # [k, j]
     hi = np.maximum.outer(np.arange(4), np.arange(4))
-    hessian = np.cross(a[:, :, lo], J[:, :, hi], axis=1)  # (5, 3, 4[k], 4[j])
+    hessian = cross(a[:, :, lo], J[:, :, hi], axis=1)  # (5, 3, 4[k], 4[j])
     dJ = np.einsum("fikj,fjm->fikm", hessian, dq_plant)
     omega = np.einsum("fij,fjm->fim", a, dq_plant)
-    shift = radius * (d_directions - np.cross(omega, directions[:, :, None], axis=1))
+    shift = radius * (d_directions - cross(omega, directions[:, :, None], axis=1))
     dJ += np.einsum("ijk,fjK,fkm->fiKm", _EPS, a, shift)
     return np.einsum("fikm,kl->film", dJ, COUPLING)

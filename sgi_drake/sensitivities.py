@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .evaluation import Evaluation, rpy_matrix, split_parameters
+from .grasp import cross
 from .kinematics import contact_jacobian_derivative
 from .kkt import LU, ZERO_FORCE, kkt_matrix
 from .surfaces import surface_frames
@@ -119,8 +120,8 @@ def grasp_matrix_derivatives(frames: Frames) -> np.ndarray:
     p_OC, R_OC, dp, dR = frames.p_OC, frames.R_OC, frames.dp, frames.dR
     dG = np.empty(dR.shape[:2] + (6, 3))
     dG[:, :, :3] = dR
-    dG[:, :, 3:] = (np.cross(dp[:, :, :, None], R_OC[:, None], axis=2)
-                    + np.cross(p_OC[:, None, :, None], dR, axis=2))
+    dG[:, :, 3:] = (cross(dp[:, :, :, None], R_OC[:, None], axis=2)
+                    + cross(p_OC[:, None, :, None], dR, axis=2))
     return dG
 
 
