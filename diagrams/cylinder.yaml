@@ -2,9 +2,10 @@
 # the object frame O, which is the cylinder's axis. A five-finger side grasp.
 #
 # The initial grasp was found by diagrams/find_initial_grasps.py (`... cylinder`): every
-# fingertip reaches its contact on its pad with each joint ≥ 0.05 rad from its limits,
-# the links keep ≥ 2 mm from each other, the palm and the object, J1 and J2 of every
-# finger are flexed (≈ 0.2 rad: a straight finger is singular), and the GFO holds.
+# fingertip reaches its contact on its pad with each joint ≥ 0.1 rad from its limits,
+# the links keep ≥ 2.5 mm from each other, the palm and the object (SceneGraph, the
+# rounded proximal links of models/sdf/generate_hand.py), J1 and J2 of every finger are
+# flexed (≈ 0.2 rad: a straight finger is singular), and the GFO holds.
 # p = contacts (θ [rad], z [m]) in finger order, then the wrist pose X_OH.
 #
 # Weights: the paper normalises the three terms; here each is 1 at the initial grasp,
@@ -12,17 +13,17 @@
 # m^15, hence the small w2).
 name: cylinder
 object: {shape: cylinder, radius: 0.03, height: 0.15, mass: 0.2, friction: 0.8}
-# z parts at w = 1: F = 2.44567 N, 1/M = 1.21995e+18, Q = 1.27337; clearance 2.30 mm
+# z parts at w = 1: F = 3.53414 N, 1/M = 1.744e+18, Q = 1.20964; clearance 2.51 mm
 contacts:
-  thumb: [-0.5434530144, 0.01487668691]
-  index: [1.330258774, 0.04480841847]
-  middle: [1.776401779, 0.02423063765]
-  ring: [1.818286242, -0.01173085084]
-  little: [1.592110201, -0.04072429368]
-wrist_xyz: [0.1731151769, 0.09165940762, -0.06424866829]
-wrist_rpy: [1.087435965, 0.2703523454, -1.596159689]
-initial_q: [-0.1875209999, 0.186738959, 0.1936803416, 0.03617971619, 0.1869130039, 0.1937175078, 0.05487360509, 0.2091230382, 0.2870711339, 0.1674029373, 0.2060921704, 0.5016055191, 0.1530173169, 0.226781046, 0.5325894844]
-weights: {w1: 0.408886, w2: 8.19706e-19, w3: 0.785318}
+  thumb: [-0.504760343, 0.02586046058]
+  index: [1.294916768, 0.03908959063]
+  middle: [1.923812827, 0.02837153554]
+  ring: [2.256407859, 0.007263717916]
+  little: [2.413267949, -0.02286949747]
+wrist_xyz: [0.1204955139, 0.06797345942, -0.1272196956]
+wrist_rpy: [0.6950354066, 0.0371083935, -1.617612155]
+initial_q: [-0.09851769797, 0.1964616504, 0.1980402696, 0.1095682197, 0.2194472783, 0.1992153809, 0.1340664251, 0.2042609721, 0.2859417708, 0.1254641028, 0.2421926106, 0.3522946999, 0.1254111614, 0.2576330015, 0.3663578112]
+weights: {w1: 0.282954, w2: 5.73396e-19, w3: 0.826693}
 sgi:
   epsilon_contact: [0.004, 0.0004]           # θ [rad], z [m]
   epsilon_wrist: [0.0004, 0.0004, 0.0004, 0.004, 0.004, 0.004]   # x, y, z [m], roll, pitch, yaw [rad]

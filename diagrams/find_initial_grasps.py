@@ -27,8 +27,9 @@ from sgi_drake.kinematics import PAD_HALF_ANGLE, PAD_NORMAL, HandKinematics, man
 from sgi_drake.models import FINGERS
 from sgi_drake.surfaces import Cylinder, Sphere
 
-JOINT_MARGIN = 0.08  # rad, the search's target
-ACCEPT_MARGIN = 0.05  # rad: what a found grasp must keep from every joint limit
+JOINT_MARGIN = 0.13  # rad, the search's target
+ACCEPT_MARGIN = 0.10  # rad: what a found grasp must keep from every joint limit
+MIN_CLEARANCE = 1e-3  # m: what a found grasp must keep between links, palm and object
 SEARCH_PAD_ANGLE = np.radians(45.0)  # the pad cone while proposing poses (cylinder)
 STARTS = [np.tile(g, 5) for g in ([0.0, 0.3, 0.3], [0.0, 0.8, 0.8], [0.0, 1.3, 0.5], [0.0, 0.5, 1.1])]
 
@@ -41,7 +42,7 @@ OBJECTS = {
     "cylinder": dict(surface=Cylinder(0.03, 0.15), min_flexion=0.2, min_load_share=0.0, clearance=0.004,
                      collision_weight=100.0, max_evaluations=2500, pad_angle=SEARCH_PAD_ANGLE,
                      bin_size=0.008),
-    "sphere": dict(surface=Sphere(0.02), min_flexion=0.1, min_load_share=0.0, clearance=0.0015,
+    "sphere": dict(surface=Sphere(0.02), min_flexion=0.1, min_load_share=0.0, clearance=0.0022,
                    collision_weight=1e4, max_evaluations=800, pad_angle=np.radians(55.0),
                    bin_size=0.012, tilts=(20.0, 40.0), refine=True),
 }
@@ -346,7 +347,7 @@ def search(name: str, weights=(1.0, 1.0, 1.0)):
         # The final checks, looser than the penalty's targets.
         if (err.max() > 1e-12 or kin.limit_margin(q).min() < ACCEPT_MARGIN
                 or kin.pad_angles(q, d_H).max() > PAD_HALF_ANGLE or not gfo_result.optimal
-                or report.collides(clearance - 1e-4)):
+                or report.collides(max(clearance - 1e-4, MIN_CLEARANCE))):
             print("   rejected by the final checks", file=sys.stderr)
             continue
         M = manipulability(kin.jacobians(q, d_H).J_contact)

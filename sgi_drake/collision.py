@@ -89,6 +89,28 @@ class CollisionChecker:
                 best = (distance, (inspector.GetName(id_A), inspector.GetName(id_B)))
         return CollisionReport(best[0], best[1], tip_penetration)
 
+    def hand_surfaces(self, q: np.ndarray, resolution: int = 6) -> list[np.ndarray]:
+        """The hand's collision geometry at joints q as surface grids (each (3, n, m) in H):
+        what the figures draw, the same shapes the clearance is measured on."""
+        from pydrake.geometry import Box, Capsule, Sphere
+
+        set_finger_positions(self.plant, self.plant_context, q, self._index)
+        inspector = self.scene_graph.model_inspector()
+        obj = self.object_body.name()
+        out = []
+        for geometry, body_name in self._body_of.items():
+            if body_name == obj:
+                continue
+            body = self.plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
+            X_HG = body.EvalPoseInWorld(self.plant_context).multiply(inspector.GetPoseInFrame(geometry))
+            shape = inspector.GetShape(geometry)
+            points = _shape_grid(shape, Box, Capsule, Sphere, resolution)
+            if points is None:
+                continue
+            flat = points.reshape(3, -1)
+            out.append((X_HG.rotation().matrix() @ flat + X_HG.translation()[:, None]).reshape(points.shape))
+        return out
+
     def _distances(self, query):
         """(id_A, id_B, signed distance) of the pairs closer than the query distance.
 
@@ -109,3 +131,25 @@ class CollisionChecker:
             if distance < self.query_distance:
                 out.append((id_A, id_B, distance))
         return out
+
+
+def _shape_grid(shape, Box, Capsule, Sphere, n: int):
+    """A (3, n, m) surface grid of a box, capsule (along z) or sphere in its own frame."""
+    u = np.linspace(0, 2 * np.pi, 2 * n + 1)
+    if isinstance(shape, Sphere):
+        v = np.linspace(0, np.pi, n + 1)
+        r = shape.radius()
+        return r * np.array([np.outer(np.sin(v), np.cos(u)), np.outer(np.sin(v), np.sin(u)),
+                             np.outer(np.cos(v), np.ones_like(u))])
+    if isinstance(shape, Capsule):
+        r, half = shape.radius(), shape.length() / 2
+        v = np.linspace(0, np.pi, n + 1)  # pole to pole; the equator stretched by the length
+        z = r * np.cos(v) + np.where(v < np.pi / 2, half, -half)
+        return np.array([r * np.outer(np.sin(v), np.cos(u)), r * np.outer(np.sin(v), np.sin(u)),
+                         np.outer(z, np.ones_like(u))])
+    if isinstance(shape, Box):
+        a, b, c = shape.width() / 2, shape.depth() / 2, shape.height() / 2
+        corners = np.array([[-a, -b], [a, -b], [a, b], [-a, b], [-a, -b]]).T
+        grid = np.stack([np.vstack([corners, np.full(5, z)]) for z in (-c, c)], axis=1)
+        return grid  # (3, 2, 5): the side faces
+    return None

@@ -255,16 +255,18 @@ def cost_plot(result, weights):
 
 def hand_figure(scenario, result) -> bytes:
     """The paper's Fig. 3/5: initial (green) and final (blue) hand, contact paths (red),
-    drawn in the object frame from the model's kinematics."""
+    drawn in the object frame from the model's collision geometry and kinematics."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .collision import CollisionChecker
     from .evaluation import rpy_matrix, split_parameters
     from .surfaces import surface_frames
 
     kin = scenario.problem().kinematics
+    checker = CollisionChecker(scenario.object.shape)
     fig = plt.figure(figsize=(6, 6))
     ax = fig.add_subplot(projection="3d")
     _draw_object(ax, scenario)
@@ -272,13 +274,15 @@ def hand_figure(scenario, result) -> bytes:
     for ev, color in ((result.initial, "tab:green"), (result.final, "tab:blue")):
         _, p_OH, rpy = split_parameters(ev.p)
         R_OH = rpy_matrix(*rpy)
+        # The model's collision geometry (capsules, spheres, boxes), the shapes the clearance
+        # is measured on, as wireframes in O.
+        for grid in checker.hand_surfaces(ev.q):
+            grid_O = np.einsum("ij,jnm->inm", R_OH, grid) + p_OH[:, None, None]
+            ax.plot_wireframe(*grid_O, color=color, linewidth=0.4, alpha=0.6)
+            drawn.append(grid_O.reshape(3, -1).T)
         for chain in kin.finger_chains(ev.q):
             pts = chain @ R_OH.T + p_OH
-            ax.plot(*pts.T, color=color, lw=2.5, marker="o", ms=3)
-            drawn.append(pts)
-        palm = kin.palm_outline() @ R_OH.T + p_OH
-        ax.plot(*palm.T, color=color, lw=1.5)
-        drawn.append(palm)
+            ax.plot(*pts.T, color=color, lw=1.5, marker="o", ms=2)
     paths = np.array([surface_frames(scenario.surface, split_parameters(r.p)[0])[0] for r in result.records])
     for f in range(len(FINGERS)):
         ax.plot(*paths[:, f].T, color="red", lw=2)

@@ -1,9 +1,13 @@
 """The Sequential Grasp Improvement loop (paper Alg. 1 and 2).
 
-``paper`` mode is Alg. 1 as written: after the initial GFO the optimal state
-var = (f*, λ*, μ*, z*) is only propagated, var ← var + D·dp, with dp_i = −ε_i·sign(∂z/∂p_i)
-(Alg. 2); it stops when the predicted decrease is below δ, a joint limit is violated or
-a collision is detected. ``corrected`` mode (the default) takes the same sensitivity-
+``paper`` mode is Alg. 1: after the initial GFO the optimal state var = (f*, λ*, μ*, z*)
+is only propagated, var ← var + D·dp, with dp_i = −ε_i·sign(∂z/∂p_i) (Alg. 2). Where the
+paper is not explicit it reads it so (``Sgi.paper_epsilon``): ε makes every contact and the
+wrist move about PAPER_STEP_M a step and no joint more than PAPER_JOINT_FRACTION of its
+range; parameters that would push a joint past its limit are held rather than ending the
+run; it stops when progress stalls (the true z has not fallen by δ over
+PAPER_STALL_ITERATIONS steps), the predicted decrease is below δ, or a collision is
+detected. ``corrected`` mode (the default) takes the same sensitivity-
 driven direction but re-solves the optimal state at every step (warm-started IK, reused
 GFO program, Newton-polished KKT), halves the step until the true z decreases, and
 shortens steps that would leave the joint limits (with margin) or collide.
@@ -30,6 +34,12 @@ MAX_MASKINGS = 8
 ARMIJO = 1e-4
 # Signed-distance pairs farther apart than 1 cm do not matter to a millimetre margin [m].
 QUERY_DISTANCE = 0.01
+# paper mode's perturbation (see ``Sgi.paper_epsilon``): each contact and the wrist move by
+# about PAPER_STEP_M a step, and no joint by more than PAPER_JOINT_FRACTION of its range;
+# the run stops when the true z has not fallen by δ over PAPER_STALL_ITERATIONS steps.
+PAPER_STEP_M = 1e-4
+PAPER_JOINT_FRACTION = 0.01
+PAPER_STALL_ITERATIONS = 20
 
 
 @dataclass
@@ -241,13 +251,60 @@ class Sgi:
         """Alg. 2: dp_i = −ε_i if ∂z/∂p_i > 0 else +ε_i (a zero derivative does not move)."""
         return -self.epsilon * np.sign(dz_dp)
 
+    def paper_epsilon(self, ev: Evaluation, s) -> np.ndarray:
+        """Paper mode's ε (16,) at ``ev``: "an appropriate and sufficiently small parameter
+        perturbation" (the paper, after its ref. [25]), made concrete as equal distances.
+        A contact coordinate moves its contact point by PAPER_STEP_M (ε_u = step/‖∂p_OC/∂u‖,
+        the surface's own metric), the wrist translates by PAPER_STEP_M and turns by
+        PAPER_STEP_M over its reach (the farthest contact from the wrist), so every part of the
+        hand moves about the same small distance. Then the whole step is shrunk, if need be,
+        so that the predicted joint motion |(dq/dp)·dp| stays within PAPER_JOINT_FRACTION of
+        each joint's range."""
+        uv, p_OH, _ = split_parameters(ev.p)
+        surface = self.scenario.surface
+        h = 1e-6
+        metres = np.empty(ev.p.size)
+        for i, (u, v) in enumerate(uv):
+            for k, dx in enumerate(((h, 0.0), (0.0, h))):
+                plus = surface.frame(u + dx[0], v + dx[1])[0]
+                minus = surface.frame(u - dx[0], v - dx[1])[0]
+                metres[2 * i + k] = np.linalg.norm(np.asarray(plus) - np.asarray(minus)) / (2 * h)
+        p_OC = np.array([surface.frame(u, v)[0] for u, v in uv])
+        reach = float(np.linalg.norm(p_OC - p_OH, axis=1).max())
+        metres[10:13] = 1.0
+        metres[13:16] = reach
+        epsilon = PAPER_STEP_M / np.maximum(metres, 1e-9)
+        kin = self.problem.kinematics
+        dq = np.abs(s.dq_dp @ (epsilon * np.sign(s.dz_dp)))
+        allowed = PAPER_JOINT_FRACTION * (kin.upper - kin.lower)
+        worst = float(np.max(dq / allowed))
+        return epsilon / worst if worst > 1.0 else epsilon
+
     def _paper_step(self, ev: Evaluation, state):
         f, lam, mu, z = state
         # Linearised at the propagated state, the initial GFO's active set held: the
         # state is never re-solved.
         s = sensitivity_at(self.problem, ev, (f, lam, mu), self._active_set)
-        dp = self._direction(s.dz_dp)
+        epsilon = self.paper_epsilon(ev, s)
+        dp = -epsilon * np.sign(s.dz_dp)
+        # A joint that the step would take past its limit: hold the parameters that push
+        # it there and move the others (the paper's run "terminates without violating
+        # joint limits"; Alg. 1 would stop at the first touch).
+        kin = self.problem.kinematics
+        for _ in range(MAX_MASKINGS):
+            q_predicted = ev.q + s.dq_dp @ dp
+            near = np.flatnonzero(kin.limit_margin(q_predicted) < 0.0)
+            if not near.size:
+                break
+            toward = np.sign(q_predicted - (kin.upper + kin.lower) / 2)
+            pushes = (s.dq_dp[near] * dp * toward[near, None] > 0).any(axis=0)
+            if not pushes.any():
+                break
+            dp = np.where(pushes, 0.0, dp)
         dz = float(s.dz_dp @ dp)
+        if -dz < self.delta:
+            return "converged", (f"predicted decrease {-dz:.3g} below δ with the parameters that "
+                                 "push a joint past its limit held")
         p_new = ev.p + dp
         try:
             q_new, _ = self.problem.solve_ik(p_new, ev.q)
@@ -263,7 +320,11 @@ class Sgi:
         except GfoInfeasibleError as err:
             return "solver_failure", str(err)
         state_new = (f + s.df_dp @ dp, lam + s.dlam_dp @ dp, mu + s.dmu_dp @ dp, z + dz)
-        stop = None if dz < -self.delta else ("converged", f"predicted decrease {-dz:.3g} below δ")
+        stop = None
+        window = [r.z_true for r in self.records[-PAPER_STALL_ITERATIONS:]] + [ev_new.z]
+        if len(self.records) >= PAPER_STALL_ITERATIONS and window[0] - min(window[1:]) < self.delta:
+            stop = ("converged", f"the true z fell by less than δ = {self.delta:g} over the last "
+                    f"{PAPER_STALL_ITERATIONS} steps (progress stalled)")
         return ev_new, state_new, dp, dz, clearance, stop
 
     def _corrected_step(self, ev: Evaluation, state):

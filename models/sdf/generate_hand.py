@@ -8,6 +8,7 @@ five identical fingers identical.
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 HALF_PI = math.pi / 2
@@ -53,7 +54,15 @@ PALM_MASS = 0.96  # spec §4: 1.5 kg hand − 5 × (0.0897 + 0.0176) kg of finge
 PALM_BOX = ((0.0, -0.004, 0.0475), (0.066, 0.104, 0.095))
 THENAR_BOX = ((0.054, 0.0385, 0.0575), (0.042, 0.047, 0.055))
 KNUCKLE_BOX = ((-0.0125, 0.0, 0.0), (0.025, 0.021, 0.024))
-PROXIMAL_BOX = ((0.0275, -0.002, 0.0), (0.055, 0.030, 0.023))
+# (§6's proximal box, centre and size: (0.0275, −0.002, 0), (0.055, 0.030, 0.023).)
+# Assumed here (not in the spec): the phalanges are rounded, not boxes. The proximal link
+# is the §6 box rounded to a stadium of the same widths: two capsules along x, radius
+# 11.5 mm (half the 23 mm lateral width z), centred at y = −2 ± 3.5 mm so that together
+# they span the 30 mm palmar–dorsal extent y, with hemispherical ends at x = 0 and 55 mm
+# (the box's length). Its lateral width, which sets the gap between neighbouring fingers,
+# is the spec's 23 mm; only the box's edges and corners are gone. The medial and distal
+# links are capsules already (§6).
+PROXIMAL_CAPSULES = (0.0115, 0.055 - 2 * 0.0115, ((0.0275, -0.0055, 0.0), (0.0275, 0.0015, 0.0)))
 MEDIAL_CAPSULE = (0.010, 0.025)  # radius, length along +x from the J2→J3 origin
 # The fingertip: a sphere of radius 10.5 mm centred 16 mm along the distal y axis
 # (the end cap of the distal capsule; its surface reaches 26.5 mm, the mesh 26.6 mm).
@@ -131,7 +140,8 @@ def finger(name: str) -> str:
     skin = "0.85 0.85 0.85 1"
     tip_color = "0.9 0.6 0.3 1"
     knuckle_pose, knuckle_geo = _box(*KNUCKLE_BOX)
-    proximal_pose, proximal_geo = _box(*PROXIMAL_BOX)
+    r_prox, l_prox, prox_centers = PROXIMAL_CAPSULES
+    proximal_geo = f"<capsule><radius>{r_prox}</radius><length>{l_prox:.15g}</length></capsule>"
     r_med, l_med = MEDIAL_CAPSULE
     medial_geo = f"<capsule><radius>{r_med}</radius><length>{l_med}</length></capsule>"
     distal_geo = (
@@ -143,9 +153,11 @@ def finger(name: str) -> str:
     out.append(_link(f"{name}_knuckle", "palm", xyz + rpy, _inertial(*KNUCKLE_INERTIAL),
                      _geometry(f"{name}_knuckle", knuckle_pose, knuckle_geo, skin)))
     out.append(_joint(f"{name}_j0", "palm", f"{name}_knuckle", JOINT_LIMITS["j0"]))
+    proximal = "".join(_geometry(f"{name}_proximal" + ("" if k == 0 else f"_{k}"), center + (0, HALF_PI, 0),
+                                 proximal_geo, skin)
+                       for k, center in enumerate(prox_centers))
     out.append(_link(f"{name}_proximal", f"{name}_knuckle", (0, 0, 0, HALF_PI, 0, 0),
-                     _inertial(*PROXIMAL_INERTIAL),
-                     _geometry(f"{name}_proximal", proximal_pose, proximal_geo, skin)))
+                     _inertial(*PROXIMAL_INERTIAL), proximal))
     out.append(_joint(f"{name}_j1", f"{name}_knuckle", f"{name}_proximal", JOINT_LIMITS["j1"]))
     out.append(_link(f"{name}_medial", f"{name}_proximal", (0.055, 0, 0, 0, 0, 0),
                      _inertial(*MEDIAL_INERTIAL),
@@ -225,6 +237,6 @@ def hand_sdf() -> str:
 
 
 if __name__ == "__main__":
-    out = Path(__file__).with_name("dlr_hit_hand_ii.sdf")
+    out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).with_name("dlr_hit_hand_ii.sdf")
     out.write_text(hand_sdf())
     print(f"wrote {out}")
