@@ -1,10 +1,12 @@
 """Sensitivities against central finite differences of re-solved GFO and IK.
 
-Central differences with Richardson extrapolation, (4·D(h/2) − D(h))/3, h = 1e-5 (rad
+Central differences with Richardson extrapolation, (4·D(h/2) − D(h))/3, h = 2e-6 (rad
 for angles, m for lengths): the re-solves are exact to ~1e-14 (Newton-polished KKT, IK
-to 1e-13 m), so the error is ~h⁴·|f⁽⁵⁾| + 1e-14/h. Plain central differences at this h
+to 1e-13 m), so the error is ~h⁴·|f⁽⁵⁾| + 1e-14/h. Plain central differences at h = 1e-5
 were off by up to 7e-4 where a nearly straight finger makes q(p) strongly curved; that
-error fell as h², which is how we know the analytic side is right.
+error fell as h², which is how we know the analytic side is right. At one perturbed
+sphere grasp even the extrapolated 1e-5 left 1.2e-4 in d(1/M)/dp, 1.8e-7 at 2e-6 and
+4e-10 at 5e-7: truncation, not the derivative.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from sgi_drake.scenario import load_scenario
 from sgi_drake.sensitivities import sensitivity_at
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
-H = 1e-5
+H = 2e-6
 
 
 def finite_differences(problem, p, q, h=H):

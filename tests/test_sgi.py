@@ -140,23 +140,25 @@ def test_bad_scenario_and_options_exit_2(tmp_path):
     assert proc.returncode == 2 and "--max-iterations" in proc.stderr
 
 
-def test_paper_mode_hits_a_joint_limit_mid_run():
-    # Alg. 1 moves every parameter by ±ε each step; on the cylinder a thumb joint runs into
-    # its limit after a few steps. The last grasp taken is inside the limits.
+def test_paper_mode_holds_the_parameters_that_push_a_joint_past_its_limit():
+    # Where Alg. 1 would stop at the first touch of a limit, paper mode holds the
+    # parameters that would push a joint past it and moves the others.
     s = _scenario("cylinder")
     result = Sgi(s, "paper").run()
-    assert result.termination == "joint_limit" and result.iterations >= 2
     kin = s.problem().kinematics
-    assert kin.limit_margin(result.records[-1].q).min() >= 0.0
-    assert result.final.gfo.optimal
+    held = [r for r in result.records[1:] if np.count_nonzero(r.step == 0.0) > 0]
+    assert held, "no step held a parameter"
+    assert min(kin.limit_margin(r.q).min() for r in result.records) >= 0.0
+    assert result.termination != "joint_limit" and result.final.gfo.optimal
 
 
 def test_corrected_mode_stops_at_the_collision_margin_mid_run():
-    # The sphere's grasp starts 0.03 mm inside its collision margin's slack: SGI improves z
-    # for a few steps, then no step keeps the margin.
+    # The sphere's fingertips start 1.03 mm apart: SGI closes that gap to the 0.2 mm
+    # margin in a few steps, then no descent direction keeps it.
     s = _scenario("sphere")
     result = Sgi(s, "corrected").run()
-    assert result.termination == "collision" and result.iterations >= 2
+    assert result.termination == "converged" and "margins" in result.detail
+    assert result.iterations >= 2
     assert result.min_collision_distance >= s.sgi.collision_margin
     assert result.final.z < result.initial.z
 
@@ -176,6 +178,8 @@ def test_cost_figure_shows_true_z_in_paper_mode_and_says_when_nothing_ran():
     assert list(lines["z (first-order propagated)"].get_ydata()) == [r.z for r in result.records]
     plt.close(fig)
     sphere = load_scenario(DIAGRAMS / "sphere.yaml")
+    # A margin the initial grasp already breaks (1.03 mm clearance): 0 iterations.
+    sphere.sgi = dataclasses.replace(sphere.sgi, collision_margin=0.002)
     nothing = Sgi(sphere, "paper").run()
     assert nothing.iterations == 0
     fig = cost_plot(nothing, sphere.weights)
