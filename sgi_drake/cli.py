@@ -31,8 +31,6 @@ class InputError(Exception):
     """Bad input: printed as one line on stderr, exit code 2."""
 
 
-class BusyError(Exception):
-    """The output folder is being written by another run: exit code 5."""
 
 
 def _read_text(path: str) -> str:
@@ -211,11 +209,11 @@ def run_one(scenario, mode: str, out_dir, quiet: bool, max_iterations: int | Non
     ``extra(folder, result)`` may add files to it before it is published."""
     from pathlib import Path
 
-    from .report import verify_final, write_outputs
+    from .report import run_directory, verify_final, write_outputs
     from .sgi import Sgi
 
     out_dir = Path(out_dir)
-    with _output_folder(out_dir) as folder:
+    with run_directory(out_dir) as folder:  # OutputError: exit 2, OutputBusy: exit 5 (main)
         total = max_iterations or scenario.sgi.max_iterations
         progress = Progress(total, f"{scenario.name} ({mode})", not quiet)
         sgi = Sgi(scenario, mode, max_iterations, progress)
@@ -232,32 +230,6 @@ def run_one(scenario, mode: str, out_dir, quiet: bool, max_iterations: int | Non
         if extra is not None:
             extra(folder, result)
     return result, {name: out_dir / path.name for name, path in files.items()}
-
-
-def _output_folder(out_dir):
-    """``report.run_directory`` with its errors as the CLI's (exit 2, or 5 when busy)."""
-    from contextlib import contextmanager
-
-    from .report import OutputBusy, OutputError, run_directory
-
-    @contextmanager
-    def folder():
-        try:
-            context = run_directory(out_dir)
-            tmp = context.__enter__()
-        except OutputBusy as err:
-            raise BusyError(str(err)) from None
-        except OutputError as err:
-            raise InputError(str(err)) from None
-        try:
-            yield tmp
-        except BaseException:
-            if not context.__exit__(*sys.exc_info()):
-                raise
-        else:
-            context.__exit__(None, None, None)
-
-    return folder()
 
 
 def _print_result(result, files) -> None:
@@ -330,10 +302,7 @@ def cmd_demo(args) -> int:
     if not str(args.out).strip():
         raise InputError("--out: an empty path")
     html = Path(args.out) / "cylinder" / "recording.html"
-    try:
-        check_writable_file(Path(args.out) / ".probe", "--out")
-    except Exception as err:
-        raise InputError(str(err)) from None
+    check_writable_file(Path(args.out) / ".probe", "--out")
     for name in ("cylinder", "sphere"):
         for mode in ("corrected", "paper"):
             scenario = _load_scenario(str(root / f"{name}.yaml"))
@@ -516,12 +485,9 @@ def _print_hold(scenario, r, direction: bool) -> None:
 
 
 def _check_file(path, what: str) -> None:
-    from .report import OutputError, check_writable_file
+    from .report import check_writable_file
 
-    try:
-        check_writable_file(path, what)
-    except OutputError as err:
-        raise InputError(str(err)) from None
+    check_writable_file(path, what)  # OutputError: exit 2 (main)
 
 
 def _command(sub, name: str, help: str, description: str | None = None):
@@ -675,13 +641,14 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as err:
         print(f"sgi-drake: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except BusyError as err:
-        print(f"sgi-drake: {err}", file=sys.stderr)
-        return EXIT_BUSY
     except KeyboardInterrupt:
         print("sgi-drake: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as err:
+        report = sys.modules.get("sgi_drake.report")
+        if report is not None and isinstance(err, report.OutputError):  # an output path
+            print(f"sgi-drake: {err}", file=sys.stderr)
+            return EXIT_BUSY if isinstance(err, report.OutputBusy) else EXIT_BAD_INPUT
         if not _is_grasp_error(err):
             raise
         where = getattr(args, "scenario", None) or "the scenario"
