@@ -23,7 +23,10 @@ _EXPORTS = {
     "solve_gfo": "gfo",
     "GfoSolver": "gfo",
     "add_grasp_force_optimization": "gfo",
+    "certify": "gfo",
     "Grasp": "grasp",
+    "hold_check": "hold",
+    "hold_check_directions": "hold",
 }
 
 __all__ = sorted(_EXPORTS)
