@@ -4,6 +4,12 @@
 own costs and constraints and solve the joint problem); ``GfoSolver`` keeps one program
 and updates its coefficients when the contacts move; ``solve_gfo`` is the one-call API.
 
+Every answer called ``optimal`` has passed ``certify`` (primal and dual feasibility and
+the duality gap, each ≤ CERTIFY_TOL relative) in the problem scaled to unit load and grasp
+size (``Scaling``). A cold solve tries the compiled interior point (``gfo_ipm``) first and
+the program (Clarabel) when that does not certify; the Newton polish runs compiled
+(``kkt_compiled``) or as the NumPy reference (``kkt.newton_polish``).
+
 Example: add GFO to a program of your own and solve it::
 
     from pydrake.solvers import MathematicalProgram, Solve
