@@ -358,7 +358,7 @@ def bench_black_box(budget: int) -> dict:
     scale = scenario.epsilon * 20
     problem = GraspProblem(scenario)
     kin = problem.kinematics
-    checker = CollisionChecker(scenario.object.shape, query_distance=QUERY_DISTANCE)
+    checker = CollisionChecker(scenario.object, query_distance=QUERY_DISTANCE)
 
     def z_of(x):
         p = p0 + x * scale

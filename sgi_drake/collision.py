@@ -37,7 +37,8 @@ class CollisionReport:
 class CollisionChecker:
     """Hand (palm welded at the world = H) and a free object posed at X_HO."""
 
-    def __init__(self, object_name: str, query_distance: float = 0.05):
+    def __init__(self, obj, query_distance: float = 0.05):
+        """``obj``: the scenario's ``ObjectSpec`` (or the name of a paper object)."""
         from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
         from pydrake.systems.framework import DiagramBuilder
 
@@ -45,7 +46,8 @@ class CollisionChecker:
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
         parser = make_parser(plant)
         add_hand(plant, parser)
-        self.object_instance = add_object(plant, object_name, parser)
+        self.object_instance = add_object(plant, obj, parser)
+        object_name = obj if isinstance(obj, str) else obj.shape
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("hand"))
         plant.Finalize()
         self.plant, self.scene_graph = plant, scene_graph

@@ -436,7 +436,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     plant.mutable_gravity_field().set_gravity_vector(gravity)
     parser = make_parser(plant)
     hand = add_hand(plant, parser)
-    obj = add_object(plant, spec.shape, parser)
+    obj = add_object(plant, spec, parser)
     body = plant.GetBodyByName(spec.shape, obj)
     R_WH = rpy_matrix(*ev.p[13:16])
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("hand", hand),

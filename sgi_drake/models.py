@@ -56,12 +56,38 @@ def add_hand(plant, parser=None, name: str | None = None):
     return instance
 
 
-def add_object(plant, object_name: str, parser=None):
-    """Add ``cylinder`` or ``sphere`` (200 g, body frame at the COM); returns its instance."""
-    if object_name not in OBJECT_MODELS:
-        raise ValueError(
-            f"unknown object {object_name!r}: expected one of {sorted(OBJECT_MODELS)}"
-        )
-    parser = parser or make_parser(plant)
-    (instance,) = parser.AddModels(url=OBJECT_MODELS[object_name])
+def add_object(plant, obj, parser=None):
+    """Add the grasped object; returns its model instance (body frame at the COM).
+
+    ``obj`` is a scenario's ``ObjectSpec``: the body is built from it (shape and sizes,
+    mass, uniform-density inertia, friction), so the plant, SceneGraph, Meshcat and the
+    hold check see the very object the GFO and the IK see. A name (``cylinder``,
+    ``sphere``) loads the paper's fixed object from ``models/sdf/`` instead.
+    """
+    if isinstance(obj, str):
+        if obj not in OBJECT_MODELS:
+            raise ValueError(f"unknown object {obj!r}: expected one of {sorted(OBJECT_MODELS)}")
+        parser = parser or make_parser(plant)
+        (instance,) = parser.AddModels(url=OBJECT_MODELS[obj])
+        return instance
+    from pydrake.geometry import Cylinder, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction
+    from pydrake.multibody.tree import SpatialInertia
+
+    if obj.shape == "cylinder":
+        shape = Cylinder(obj.radius, obj.height)
+        inertia = SpatialInertia.SolidCylinderWithMass(obj.mass, obj.radius, obj.height, [0.0, 0.0, 1.0])
+    elif obj.shape == "sphere":
+        shape = Sphere(obj.radius)
+        inertia = SpatialInertia.SolidSphereWithMass(obj.mass, obj.radius)
+    else:
+        raise ValueError(f"unknown object shape {obj.shape!r}: expected cylinder or sphere")
+    instance = plant.AddModelInstance(obj.shape)
+    body = plant.AddRigidBody(obj.shape, instance, inertia)
+    if plant.geometry_source_is_registered():  # a plant without SceneGraph has no geometry
+        friction = CoulombFriction(obj.friction, obj.friction)
+        plant.RegisterCollisionGeometry(body, RigidTransform(), shape, obj.shape, friction)
+        plant.RegisterVisualGeometry(body, RigidTransform(), shape, f"{obj.shape}_visual",
+                                     [0.2, 0.5, 0.9, 0.6])
     return instance

@@ -266,7 +266,7 @@ def hand_figure(scenario, result) -> bytes:
     from .surfaces import surface_frames
 
     kin = scenario.problem().kinematics
-    checker = CollisionChecker(scenario.object.shape)
+    checker = CollisionChecker(scenario.object)
     fig = plt.figure(figsize=(6, 6))
     ax = fig.add_subplot(projection="3d")
     _draw_object(ax, scenario)

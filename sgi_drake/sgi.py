@@ -127,7 +127,7 @@ class Sgi:
         self.problem = scenario.problem()
         self.max_iterations = max_iterations or scenario.sgi.max_iterations
         self.progress = progress
-        self.checker = CollisionChecker(scenario.object.shape, query_distance=QUERY_DISTANCE)
+        self.checker = CollisionChecker(scenario.object, query_distance=QUERY_DISTANCE)
         self.epsilon = scenario.epsilon
         self.delta = scenario.sgi.delta
         self.joint_margin = scenario.sgi.joint_margin

@@ -197,7 +197,7 @@ def add_sgi_hand(builder, scenario, mode: str = "corrected", period: float = 0.0
     parser = make_parser(plant)
     parser.SetAutoRenaming(True)
     hand = add_hand(plant, parser)
-    obj = add_object(plant, scenario.object.shape, parser)
+    obj = add_object(plant, scenario.object, parser)
     plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(scenario.object.shape, obj).body_frame())
     wrist = _add_wrist(plant, hand)
     for index in plant.GetJointActuatorIndices():

@@ -107,3 +107,40 @@ def test_initial_grasp_is_feasible():
         report = CollisionChecker(name).check(ev.q, X_OH.inverse())
         assert not report.collides(s.sgi.collision_margin), report
         assert ev.gfo.optimal and ev.F > 0
+
+
+def test_the_scenarios_object_is_the_one_every_model_sees():
+    """One object, one truth (#14): a scenario with a 4 cm cylinder puts a 4 cm cylinder in
+    SceneGraph, so the fingertips the IK placed on it touch it (with the fixed 3 cm SDF they
+    were 10 mm away)."""
+    import dataclasses
+
+    from pydrake.geometry import Role
+
+    from sgi_drake.models import add_object
+    from sgi_drake.sgi import Sgi, object_pose_in_hand
+
+    base = load_scenario(DIAGRAMS / "cylinder.yaml")
+    for radius, mass in ((0.03, 0.2), (0.04, 0.35)):
+        s = dataclasses.replace(base, object=dataclasses.replace(base.object, radius=radius, mass=mass),
+                                _problem=None)
+        ev = s.problem().evaluate(s.initial_parameters)
+        checker = Sgi(s).checker
+        checker.set_state(ev.q, object_pose_in_hand(ev.p))
+        query = checker.scene_graph.get_query_output_port().Eval(checker.sg_context)
+        proximity = query.inspector().GetAllGeometryIds(Role.kProximity)
+        (cylinder,) = [g for g in proximity if checker._body_of[g] == "cylinder"]
+        tips = [query.ComputeSignedDistancePairClosestPoints(cylinder, g).distance
+                for g in proximity if checker._body_of[g].endswith("_distal")]
+        assert len(tips) == 5 and max(abs(d) for d in tips) < 1e-4
+        # The plant's body carries the scenario's mass and a uniform cylinder's inertia.
+        from pydrake.multibody.plant import MultibodyPlant
+
+        plant = MultibodyPlant(0.0)
+        add_object(plant, s.object)
+        plant.Finalize()
+        body = plant.GetBodyByName("cylinder")
+        assert body.default_mass() == mass
+        I = body.default_rotational_inertia().CalcPrincipalMomentsOfInertia()
+        expected = sorted([mass * radius**2 / 2, mass * (3 * radius**2 + 0.15**2) / 12] * 2)[1:]
+        np.testing.assert_allclose(sorted(I), sorted(expected), rtol=1e-12)
