@@ -22,6 +22,7 @@ Example: add GFO to a program of your own and solve it::
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -206,7 +207,7 @@ def _check_active_set(res, G, friction, states, tol) -> list[str] | None:
     return None if new == list(states) else new
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # (not frozen: a frozen dataclass costs ~1 µs to build, per solve)
 class Certificate:
     """How far a primal-dual point (f, λ, μ) is from optimal, each part relative.
 
@@ -268,12 +269,15 @@ class Scaling:
     absolute, so without this a 1e-30 kg or a 1e12 kg grasp gets a wrong answer.
     """
 
-    __slots__ = ("force", "length", "D")
+    __slots__ = ("force", "length")
 
     def __init__(self, force: float, length: float):
         self.force, self.length = float(force), float(length)
+
+    @property
+    def D(self) -> np.ndarray:
         inverse = 1.0 / self.length
-        self.D = np.array([1.0, 1.0, 1.0, inverse, inverse, inverse])
+        return np.array([1.0, 1.0, 1.0, inverse, inverse, inverse])
 
     def __repr__(self) -> str:
         return f"Scaling(force={self.force!r}, length={self.length!r})"
@@ -345,7 +349,7 @@ class GfoSolver:
         else:
             scaling = Scaling.of(G, w_ext) if np.all(np.isfinite(G)) else Scaling(np.nan, 1.0)
             Gs, ws = scaling.problem(G, w_ext)
-        if not np.isfinite(scaling.force):
+        if not math.isfinite(scaling.force):
             return GfoResult("failed", "G or w_ext has a non-finite entry", solver=self.solver_name)
         if not scaling.force > 0:
             return GfoResult("failed", "the load w_ext is zero: F* = 0 and λ is undefined",
@@ -372,7 +376,7 @@ class GfoSolver:
                 chord, CHORD_BELOW, 1e-9)
             res = PolishResult(f, lam, mu, residual, iterations, condition)
             return (res, mu_out, (list(k.names(new)) if changed else None),
-                    Certificate(float(cert[0]), float(cert[1]), float(cert[2]), float(cert[3])))
+                    Certificate(*cert.tolist()))
         res = newton_polish(np.reshape(f, -1), lam, mu, G, w_ext, self.friction, ActiveSet(tuple(states)),
                             tol=POLISH_TOL, max_iterations=max_iterations, chord=chord)
         corrected = _check_active_set(res, G, self.friction, states, 1e-9)
@@ -386,8 +390,10 @@ class GfoSolver:
         """Newton from ``warm`` (SI units; G and w_ext scaled) on its active set."""
         states = warm.contacts
         scaling = self._scaling
+        lam = warm.lam.copy()
+        lam[3:] *= scaling.length  # λ' = D⁻¹ λ
         res, mu_out, corrected, certificate = self._newton(
-            warm.forces_local / scaling.force, warm.lam / scaling.D, warm.mu, G, w_ext, states,
+            warm.forces_local / scaling.force, lam, warm.mu, G, w_ext, states,
             max_iterations=5, chord=False)
         if res.residual > POLISHED or corrected is not None or not certificate.ok:
             return None

@@ -144,6 +144,8 @@ def _matrix(x, G, friction, force_indices, active):
             K[n + r, c] = G[r, c]
             K[c, n + r] = G[r, c]
     n_f = force_indices.size
+    if n_f == n:  # no contact at the apex: K is already the reduced matrix
+        return K
     m = n_f + 6 + na
     keep = np.empty(m, dtype=np.int64)
     keep[:n_f] = force_indices
