@@ -53,6 +53,7 @@ class Sensitivity:
     kkt_condition: float
     least_squares: bool = False
     warnings: list[str] = field(default_factory=list)
+    frames: Frames | None = field(default=None, repr=False)  # the contact frames and ∂/∂(u, v)
 
     @property
     def D(self) -> np.ndarray:
@@ -232,7 +233,8 @@ def sensitivity_at(problem, ev: Evaluation, state=None, active_set=None) -> Sens
     for name, values in (("dz_dp", dz), ("df_dp", df), ("dq_dp", dq)):
         if not np.all(np.isfinite(values)):
             raise FloatingPointError(f"sensitivity: non-finite {name} at p = {ev.p.tolist()}")
-    return Sensitivity(ev, df, dlam, dmu, dF, dq, dinvM, dQ, dz, condition, least_squares, warnings)
+    return Sensitivity(ev, df, dlam, dmu, dF, dq, dinvM, dQ, dz, condition, least_squares, warnings,
+                       frames)
 
 
 def sensitivity(scenario, p=None, q_guess=None) -> Sensitivity:

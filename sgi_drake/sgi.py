@@ -260,17 +260,11 @@ class Sgi:
         hand moves about the same small distance. Then the whole step is shrunk, if need be,
         so that the predicted joint motion |(dq/dp)·dp| stays within PAPER_JOINT_FRACTION of
         each joint's range."""
-        uv, p_OH, _ = split_parameters(ev.p)
-        surface = self.scenario.surface
-        h = 1e-6
+        _, p_OH, _ = split_parameters(ev.p)
+        frames = s.frames
         metres = np.empty(ev.p.size)
-        for i, (u, v) in enumerate(uv):
-            for k, dx in enumerate(((h, 0.0), (0.0, h))):
-                plus = surface.frame(u + dx[0], v + dx[1])[0]
-                minus = surface.frame(u - dx[0], v - dx[1])[0]
-                metres[2 * i + k] = np.linalg.norm(np.asarray(plus) - np.asarray(minus)) / (2 * h)
-        p_OC = np.array([surface.frame(u, v)[0] for u, v in uv])
-        reach = float(np.linalg.norm(p_OC - p_OH, axis=1).max())
+        metres[:10] = np.linalg.norm(frames.dp, axis=-1).reshape(-1)  # ‖∂p_OC/∂(u, v)‖
+        reach = float(np.linalg.norm(frames.p_OC - p_OH, axis=1).max())
         metres[10:13] = 1.0
         metres[13:16] = reach
         epsilon = PAPER_STEP_M / np.maximum(metres, 1e-9)
@@ -290,14 +284,8 @@ class Sgi:
         # A joint that the step would take past its limit: hold the parameters that push
         # it there and move the others (the paper's run "terminates without violating
         # joint limits"; Alg. 1 would stop at the first touch).
-        kin = self.problem.kinematics
         for _ in range(MAX_MASKINGS):
-            q_predicted = ev.q + s.dq_dp @ dp
-            near = np.flatnonzero(kin.limit_margin(q_predicted) < 0.0)
-            if not near.size:
-                break
-            toward = np.sign(q_predicted - (kin.upper + kin.lower) / 2)
-            pushes = (s.dq_dp[near] * dp * toward[near, None] > 0).any(axis=0)
+            pushes = self._toward_joint_limits(s, dp, ev.q + s.dq_dp @ dp, margin=0.0)
             if not pushes.any():
                 break
             dp = np.where(pushes, 0.0, dp)
@@ -360,10 +348,12 @@ class Sgi:
                 direction = direction - (along - 0.1 / np.sqrt(gg)) * g * self.epsilon**2
         return outcome
 
-    def _toward_joint_limits(self, s, direction, q_blocked) -> np.ndarray:
-        """Parameters whose step drives a joint at its margin further toward its limit."""
+    def _toward_joint_limits(self, s, direction, q_blocked, margin: float | None = None) -> np.ndarray:
+        """Parameters whose step drives a joint at its margin (default the scenario's
+        joint_margin) further toward its limit."""
         kin = self.problem.kinematics
-        near = np.flatnonzero(kin.limit_margin(q_blocked) < self.joint_margin)
+        margin = self.joint_margin if margin is None else margin
+        near = np.flatnonzero(kin.limit_margin(q_blocked) < margin)
         toward = np.sign(q_blocked - (kin.upper + kin.lower) / 2)
         return (s.dq_dp[near] * direction * toward[near, None] > 0).any(axis=0)
 
