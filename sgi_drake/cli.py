@@ -31,8 +31,6 @@ class InputError(Exception):
     """Bad input: printed as one line on stderr, exit code 2."""
 
 
-
-
 def _read_text(path: str) -> str:
     if path == "-":
         return sys.stdin.read()
@@ -62,10 +60,10 @@ def cmd_gfo(args) -> int:
 
     from .gfo import GfoSolver
     from .grasp_io import GraspInputError, grasp_from_json, parse_json
+    from .report import SCHEMA_VERSION
 
     text = _read_text(args.file)
     out = sys.stdout.buffer
-    from .report import SCHEMA_VERSION
     solvers: dict = {}  # one program per (number of contacts, friction)
     outcomes = []
     for line_no, chunk in _gfo_records(args.file, text):
@@ -112,18 +110,6 @@ def _load_scenario(path: str):
             raise InputError(f"{path}: initial_q[{i}]: {q[i]:.4g} rad is outside the joint's limits "
                              f"[{kin.lower[i]:.4g}, {kin.upper[i]:.4g}]")
     return scenario
-
-
-def _check_initial_margins(path: str, sgi) -> None:
-    """Exit 2 before a run whose initial grasp already breaks the scenario's margins."""
-    first = sgi.records[0]
-    g = sgi.scenario.sgi
-    if first.min_joint_margin < g.joint_margin:
-        raise InputError(f"{path}: the initial grasp has a joint {first.min_joint_margin:.4g} rad from its "
-                         f"limit, inside the scenario's joint_margin {g.joint_margin:g} rad")
-    if first.min_collision_distance < g.collision_margin:
-        raise InputError(f"{path}: the initial grasp's clearance {first.min_collision_distance * 1e3:.3g} mm "
-                         f"is below the scenario's collision_margin {g.collision_margin * 1e3:g} mm")
 
 
 def _parse_p(text: str | None, scenario):
@@ -219,7 +205,8 @@ def run_one(scenario, mode: str, out_dir, quiet: bool, max_iterations: int | Non
         sgi = Sgi(scenario, mode, max_iterations, progress)
         try:
             sgi.start()
-            _check_initial_margins(scenario.source or scenario.name, sgi)
+            if sgi.done:  # the initial grasp already breaks the scenario's margins
+                raise InputError(f"{scenario.source or scenario.name}: {sgi.detail}")
             while sgi.step() is not None:
                 pass
         finally:
@@ -311,13 +298,13 @@ def cmd_demo(args) -> int:
 
             def hold_files(folder, result, scenario=scenario, messages=messages):
                 # Do the initial and the improved grasp hold the object? (into the run's folder)
-                holds = {g: hold_check(scenario, ev, g).to_json()
-                         for g, ev in (("initial", result.initial), ("final", result.final))}
-                holds = {"schema_version": SCHEMA_VERSION, **holds}
-                atomic_write(folder / "hold.json", json.dumps(holds, indent=1) + "\n")
+                reports = {g: hold_check(scenario, ev, g).to_json()
+                           for g, ev in (("initial", result.initial), ("final", result.final))}
+                atomic_write(folder / "hold.json",
+                             json.dumps({"schema_version": SCHEMA_VERSION, **reports}, indent=1) + "\n")
                 parts = [f"{g} {'held' if h['held'] else 'NOT held'} (drift "
                          f"{h['translation_drift_m'] * 1e3:.2f} mm, Σ τ² {h['joint_effort']:.4g})"
-                         for g, h in ((g, holds[g]) for g in ("initial", "final"))]
+                         for g, h in reports.items()]
                 messages.append(f"{scenario.name} hold check: {'; '.join(parts)}")
 
             result, files = run_one(scenario, mode, out, args.quiet,
@@ -348,7 +335,9 @@ def cmd_simulate(args) -> int:
         raise InputError("--period: must be in [0.001, 10] s")
     _check_max_iterations(args.max_iterations)
     if args.html is not None:
-        _check_file(args.html, "--html")
+        from .report import check_writable_file
+
+        check_writable_file(args.html, "--html")  # OutputError: exit 2 (main)
     meshcat = None
     if args.html or args.meshcat:
         from pydrake.geometry import StartMeshcat
@@ -380,13 +369,13 @@ def cmd_diagram(args) -> int:
     import subprocess
     from pathlib import Path
 
-    from .report import atomic_write
+    from .report import atomic_write, check_writable_file
     from .resources import diagrams_dir
     from .systems import build_sgi_diagram
 
     scenario = _load_scenario(args.scenario or str(diagrams_dir() / "cylinder.yaml"))
     out = Path(args.out)
-    _check_file(out.with_suffix(".svg"), "--out")
+    check_writable_file(out.with_suffix(".svg"), "--out")
     diagram, _, _ = build_sgi_diagram(scenario, max_iterations=1)
     dot = diagram.GetGraphvizString(max_depth=1)
     if shutil.which("dot"):
@@ -410,20 +399,18 @@ def cmd_hold(args) -> int:
         hold_check,
         hold_check_directions,
     )
-    from .report import SCHEMA_VERSION
+    from .report import SCHEMA_VERSION, check_writable_file
 
     time_step = TIME_STEP if args.time_step is None else args.time_step
     try:  # before the SGI run that --grasp final needs
         check_arguments(args.grasp, args.duration, args.friction, args.mass, args.friction_margin,
-                        time_step)
-        if args.gravity_directions is not None and not 1 <= args.gravity_directions <= 6:
-            raise HoldInputError("gravity_directions", f"expected 1 to 6, got {args.gravity_directions}")
+                        time_step, args.gravity_directions)
     except HoldInputError as err:
         raise InputError(f"--{err.field.replace('_', '-')}: {err.reason}") from None
     if args.html is not None:
         if args.gravity_directions is not None:
             raise InputError("--html: records one simulation; not with --gravity-directions")
-        _check_file(args.html, "--html")
+        check_writable_file(args.html, "--html")  # OutputError: exit 2 (main)
 
     meshcat = None
     if args.html:
@@ -482,12 +469,6 @@ def _print_hold(scenario, r, direction: bool) -> None:
           f"{r.joint_effort:.4g} N²m²; contact forces within {r.force_error_n:.3f} N of f_cmd "
           f"(μ {r.friction:g} simulated, f_cmd for μ/{r.friction_margin:g}, mass {r.mass:g} kg, "
           f"h {r.time_step_s:g} s)")
-
-
-def _check_file(path, what: str) -> None:
-    from .report import check_writable_file
-
-    check_writable_file(path, what)  # OutputError: exit 2 (main)
 
 
 def _command(sub, name: str, help: str, description: str | None = None):

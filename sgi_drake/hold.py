@@ -88,9 +88,10 @@ class HoldInputError(ValueError):
 
 
 def check_arguments(grasp: str = "final", duration: float = 2.0, friction=None, mass=None,
-                    friction_margin: float = FRICTION_MARGIN, time_step: float = TIME_STEP) -> None:
+                    friction_margin: float = FRICTION_MARGIN, time_step: float = TIME_STEP,
+                    gravity_directions: int | None = None) -> None:
     """Raise HoldInputError unless the hold check's arguments are in range (friction and
-    mass may be None: the scenario's)."""
+    mass may be None: the scenario's; gravity_directions None: not the 6-direction test)."""
     if grasp not in GRASPS:
         raise HoldInputError("grasp", f"expected one of {', '.join(GRASPS)}, got {str(grasp)[:40]!r}")
     for name, value, top in (("duration", duration, MAX_DURATION), ("friction", friction, MAX_FRICTION),
@@ -108,6 +109,9 @@ def check_arguments(grasp: str = "final", duration: float = 2.0, friction=None, 
             raise HoldInputError(name, f"at most {top:g}{unit}, got {value:g}")
     if time_step < TIME_STEP_RANGE[0]:
         raise HoldInputError("time_step", f"at least {TIME_STEP_RANGE[0]:g} s, got {time_step:g}")
+    if gravity_directions is not None and gravity_directions not in range(1, len(GRAVITY_DIRECTIONS) + 1):
+        raise HoldInputError("gravity_directions",
+                             f"expected 1 to {len(GRAVITY_DIRECTIONS)}, got {gravity_directions!r}")
 
 
 @dataclass
@@ -606,8 +610,7 @@ def hold_check_directions(scenario, evaluation=None, grasp: str = "final", direc
     """The field's gravity test (DexGraspNet): gravity of the scenario's magnitude along
     +x, −x, +y, −y, +z, −z of O in turn (``directions`` of them), each with its own
     re-planned commanded forces; one HoldReport per direction."""
-    if directions not in (1, 2, 3, 4, 5, 6):
-        raise HoldInputError("gravity_directions", f"expected 1 to 6, got {directions!r}")
+    check_arguments(grasp, gravity_directions=directions)
     ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
     g = float(np.linalg.norm(scenario.gravity))
     return [hold_check(scenario, ev, grasp, gravity=g * np.asarray(d, float), **kwargs)

@@ -179,10 +179,12 @@ class Sgi:
         first = self.records[0]
         if first.min_joint_margin < self.joint_margin:
             self.termination = "joint_limit"
-            self.detail = "the initial grasp is already within the joint margin"
+            self.detail = (f"the initial grasp has a joint {first.min_joint_margin:.4g} rad from its "
+                           f"limit, inside the scenario's joint_margin {self.joint_margin:g} rad")
         elif first.min_collision_distance < self.collision_margin:
             self.termination = "collision"
-            self.detail = "the initial grasp already breaks the collision margin"
+            self.detail = (f"the initial grasp's clearance {first.min_collision_distance * 1e3:.3g} mm "
+                           f"is below the scenario's collision_margin {self.collision_margin * 1e3:g} mm")
         if self.progress:
             self.progress(0, first)
         return first
