@@ -123,17 +123,15 @@ def grasp_from_json(obj) -> Grasp:
         positions.append(_vector3(contact["position"], f"contacts[{i}].position"))
         normals.append(_vector3(contact["normal"], f"contacts[{i}].normal"))
     normals = np.array(normals, dtype=float)
-    norms = np.sqrt(np.einsum("ij,ij->i", normals, normals))
-    tiny = norms < 1e-12 * np.abs(normals).max(axis=1)
-    if np.any(tiny) or np.any(norms == 0):
-        i = int(np.flatnonzero(tiny | (norms == 0))[0])
-        raise GraspInputError(f"field 'contacts[{i}].normal': is the zero vector")
+    zero = ~np.any(normals * normals, axis=1)  # (|n| ≤ 1e150, so no square overflows)
+    if zero.any():
+        raise GraspInputError(f"field 'contacts[{int(np.flatnonzero(zero)[0])}].normal': is the zero vector")
     load = mass * math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
     if not math.isfinite(load) or load > 1e150:
         raise GraspInputError(f"field 'mass': the load mass × |gravity| = {load:.3g} N overflows")
     if load < 1e-150:
         raise GraspInputError(f"field 'mass': the load mass × |gravity| = {load:.3g} N underflows")
     return Grasp.from_normals(
-        np.array(positions, dtype=float), normals / norms[:, None], mass=mass, gravity=gravity,
+        np.array(positions, dtype=float), normals, mass=mass, gravity=gravity,  # (normalised there)
         friction=friction, p_OCm=com,
     )
