@@ -94,8 +94,6 @@ class CollisionChecker:
     def hand_surfaces(self, q: np.ndarray, resolution: int = 6) -> list[np.ndarray]:
         """The hand's collision geometry at joints q as surface grids (each (3, n, m) in H):
         what the figures draw, the same shapes the clearance is measured on."""
-        from pydrake.geometry import Box, Capsule, Sphere
-
         set_finger_positions(self.plant, self.plant_context, q, self._index)
         inspector = self.scene_graph.model_inspector()
         obj = self.object_body.name()
@@ -106,7 +104,7 @@ class CollisionChecker:
             body = self.plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
             X_HG = body.EvalPoseInWorld(self.plant_context).multiply(inspector.GetPoseInFrame(geometry))
             shape = inspector.GetShape(geometry)
-            points = _shape_grid(shape, Box, Capsule, Sphere, resolution)
+            points = _shape_grid(shape, resolution)
             if points is None:
                 continue
             flat = points.reshape(3, -1)
@@ -135,8 +133,10 @@ class CollisionChecker:
         return out
 
 
-def _shape_grid(shape, Box, Capsule, Sphere, n: int):
+def _shape_grid(shape, n: int):
     """A (3, n, m) surface grid of a box, capsule (along z) or sphere in its own frame."""
+    from pydrake.geometry import Box, Capsule, Sphere
+
     u = np.linspace(0, 2 * np.pi, 2 * n + 1)
     if isinstance(shape, Sphere):
         v = np.linspace(0, np.pi, n + 1)

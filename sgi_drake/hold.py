@@ -30,8 +30,10 @@ relaxation time 2 ms (dissipation 100 N·s/m per pair, about 1.6× critical for 
 fingertip, so a contact settles without ringing). Friction μ on every geometry, so the
 pair's combined μ is μ. SAP
 regularises friction, so a loaded contact creeps at a speed that grows with the time step:
-the cylinder's final grasp creeps at 0.052 / 0.029 / 0.018 mm/s at 1 / 0.5 / 0.25 ms, and
-over 60 s it drops at 1 and 0.5 ms (the creep accelerates) and holds at 0.25 ms (1.25 mm).
+the box-linked hand's final cylinder grasp crept at 0.052 / 0.029 / 0.018 mm/s at 1 / 0.5 /
+0.25 ms, and over 60 s it dropped at 1 and 0.5 ms (the creep accelerates) and held at
+0.25 ms (1.25 mm); the rounded-link hand's final grasp leaves the bounds at 1 ms (2.03 mm at
+60 s) and holds at 0.25 ms (0.72 mm).
 Hence the default step, and a verdict that includes the measured creep: ``held`` asks that
 the drift and rotation stay within the bounds for the whole hold and, at the rates of its
 second half, until HORIZON_S (60 s).

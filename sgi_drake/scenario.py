@@ -6,6 +6,7 @@ value raises ``ScenarioError`` naming the file and the key.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from dataclasses import MISSING, dataclass, field, fields
@@ -211,6 +212,7 @@ def _validate(s: Scenario) -> None:
     _require(g.collision_margin >= -0.005, "sgi.collision_margin", "must be >= -0.005 m")
 
 
+@functools.cache
 def _yaml_loader():
     import yaml
 
