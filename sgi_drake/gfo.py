@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -297,6 +298,17 @@ class Scaling:
         return G * D[:, None], w_ext * D / self.force
 
 
+class _Attempt(NamedTuple):
+    """One Newton polish on an active set: its result, μ with the apex duals, the states the
+    sign checks would correct it to (None: none needed), its certificate, its states."""
+
+    res: PolishResult
+    mu: np.ndarray
+    corrected: list[str] | None
+    certificate: Certificate
+    states: tuple | list
+
+
 class GfoSolver:
     """GFO for a fixed number of contacts and friction: one program, many solves.
 
@@ -361,9 +373,9 @@ class GfoSolver:
                 return result
         return self._cold_solve(Gs, ws)
 
-    def _newton(self, f, lam, mu, G, w_ext, states, max_iterations: int = 12, chord: bool = True):
-        """Newton on the active set ``states``, then its sign checks and certificate:
-        (PolishResult, μ with the apex duals, the corrected states or None, Certificate)."""
+    def _newton(self, f, lam, mu, G, w_ext, states, max_iterations: int = 12,
+                chord: bool = True) -> _Attempt:
+        """Newton on the active set ``states``, then its sign checks and certificate."""
         if self.compiled:
             k = self._kernels
             key = tuple(states)
@@ -375,8 +387,8 @@ class GfoSolver:
                 np.asarray(mu, dtype=float), G, w_ext, self.friction, codes, POLISH_TOL, max_iterations,
                 chord, CHORD_BELOW, 1e-9)
             res = PolishResult(f, lam, mu, residual, iterations, condition)
-            return (res, mu_out, (list(k.names(new)) if changed else None),
-                    Certificate(*cert.tolist()))
+            return _Attempt(res, mu_out, (list(k.names(new)) if changed else None),
+                            Certificate(*cert.tolist()), states)
         res = newton_polish(np.reshape(f, -1), lam, mu, G, w_ext, self.friction, ActiveSet(tuple(states)),
                             tol=POLISH_TOL, max_iterations=max_iterations, chord=chord)
         corrected = _check_active_set(res, G, self.friction, states, 1e-9)
@@ -384,7 +396,8 @@ class GfoSolver:
         for i, state in enumerate(states):
             if state == ZERO_FORCE:
                 mu_out[i] = zero_force_multipliers(G, res.lam, self.friction, i)[0]
-        return res, mu_out, corrected, certify(res.f, res.lam, mu_out, G, w_ext, self.friction)
+        return _Attempt(res, mu_out, corrected, certify(res.f, res.lam, mu_out, G, w_ext, self.friction),
+                        states)
 
     def _warm_solve(self, G, w_ext, warm: GfoResult) -> GfoResult | None:
         """Newton from ``warm`` (SI units; G and w_ext scaled) on its active set."""
@@ -392,12 +405,11 @@ class GfoSolver:
         scaling = self._scaling
         lam = warm.lam.copy()
         lam[3:] *= scaling.length  # λ' = D⁻¹ λ
-        res, mu_out, corrected, certificate = self._newton(
-            warm.forces_local / scaling.force, lam, warm.mu, G, w_ext, states,
-            max_iterations=5, chord=False)
-        if res.residual > POLISHED or corrected is not None or not certificate.ok:
+        attempt = self._newton(warm.forces_local / scaling.force, lam, warm.mu, G, w_ext, states,
+                               max_iterations=5, chord=False)
+        if attempt.res.residual > POLISHED or attempt.corrected is not None or not attempt.certificate.ok:
             return None
-        return self._certified(res, mu_out, G, states, certificate, "warm Newton")
+        return self._certified(attempt, G, "warm Newton")
 
     def _cold_solve(self, G: np.ndarray, w_ext: np.ndarray, options=None) -> GfoResult:
         if self.fast and options is None:
@@ -464,7 +476,7 @@ class GfoSolver:
         f_fixed = np.where(np.repeat(active_set.loaded, 3), f3.reshape(-1), 0.0)
         r = kkt_residual(f_fixed, lam, mu * active_set.active, G, w_ext, self.friction, active_set)
         res = PolishResult(f3.reshape(-1), lam, mu, relative_residual(r, active_set, w_ext), 0, float("inf"))
-        return self._certified(res, mu, G, active_set.states, certificate, self.solver_name)
+        return self._certified(_Attempt(res, mu, None, certificate, active_set.states), G, self.solver_name)
 
     def _polish(self, f, lam, mu, G, w_ext, solver: str | None = None) -> GfoResult:
         """Newton from the solver's point on the guessed active set, corrected up to
@@ -476,40 +488,40 @@ class GfoSolver:
             states = classify_contacts(f, mu, self.friction)
         best = None
         for _ in range(4):
-            attempt = (*self._newton(f, lam, mu, G, w_ext, states), states)
-            if best is None or attempt[0].residual < best[0].residual or attempt[2] is None:
+            attempt = self._newton(f, lam, mu, G, w_ext, states)
+            if best is None or attempt.res.residual < best.res.residual or attempt.corrected is None:
                 best = attempt
-            if attempt[2] is None:
+            if attempt.corrected is None:
                 break
-            states = attempt[2]
-        if best[0].residual > POLISHED:
+            states = attempt.corrected
+        if best.res.residual > POLISHED:
             best = self._try_apex(f, lam, mu, G, w_ext, best)
-        res, mu_out, _, certificate, states = best
         solver = solver or self.solver_name
-        if not certificate.ok:
-            return GfoResult("failed", f"the polished point is not optimal: {certificate.reason()}",
+        if not best.certificate.ok:
+            return GfoResult("failed", f"the polished point is not optimal: {best.certificate.reason()}",
                              solver=solver)
-        return self._certified(res, mu_out, G, states, certificate, solver)
+        return self._certified(best, G, solver)
 
     def _try_apex(self, f, lam, mu, G, w_ext, best):
         """When the polish fails, weakly loaded contacts (‖f_i‖ < 1e-3·F) may be at the
         apex: fix them at zero force one by one, weakest first, and keep what polishes."""
         f3 = np.reshape(f, (-1, 3))
         ratio = np.linalg.norm(f3, axis=1) / np.linalg.norm(f3[:, 2])
-        states = list(best[4])
+        states = list(best.states)
         for i in np.argsort(ratio):
             if ratio[i] >= 1e-3 or states[i] == ZERO_FORCE:
                 continue
             states[i] = ZERO_FORCE
-            attempt = (*self._newton(f, lam, mu, G, w_ext, states), list(states))
-            if attempt[0].residual < best[0].residual and attempt[2] is None:
+            attempt = self._newton(f, lam, mu, G, w_ext, list(states))
+            if attempt.res.residual < best.res.residual and attempt.corrected is None:
                 best = attempt
-                if attempt[0].residual <= POLISHED:
+                if attempt.res.residual <= POLISHED:
                     break
         return best
 
-    def _certified(self, res, mu, G, states, certificate, solver) -> GfoResult:
+    def _certified(self, attempt: _Attempt, G, solver) -> GfoResult:
         """The certified point of the scaled problem as a result in SI units."""
+        res, mu, states, certificate = attempt.res, attempt.mu, attempt.states, attempt.certificate
         force, length = self._scaling.force, self._scaling.length
         if self.compiled:
             f3, forces_world, lam, F = self._kernels.unscale(G, res.f, res.lam, force, length)

@@ -115,9 +115,11 @@ def test_an_uncertified_polish_is_not_called_optimal(monkeypatch, compiled):
     real = GfoSolver._newton
 
     def sabotaged(self, f, lam, mu, G, w_ext, states, *args, **kwargs):
-        res, mu_out, _, _ = real(self, f, lam, mu, G, w_ext, states, *args, **kwargs)
-        res = replace(res, f=1.05 * res.f, mu=-res.mu)
-        return res, -mu_out, None, real_certify(res.f, res.lam, -mu_out, G, w_ext, self.friction)
+        attempt = real(self, f, lam, mu, G, w_ext, states, *args, **kwargs)
+        res = replace(attempt.res, f=1.05 * attempt.res.f, mu=-attempt.res.mu)
+        return attempt._replace(res=res, mu=-attempt.mu, corrected=None,
+                                certificate=real_certify(res.f, res.lam, -attempt.mu, G, w_ext,
+                                                         self.friction))
 
     monkeypatch.setattr(GfoSolver, "_newton", sabotaged)
     rng = np.random.default_rng(2)
