@@ -38,7 +38,7 @@ class CollisionChecker:
     """Hand (palm welded at the world = H) and a free object posed at X_HO."""
 
     def __init__(self, obj, query_distance: float = 0.05):
-        """``obj``: the scenario's ``ObjectSpec`` (or the name of a paper object)."""
+        """``obj``: the scenario's ``ObjectSpec`` or its ``GraspedObject`` (or the name of a paper object)."""
         from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
         from pydrake.systems.framework import DiagramBuilder
 
@@ -47,7 +47,7 @@ class CollisionChecker:
         parser = make_parser(plant)
         add_hand(plant, parser)
         self.object_instance = add_object(plant, obj, parser)
-        object_name = obj if isinstance(obj, str) else obj.shape
+        object_name = obj if isinstance(obj, str) else getattr(obj, "name", None) or obj.shape
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("hand"))
         plant.Finalize()
         self.plant, self.scene_graph = plant, scene_graph
@@ -90,6 +90,27 @@ class CollisionChecker:
             if distance < best[0]:
                 best = (distance, (inspector.GetName(id_A), inspector.GetName(id_B)))
         return CollisionReport(best[0], best[1], tip_penetration)
+
+    def pair_distances(self, q: np.ndarray, X_HO) -> dict:
+        """{(id_A, id_B): signed distance [m]} of the pairs ``check`` weighs, closer than the
+        query distance; a touching distal link and the object are keyed ("tip", finger) with
+        minus their penetration (for searches that need one residual per pair)."""
+        self.set_state(q, X_HO)
+        query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
+        obj = self.object_body.name()
+        out = {}
+        for id_A, id_B, distance in self._distances(query):
+            a, b = self._body_of[id_A], self._body_of[id_B]
+            if obj in (a, b):
+                link = b if a == obj else a
+                if link.endswith("_distal"):
+                    key = ("tip", self._finger_of[link])
+                    out[key] = min(out.get(key, 0.0), distance)
+                    continue
+            elif self._finger_of[a] == self._finger_of[b]:
+                continue
+            out[(id_A, id_B)] = distance
+        return out
 
     def hand_surfaces(self, q: np.ndarray, resolution: int = 6) -> list[np.ndarray]:
         """The hand's collision geometry at joints q as surface grids (each (3, n, m) in H):

@@ -1,9 +1,11 @@
 """The grasp objective z(p) = w1·F(f*) + w2/M(q) + w3·Q(q) (eq. 16) at a parameter vector.
 
-p = [u_1, v_1, …, u_5, v_5, x, y, z, roll, pitch, yaw]: surface coordinates of each
-finger's contact (finger order thumb … little) and the pose X_OH of the hand frame H in
-the object frame O. The object is fixed; gravity is constant in O. The geometry
-functions here are generic over float and AutoDiffXd.
+p = [u_1, v_1, …, u_5, v_5, x, y, z, roll, pitch, yaw]: each finger's contact in its
+chart (finger order thumb … little) and the pose X_OH of the hand frame H in the object
+frame O. A chart is the object's global (u, v) or a local (du, dv) chart centred on the
+contact (``objects.charts``); an evaluation keeps the charts its p refers to. The object is
+fixed; gravity is constant in O. The geometry functions here are generic over float and
+AutoDiffXd.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from .gfo import GfoResult, GfoSolver
 from .grasp import external_wrench, grasp_matrix
 from .kinematics import FingerJacobians, HandKinematics, manipulability
 from .models import FINGERS
-from .surfaces import surface_frames
+from .objects.charts import chart_frames
 
 
 class GfoInfeasibleError(RuntimeError):
@@ -41,15 +43,21 @@ def split_parameters(p):
     return np.reshape(p[:n], (len(FINGERS), 2)), p[n : n + 3], p[n + 3 : n + 6]
 
 
-def fingertip_targets(surface, p, radius: float):
-    """Sphere-centre targets t_H (5, 3) and contact directions d_H (5, 3) in H.
+def as_charts(charts, count: int = len(FINGERS)) -> tuple:
+    """``charts`` as one chart per contact (a single surface is used for every contact)."""
+    return tuple(charts) if isinstance(charts, (tuple, list)) else (charts,) * count
+
+
+def fingertip_targets(charts, p, radius: float, frames=None):
+    """Sphere-centre targets t_H (5, 3) and contact directions d_H (5, 3) in H, with contact
+    i at p's coordinates in ``charts[i]`` (or one surface for all).
 
     The fingertip sphere touches the surface at x_i when its centre is
     x_i + r·n_out = x_i − r·n_i (n_i the inward normal); d_H = R_HO n_i points from the
-    centre to the contact.
+    centre to the contact. ``frames`` = (p_OC, R_OC) at p, when already computed.
     """
     uv, p_OH, rpy = split_parameters(p)
-    p_OC, R_OC = surface_frames(surface, uv)
+    p_OC, R_OC = chart_frames(as_charts(charts), uv) if frames is None else frames
     n_O = R_OC[:, :, 2]
     R_OH = rpy_matrix(*rpy)
     t_H = (p_OC - radius * n_O - p_OH) @ R_OH  # rows: R_OHᵀ (x − p_OH)
@@ -76,6 +84,13 @@ class Evaluation:
     G: np.ndarray
     directions: np.ndarray
     jacobians: FingerJacobians
+    charts: tuple = ()
+    p_OC: np.ndarray | None = None  # (5, 3) contact points in O [m]
+    R_OC: np.ndarray | None = None  # (5, 3, 3) contact frames [t1, t2, n]
+
+    @property
+    def contact_points(self) -> np.ndarray:
+        return self.p_OC
 
     @property
     def forces_local(self) -> np.ndarray:
@@ -108,7 +123,10 @@ class GraspProblem:
 
     def __init__(self, scenario):
         self.scenario = scenario
-        self.surface = scenario.surface
+        self.object = scenario.object_model()
+        self.surface = self.object.global_chart  # None for objects with local charts only
+        self.local_charts = scenario.chart == "local"
+        self.initial_charts = self.charts = scenario.initial_charts()
         self.weights = scenario.weights
         self.friction = np.full(len(FINGERS), scenario.object.friction)
         self.w_ext = external_wrench(scenario.object.mass, scenario.gravity)
@@ -117,21 +135,40 @@ class GraspProblem:
         q0 = scenario.initial_q or np.tile([0.0, 0.6, 0.6], 5)
         self.q_guess = np.array(q0, dtype=float)
 
-    def grasp_matrix(self, p) -> np.ndarray:
-        uv, _, _ = split_parameters(p)
-        return grasp_matrix(*surface_frames(self.surface, uv))
+    def reset_charts(self) -> None:
+        """Back to the scenario's initial charts (a run's local charts move with it)."""
+        self.charts = self.initial_charts
 
-    def solve_gfo(self, p, warm: GfoResult | None = None) -> tuple[GfoResult, np.ndarray]:
-        G = self.grasp_matrix(p)
+    def frames(self, p) -> tuple[np.ndarray, np.ndarray]:
+        """Contact points (5, 3) and frames (5, 3, 3) in O at p, in the current charts."""
+        uv, _, _ = split_parameters(p)
+        return chart_frames(self.charts, uv)
+
+    def grasp_matrix(self, p) -> np.ndarray:
+        return grasp_matrix(*self.frames(p))
+
+    def solve_gfo(self, p, warm: GfoResult | None = None, frames=None) -> tuple[GfoResult, np.ndarray]:
+        G = grasp_matrix(*(self.frames(p) if frames is None else frames))
         result = self.gfo.solve(G, self.w_ext, warm)
         if not result.optimal:
             raise GfoInfeasibleError(f"GFO {result.status}: {result.reason}")
         return result, G
 
-    def solve_ik(self, p, q_guess=None) -> tuple[np.ndarray, np.ndarray]:
+    def recenter(self, ev: Evaluation) -> Evaluation:
+        """Local charts: centre new charts on ev's contacts (e1 along their t1) and return ev
+        in them (contact coordinates 0). Global charts: ev itself."""
+        if not self.local_charts:
+            return ev
+        self.charts = tuple(self.object.surface.local_chart(p, R[:, 0]) for p, R in zip(ev.p_OC, ev.R_OC,
+                                                                                             strict=True))
+        p = ev.p.copy()
+        p[: 2 * len(FINGERS)] = 0.0
+        return self.evaluate(p, ev.q, warm=ev.gfo)
+
+    def solve_ik(self, p, q_guess=None, frames=None) -> tuple[np.ndarray, np.ndarray]:
         """q = T(p) and the contact directions d_H."""
-        targets, directions = fingertip_targets(self.surface, np.asarray(p, float),
-                                                self.kinematics.radius)
+        targets, directions = fingertip_targets(self.charts, np.asarray(p, float),
+                                                self.kinematics.radius, frames)
         q = self.kinematics.solve_ik(targets, self.q_guess if q_guess is None else q_guess)
         return q, directions
 
@@ -139,8 +176,9 @@ class GraspProblem:
         """z and its parts at p; ``q_guess`` starts the IK, ``warm`` (a nearby GFO
         optimum) lets the GFO try Newton before Clarabel."""
         p = np.asarray(p, dtype=float)
-        gfo, G = self.solve_gfo(p, warm)
-        q, directions = self.solve_ik(p, q_guess)
+        frames = self.frames(p)
+        gfo, G = self.solve_gfo(p, warm, frames)
+        q, directions = self.solve_ik(p, q_guess, frames)
         self.q_guess = q
         jac = self.kinematics.jacobians(q, directions)
         M = manipulability(jac.J_contact)
@@ -148,10 +186,12 @@ class GraspProblem:
         w = self.weights
         inv_M = 1.0 / M if M > 0 else float("inf")
         z = w.w1 * gfo.F + w.w2 * inv_M + w.w3 * Q
-        return Evaluation(p, q, z, gfo.F, M, inv_M, Q, gfo, G, directions, jac)
+        return Evaluation(p, q, z, gfo.F, M, inv_M, Q, gfo, G, directions, jac, self.charts, *frames)
 
 
 def evaluate(scenario, p=None, q_guess=None) -> Evaluation:
     """z(p) and its parts for ``scenario`` (default p: the scenario's initial grasp)."""
     p = scenario.initial_parameters if p is None else p
-    return scenario.problem().evaluate(p, q_guess)
+    problem = scenario.problem()
+    problem.reset_charts()
+    return problem.evaluate(p, q_guess)

@@ -459,7 +459,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     permutation, velocities = _finger_joints(plant, hand)
 
     kin = HandKinematics()
-    t_H, d_H = fingertip_targets(scenario.surface, ev.p, kin.radius)
+    t_H, d_H = fingertip_targets(ev.charts, ev.p, kin.radius, (ev.p_OC, ev.R_OC))
     q_open = _open_configuration(kin, t_H, d_H, ev.q)
     tau_grasp = joint_torques(ev, forces_W)
     context = plant.CreateDefaultContext()

@@ -59,10 +59,11 @@ def add_hand(plant, parser=None, name: str | None = None):
 def add_object(plant, obj, parser=None):
     """Add the grasped object; returns its model instance (body frame at the COM).
 
-    ``obj`` is a scenario's ``ObjectSpec``: the body is built from it (shape and sizes,
-    mass, uniform-density inertia, friction), so the plant, SceneGraph, Meshcat and the
-    hold check see the very object the GFO and the IK see. A name (``cylinder``,
-    ``sphere``) loads the paper's fixed object from ``models/sdf/`` instead.
+    ``obj`` is a scenario's ``ObjectSpec`` (or its ``GraspedObject``): the body is built
+    from it (shape and sizes, mass, inertia, friction, convex pieces of a mesh), so the
+    plant, SceneGraph, Meshcat and the hold check see the very object the GFO and the IK
+    see. A name (``cylinder``, ``sphere``) loads the paper's fixed object from
+    ``models/sdf/`` instead (kept for the hand-model tests).
     """
     if isinstance(obj, str):
         if obj not in OBJECT_MODELS:
@@ -70,24 +71,6 @@ def add_object(plant, obj, parser=None):
         parser = parser or make_parser(plant)
         (instance,) = parser.AddModels(url=OBJECT_MODELS[obj])
         return instance
-    from pydrake.geometry import Cylinder, Sphere
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.plant import CoulombFriction
-    from pydrake.multibody.tree import SpatialInertia
+    from .objects.spec import GraspedObject, build_object
 
-    if obj.shape == "cylinder":
-        shape = Cylinder(obj.radius, obj.height)
-        inertia = SpatialInertia.SolidCylinderWithMass(obj.mass, obj.radius, obj.height, [0.0, 0.0, 1.0])
-    elif obj.shape == "sphere":
-        shape = Sphere(obj.radius)
-        inertia = SpatialInertia.SolidSphereWithMass(obj.mass, obj.radius)
-    else:
-        raise ValueError(f"unknown object shape {obj.shape!r}: expected cylinder or sphere")
-    instance = plant.AddModelInstance(obj.shape)
-    body = plant.AddRigidBody(obj.shape, instance, inertia)
-    if plant.geometry_source_is_registered():  # a plant without SceneGraph has no geometry
-        friction = CoulombFriction(obj.friction, obj.friction)
-        plant.RegisterCollisionGeometry(body, RigidTransform(), shape, obj.shape, friction)
-        plant.RegisterVisualGeometry(body, RigidTransform(), shape, f"{obj.shape}_visual",
-                                     [0.2, 0.5, 0.9, 0.6])
-    return instance
+    return (obj if isinstance(obj, GraspedObject) else build_object(obj)).add_to(plant)

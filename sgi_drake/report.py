@@ -151,10 +151,9 @@ def _grasp_summary(ev, scenario=None) -> dict:
            "forces_local": ev.forces_local.tolist(), "contacts": list(ev.gfo.contacts)}
     if scenario is not None:
         from .evaluation import joint_torques, rpy_matrix, split_parameters
-        from .surfaces import surface_frames
 
-        uv, p_OH, rpy = split_parameters(ev.p)
-        p_OC, R_OC = surface_frames(scenario.surface, uv)
+        _, p_OH, rpy = split_parameters(ev.p)
+        p_OC, R_OC = ev.p_OC, ev.R_OC
         X_OH = np.eye(4)
         X_OH[:3, :3], X_OH[:3, 3] = rpy_matrix(*rpy), p_OH
         out.update({"contact_points": p_OC.tolist(), "contact_normals": R_OC[:, :, 2].tolist(),
@@ -263,7 +262,6 @@ def hand_figure(scenario, result) -> bytes:
 
     from .collision import CollisionChecker
     from .evaluation import rpy_matrix, split_parameters
-    from .surfaces import surface_frames
 
     kin = scenario.problem().kinematics
     checker = CollisionChecker(scenario.object)
@@ -283,7 +281,7 @@ def hand_figure(scenario, result) -> bytes:
         for chain in kin.finger_chains(ev.q):
             pts = chain @ R_OH.T + p_OH
             ax.plot(*pts.T, color=color, lw=1.5, marker="o", ms=2)
-    paths = np.array([surface_frames(scenario.surface, split_parameters(r.p)[0])[0] for r in result.records])
+    paths = np.array([r.contact_points for r in result.records])
     for f in range(len(FINGERS)):
         ax.plot(*paths[:, f].T, color="red", lw=2)
     ax.set_title(f"{result.scenario}: initial (green), final (blue), contact paths (red)")
@@ -302,17 +300,8 @@ def hand_figure(scenario, result) -> bytes:
 
 
 def _draw_object(ax, scenario) -> None:
-    o = scenario.object
-    u = np.linspace(0, 2 * np.pi, 40)
-    if o.shape == "cylinder":
-        z = np.linspace(-o.height / 2, o.height / 2, 2)
-        U, Z = np.meshgrid(u, z)
-        ax.plot_surface(o.radius * np.cos(U), o.radius * np.sin(U), Z, alpha=0.25, color="grey")
-    else:
-        v = np.linspace(0, np.pi, 20)
-        U, V = np.meshgrid(u, v)
-        ax.plot_surface(o.radius * np.sin(V) * np.cos(U), o.radius * np.sin(V) * np.sin(U),
-                        o.radius * np.cos(V), alpha=0.25, color="grey")
+    vertices, faces = scenario.object_model().drawing_mesh()
+    ax.plot_trisurf(*vertices.T, triangles=faces, alpha=0.25, color="grey", linewidth=0)
 
 
 def write_outputs(out_dir: Path, scenario, result, verification: dict | None = None) -> dict[str, Path]:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .models import FINGERS
-from .surfaces import Cylinder, Sphere
+from .objects.spec import ObjectError, ObjectSpec, build_object, check_object
 
 NUM_PARAMETERS = 2 * len(FINGERS) + 6
 WRIST_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -36,15 +36,9 @@ def shown(value, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-@dataclass
-class ObjectSpec:
-    """The grasped object: ``shape`` cylinder or sphere, sizes [m], mass [kg], μ."""
-
-    shape: str
-    radius: float
-    mass: float
-    friction: float
-    height: float = 0.0
+# A contact point given in O may lie this far from the surface [m]; it is projected onto it.
+CONTACT_POINT_TOLERANCE = 0.005
+CHARTS = ("global", "local")
 
 
 @dataclass
@@ -68,36 +62,79 @@ class SgiSettings:
     max_iterations: int
     joint_margin: float = 0.02
     collision_margin: float = 0.001
+    chart: str = ""  # "global" (the paper's (u, v)) or "local" ((du, dv) [m]); default: see Scenario
 
 
 @dataclass
 class Scenario:
     """One grasping problem. Frames: O is the object frame (origin at the COM), H the
     hand frame; p = [u_1, v_1, …, u_5, v_5, x, y, z, roll, pitch, yaw] with the last six
-    the pose X_OH (Drake RollPitchYaw)."""
+    the pose X_OH (Drake RollPitchYaw).
+
+    Contacts are given either as ``contacts`` (global (u, v) of an analytic shape) or as
+    ``contact_points`` (points in O, any object, projected onto the surface). ``sgi.chart``
+    chooses the contact coordinates: ``global`` (u, v), the default with ``contacts``, or
+    ``local`` (du, dv) [m] in the tangent plane of each contact, re-centred every iteration,
+    the default with ``contact_points`` and the only choice for a box, capsule or mesh."""
 
     name: str
     object: ObjectSpec
-    contacts: dict[str, list[float]]
     wrist_xyz: list[float]
     wrist_rpy: list[float]
     weights: Weights
     sgi: SgiSettings
+    contacts: dict[str, list[float]] = field(default_factory=dict)
+    contact_points: dict[str, list[float]] = field(default_factory=dict)
     initial_q: list[float] = field(default_factory=list)
     gravity: list[float] = field(default_factory=lambda: [0.0, 0.0, -9.81])
     source: str = ""
     _problem: object = field(default=None, repr=False, compare=False)
 
+    def object_model(self):
+        """The ``GraspedObject`` built from the ``object:`` block (cached by content)."""
+        return build_object(self.object)
+
+    @property
+    def chart(self) -> str:
+        """``global`` or ``local``: the contact coordinates SGI moves."""
+        return self.sgi.chart or ("global" if self.contacts else "local")
+
     @property
     def surface(self):
-        if self.object.shape == "cylinder":
-            return Cylinder(self.object.radius, self.object.height)
-        return Sphere(self.object.radius)
+        """The object's global (u, v) chart (the analytic shapes that have one)."""
+        chart = self.object_model().global_chart
+        if chart is None:
+            raise ValueError(f"a {self.object.shape} has no global (u, v) chart")
+        return chart
+
+    def initial_charts(self) -> tuple:
+        """One chart per finger (FINGERS order) at the initial grasp: the global chart for
+        every contact, or local charts centred on the initial contacts."""
+        if self.chart == "global":
+            return (self.surface,) * len(FINGERS)
+        obj = self.object_model()
+        if self.contact_points:
+            return tuple(obj.surface.local_chart(np.array(self.contact_points[f], float)) for f in FINGERS)
+        charts = []
+        for f in FINGERS:  # local charts at given (u, v): centred there, e1 along the global t1
+            p_OC, R_OC = obj.global_chart.frame(*self.contacts[f])
+            charts.append(obj.surface.local_chart(p_OC, R_OC[:, 0]))
+        return tuple(charts)
 
     @property
     def initial_parameters(self) -> np.ndarray:
-        uv = [self.contacts[f] for f in FINGERS]
+        if self.chart == "global":
+            uv = [self._global_coordinates(f) for f in FINGERS]
+        else:
+            uv = np.zeros((len(FINGERS), 2))
         return np.concatenate([np.ravel(uv), self.wrist_xyz, self.wrist_rpy]).astype(float)
+
+    def _global_coordinates(self, finger: str) -> list[float]:
+        if self.contacts:
+            return self.contacts[finger]
+        obj = self.object_model()
+        x, _ = obj.surface.closest(np.array(self.contact_points[finger], float))
+        return list(obj.global_chart.coordinates_of(x))
 
     @property
     def epsilon(self) -> np.ndarray:
@@ -106,7 +143,7 @@ class Scenario:
                                self.sgi.epsilon_wrist]).astype(float)
 
     def parameter_names(self) -> list[str]:
-        u, v = self.surface.coordinate_names
+        u, v = self.surface.coordinate_names if self.chart == "global" else ("du", "dv")
         return [f"{f}.{c}" for f in FINGERS for c in (u, v)] + list(WRIST_NAMES)
 
     def problem(self):
@@ -167,7 +204,10 @@ def _build(cls, data, where: str):
                 continue
             raise ScenarioError(f"{prefix}{name}: missing")
         values[name] = _check_type(data[name], types[f.type], f"{prefix}{name}")
-    return cls(**values)
+    built = cls(**values)
+    if hasattr(built, "_given"):
+        built._given = frozenset(values)
+    return built
 
 
 def _require(condition: bool, where: str, message: str) -> None:
@@ -179,21 +219,44 @@ def _validate(s: Scenario) -> None:
     _require(bool(_NAME.fullmatch(s.name)) and len(s.name) <= 100, "name",
              f"must be a plain name (letters, digits, '.', '_', '-'; no path separators), got "
              f"{shown(s.name)}: it names the results folder")
-    o = s.object
-    _require(o.shape in ("cylinder", "sphere"), "object.shape",
-             f"must be cylinder or sphere, got {shown(o.shape)}")
-    _require(o.radius > 0, "object.radius", f"must be > 0, got {o.radius}")
-    _require(o.mass > 0, "object.mass", f"must be > 0, got {o.mass}")
-    _require(o.friction > 0, "object.friction", f"must be > 0, got {o.friction}")
-    if o.shape == "cylinder":
-        _require(o.height > 0, "object.height", f"must be > 0 for a cylinder, got {o.height}")
-    _require(set(s.contacts) == set(FINGERS), "contacts",
-             f"needs exactly the fingers {', '.join(FINGERS)}, got {', '.join(s.contacts)}")
+    try:
+        check_object(s.object)
+    except ObjectError as err:
+        raise ScenarioError(str(err)) from None
+    _require(bool(s.contacts) != bool(s.contact_points), "contacts",
+             "give exactly one of contacts ((u, v) per finger) and contact_points ([x, y, z] in O)")
+    key = "contacts" if s.contacts else "contact_points"
+    given = s.contacts or s.contact_points
+    _require(set(given) == set(FINGERS), key,
+             f"needs exactly the fingers {', '.join(FINGERS)}, got {', '.join(given)}")
+    _require(s.sgi.chart in ("",) + CHARTS, "sgi.chart", f"must be global or local, got {shown(s.sgi.chart)}")
+    try:
+        obj = s.object_model()
+    except ValueError as err:  # ObjectError, MeshError: they name the key or the file
+        raise ScenarioError(str(err)) from None
+    if s.chart == "global":
+        _require(obj.global_chart is not None, "sgi.chart",
+                 f"a {s.object.shape} has no global (u, v) chart: use sgi.chart: local")
+    _require(bool(s.contact_points) or obj.global_chart is not None, "contacts",
+             f"a {s.object.shape} has no (u, v) coordinates: give contact_points ([x, y, z] in O)")
     for finger in FINGERS:
-        uv = s.contacts[finger]
-        _require(len(uv) == 2, f"contacts.{finger}", f"expected [u, v], got {len(uv)} numbers")
-        problem = s.surface.coordinate_error(*uv)
-        _require(problem is None, f"contacts.{finger}", str(problem))
+        where = f"{key}.{finger}"
+        if s.contacts:
+            uv = s.contacts[finger]
+            _require(len(uv) == 2, where, f"expected [u, v], got {len(uv)} numbers")
+            problem = obj.global_chart.coordinate_error(*uv)
+            _require(problem is None, where, str(problem))
+        else:
+            point = s.contact_points[finger]
+            _require(len(point) == 3, where, f"expected [x, y, z] in O [m], got {len(point)} numbers")
+            x, _ = obj.surface.closest(np.array(point, float))
+            gap = float(np.linalg.norm(x - point))
+            _require(gap <= CONTACT_POINT_TOLERANCE, where,
+                     f"is {gap * 1e3:.3g} mm from the object's surface (at most "
+                     f"{CONTACT_POINT_TOLERANCE * 1e3:g} mm: the point is projected onto it)")
+            if s.chart == "global":
+                problem = obj.global_chart.coordinate_error(*obj.global_chart.coordinates_of(x))
+                _require(problem is None, where, str(problem))
     _require(len(s.wrist_xyz) == 3, "wrist_xyz", "expected 3 numbers [m]")
     _require(len(s.wrist_rpy) == 3, "wrist_rpy", "expected 3 numbers [rad]")
     _require(len(s.gravity) == 3 and any(s.gravity), "gravity", "expected 3 numbers, not all zero")
@@ -202,7 +265,7 @@ def _validate(s: Scenario) -> None:
         _require(getattr(s.weights, key) >= 0, f"weights.{key}", "must be >= 0")
     g = s.sgi
     _require(len(g.epsilon_contact) == 2 and all(e > 0 for e in g.epsilon_contact),
-             "sgi.epsilon_contact", "expected 2 positive steps [u, v]")
+             "sgi.epsilon_contact", "expected 2 positive steps [u, v] (or [du, dv] in m, local charts)")
     _require(len(g.epsilon_wrist) == 6 and all(e >= 0 for e in g.epsilon_wrist),
              "sgi.epsilon_wrist", "expected 6 non-negative steps [x, y, z, roll, pitch, yaw]")
     _require(g.delta > 0, "sgi.delta", f"must be > 0, got {g.delta}")
@@ -259,6 +322,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: malformed YAML: nested too deeply") from None
     try:
         scenario = _build(Scenario, data, "")
+        scenario.object._base = str(path.parent)  # a mesh file is relative to the scenario
         _validate(scenario)
     except ScenarioError as err:
         raise ScenarioError(f"{path}: {err}") from None

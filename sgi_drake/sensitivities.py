@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .evaluation import Evaluation, rpy_matrix, split_parameters
+from .evaluation import Evaluation, as_charts, rpy_matrix, split_parameters
 from .grasp import cross
 from .kinematics import contact_jacobian_derivative
 from .kkt import LU, ZERO_FORCE, kkt_matrix
-from .surfaces import surface_frames
+from .objects.charts import chart_frames
 
 # Above this condition number K is treated as singular: least squares, flagged.
 ILL_CONDITIONED = 1e12
@@ -96,16 +96,21 @@ class Frames:
     dR: np.ndarray
 
 
-def frame_derivatives(surface, uv) -> Frames:
-    """The contact frames at ``uv`` and their derivatives, by AutoDiffXd through the
-    surface's own ``frame`` (contact i's frame depends on (u_i, v_i) only)."""
+def frame_derivatives(charts, uv) -> Frames:
+    """The contact frames at ``uv`` (contact i in ``charts[i]``, or one surface for all) and
+    their derivatives, by AutoDiffXd through the charts' own ``frame`` (contact i's frame
+    depends on (u_i, v_i) only)."""
     uv = np.asarray(uv, dtype=float)
     nc = len(uv)
-    p_ad, R_ad = surface_frames(surface, _autodiff(uv.reshape(-1)).reshape(uv.shape))
+    charts = as_charts(charts, nc)
+    p_ad, R_ad = chart_frames(charts, _autodiff(uv.reshape(-1)).reshape(uv.shape))
     rows = np.arange(nc)
     grad_p = _gradient(p_ad.reshape(-1)).reshape(nc, 3, nc, 2)
     grad_R = _gradient(R_ad.reshape(-1)).reshape(nc, 3, 3, nc, 2)
-    p_OC, R_OC = surface_frames(surface, uv)  # the values again, in floats (cheaper than unpacking)
+    from pydrake.autodiffutils import ExtractValue
+
+    p_OC = ExtractValue(p_ad.reshape(-1)).reshape(nc, 3)
+    R_OC = ExtractValue(R_ad.reshape(-1)).reshape(nc, 3, 3)
     return Frames(p_OC, R_OC, np.moveaxis(grad_p[rows, :, rows], -1, 1),
                   np.moveaxis(grad_R[rows, :, :, rows], -1, 1))
 
@@ -136,7 +141,7 @@ def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None, frames: Frames |
     """
     nc = len(active_set.states)
     uv, _, _ = split_parameters(np.asarray(p, dtype=float))
-    dG = grasp_matrix_derivatives(frame_derivatives(problem.surface, uv) if frames is None else frames)
+    dG = grasp_matrix_derivatives(frame_derivatives(problem.charts, uv) if frames is None else frames)
     G = problem.grasp_matrix(p) if G is None else G
     K = kkt_matrix(f, lam, mu, G, problem.friction, active_set)
     m = 2 * nc
@@ -169,7 +174,7 @@ def target_derivatives(problem, p, frames: Frames | None = None) -> tuple[np.nda
     x = p_OC − r·n − p_OH, and d_H = R_OHᵀ n, chained from the frames' derivatives."""
     uv, p_OH, rpy = split_parameters(np.asarray(p, dtype=float))
     nc = len(uv)
-    frames = frame_derivatives(problem.surface, uv) if frames is None else frames
+    frames = frame_derivatives(problem.charts, uv) if frames is None else frames
     p_OC, R_OC, dp, dR = frames.p_OC, frames.R_OC, frames.dp, frames.dR
     radius = problem.kinematics.radius
     R_OH = rpy_matrix(*rpy)
@@ -214,7 +219,7 @@ def sensitivity_at(problem, ev: Evaluation, state=None, active_set=None) -> Sens
         state = (gfo.forces_local.reshape(-1), gfo.lam, gfo.mu)
     f, lam, mu = state
     active_set = gfo.active_set if active_set is None else active_set
-    frames = frame_derivatives(problem.surface, split_parameters(ev.p)[0])
+    frames = frame_derivatives(ev.charts or problem.charts, split_parameters(ev.p)[0])
     df_uv, dlam_uv, dmu_uv, condition, least_squares = gfo_sensitivity(
         problem, ev.p, f, lam, mu, active_set, ev.G, frames)
     m = df_uv.shape[1]
@@ -240,5 +245,6 @@ def sensitivity_at(problem, ev: Evaluation, state=None, active_set=None) -> Sens
 def sensitivity(scenario, p=None, q_guess=None) -> Sensitivity:
     """Derivatives of (f*, λ*, μ*, z*) and their parts w.r.t. p for ``scenario``."""
     problem = scenario.problem()
+    problem.reset_charts()  # p is in the scenario's initial charts
     ev = problem.evaluate(scenario.initial_parameters if p is None else p, q_guess)
     return sensitivity_at(problem, ev)

@@ -65,6 +65,7 @@ class IterationRecord:
     min_joint_margin: float
     min_collision_distance: float
     wall_time_s: float
+    contact_points: np.ndarray | None = None  # (5, 3) in O [m]
 
 
 @dataclass
@@ -160,13 +161,14 @@ class Sgi:
         return IterationRecord(i, ev.p.copy(), ev.q.copy(), np.reshape(f, (-1, 3)).copy(), np.array(lam),
                                np.array(mu), float(z), F, ev.inv_manipulability, ev.joint_limit_measure,
                                ev.z, step.copy(), dz_pred, dz_real, residual, self.margin(ev.q), clearance,
-                               time.perf_counter() - t0)
+                               time.perf_counter() - t0, ev.p_OC.copy())
 
     # --- the loop, one iteration at a time (the SGI LeafSystem steps it) ----------------
     def start(self, p0=None) -> IterationRecord:
         """GFO at p0 (default: the scenario's initial grasp); iteration 0."""
         self._t_start = time.perf_counter()
         p0 = self.scenario.initial_parameters if p0 is None else np.asarray(p0, float)
+        self.problem.reset_charts()  # p0 is in the scenario's initial charts
         ev = self.problem.evaluate(p0)
         self.initial = self.current = ev
         self._active_set = ev.gfo.active_set
@@ -195,6 +197,7 @@ class Sgi:
 
     def restore(self, it: SgiIterate) -> None:
         self.initial, self.current, self._state = it.initial, it.current, it.state
+        self.problem.charts = it.current.charts
         self.records, self.termination, self.detail = list(it.records), it.termination, it.detail
         self._alpha, self._active_set, self._t_start = it.alpha, it.active_set, it.t_start
 
@@ -218,6 +221,10 @@ class Sgi:
             self.termination, self.detail = outcome
             return None
         ev_new, state_new, step, dz_pred, clearance, stop = outcome
+        if self.problem.local_charts:  # the next step moves in charts centred on the new contacts
+            ev_new = self.problem.recenter(ev_new)
+            if self.mode == "corrected":
+                state_new = (ev_new.forces_local.reshape(-1), ev_new.lam, ev_new.mu, ev_new.z)
         record = self._record(i, ev_new, state_new, step, dz_pred, ev_new.z - ev.z, clearance, t0)
         self.records.append(record)
         self.current, self._state = ev_new, state_new

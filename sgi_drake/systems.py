@@ -270,10 +270,11 @@ def tracking_errors(sgi_hand: SgiHand, context) -> tuple[np.ndarray, float]:
     plant = sgi_hand.plant
     plant_context = plant.GetMyContextFromRoot(context)
     controller = sgi_hand.controller
-    p = controller.iterate(controller.GetMyContextFromRoot(context)).current.p
+    current = controller.iterate(controller.GetMyContextFromRoot(context)).current
+    p = current.p
     R_WH = rpy_matrix(*p[13:16])
     kin = controller.problem.kinematics
-    t_H, _ = fingertip_targets(controller.problem.surface, p, kin.radius)
+    t_H, _ = fingertip_targets(current.charts, p, kin.radius, (current.p_OC, current.R_OC))
     targets_W = t_H @ R_WH.T + p[10:13]
     actual = np.array([plant.GetFrameByName(f"{f}_fingertip_center", sgi_hand.hand)
                        .CalcPoseInWorld(plant_context).translation() for f in FINGERS])
@@ -392,17 +393,14 @@ def _draw_sgi_overlay(meshcat, problem, it) -> None:
     final (blue) finger chains, in W = O."""
     from pydrake.geometry import Rgba
 
-    from .evaluation import rpy_matrix, split_parameters
-    from .surfaces import surface_frames
+    from .evaluation import rpy_matrix
 
-    surface = problem.surface
-    paths = np.array([surface_frames(surface, split_parameters(r.p)[0])[0] for r in it.records])
+    paths = np.array([r.contact_points for r in it.records])
     for f, finger in enumerate(FINGERS):
         meshcat.SetLine(f"sgi/paths/{finger}", paths[:, f].T.copy(), 4.0, Rgba(1, 0, 0, 1))
     final = it.current
-    p_OC, _ = surface_frames(surface, split_parameters(final.p)[0])
     for f, finger in enumerate(FINGERS):
-        tip = p_OC[f]
+        tip = final.p_OC[f]
         tail = tip - 0.02 * final.forces_world[f]  # 2 cm per newton, pointing into the object
         meshcat.SetLine(f"sgi/forces/{finger}", np.column_stack([tail, tip]), 6.0, Rgba(1, 0.5, 0, 1))
     kin = problem.kinematics

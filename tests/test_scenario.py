@@ -44,7 +44,10 @@ def _set(data, dotted, value):
 CASES = [
     ("object.mass", -0.2, "object.mass: must be > 0"),
     ("object.mass", "heavy", "object.mass: expected a number"),
-    ("object.shape", "cube", "object.shape: must be cylinder or sphere"),
+    ("object.shape", "cube", "object.shape: must be one of cylinder, sphere, ellipsoid"),
+    ("object.size", [0.1, 0.1, 0.1], "object.size: not a key of a cylinder"),
+    ("object.radius", 2.0, "object.radius: must be between 0.001 and 1 m"),
+    ("sgi.chart", "polar", "sgi.chart: must be global or local"),
     ("object.colour", "red", "object.colour: unknown key"),
     ("weights.w2", KeyError, "weights.w2: missing"),
     ("sgi.max_iterations", 2.5, "sgi.max_iterations: expected an integer"),

@@ -1,0 +1,267 @@
+"""A grasp to start from: search a feasible five-finger pad grasp of any object.
+
+The object is known only through local surface queries (``surface.closest``) and its
+SceneGraph geometry (the collision check). For a seed, the search draws a finger posture
+and an object orientation in the hand, then bounded least squares (scipy, 'trf') moves the
+object pose X_HO and the 15 joints so that every fingertip sphere touches the surface
+(signed distance of its centre = r), the contact lies on the pad (within SEARCH_PAD_ANGLE
+of the pad normal), the links keep SEARCH_CLEARANCE from each other, the palm and the
+object, and every joint stays JOINT_MARGIN inside its limits (bounds). A candidate is then
+checked by the real pipeline: the scenario's IK puts each fingertip exactly on its contact,
+the GFO must hold the object, joints ≥ ACCEPT_MARGIN from their limits, the pads within
+PAD_HALF_ANGLE and every link ≥ MIN_CLEARANCE clear. Up to ``attempts`` draws are tried.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .models import FINGERS
+
+JOINT_MARGIN = 0.13  # rad: the search's bounds
+ACCEPT_MARGIN = 0.10  # rad: what a found grasp keeps from every joint limit
+MIN_FLEXION = 0.15  # rad: J1 and J2 of every finger stay flexed (a straight finger is singular)
+SEARCH_CLEARANCE = 0.002  # m: the search's target between links, palm and object
+MIN_CLEARANCE = 0.001  # m: what a found grasp keeps
+SEARCH_PAD_ANGLE = np.radians(40.0)
+# The SGI settings written into a found scenario (local charts: steps in metres).
+SGI_SETTINGS = {"epsilon_contact": [0.0004, 0.0004], "epsilon_wrist": [0.0004, 0.0004, 0.0004, 0.004, 0.004,
+                                                                         0.004],
+                "delta": 1.0e-4, "max_iterations": 400, "joint_margin": 0.02, "collision_margin": 0.001,
+                "chart": "local"}
+
+
+class NoGraspFound(RuntimeError):
+    """The search found no grasp passing the checks (the message says what failed most)."""
+
+
+@dataclass
+class InitialGrasp:
+    """A found grasp: contact points (5, 3) in O, X_OH as (p_OH, rpy), joints q (15,),
+    the z parts at unit weights, the clearance [m], the seed and the attempt it took."""
+
+    contact_points: np.ndarray
+    p_OH: np.ndarray
+    rpy: np.ndarray
+    q: np.ndarray
+    F: float
+    inv_manipulability: float
+    joint_limit_measure: float
+    clearance: float
+    seed: int
+    attempt: int
+    wall_time_s: float
+
+
+def _rotation(rotvec) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(rotvec).as_matrix()
+
+
+class _Search:
+    def __init__(self, obj):
+        from .collision import CollisionChecker
+        from .kinematics import HandKinematics
+
+        self.obj = obj
+        self.kin = HandKinematics()
+        self.checker = CollisionChecker(obj, query_distance=0.02)
+        kin = self.kin
+        lower = kin.lower + JOINT_MARGIN
+        upper = kin.upper - JOINT_MARGIN
+        flexed = np.tile([False, True, True], 5)
+        self.q_lower = np.where(flexed, np.maximum(lower, MIN_FLEXION), lower)
+        self.q_upper = upper
+        # Collision residuals: one slot per pair that has come too close (least squares
+        # needs a fixed length: at most max_pairs slots).
+        self.pair_keys: dict = {}
+        self.max_pairs = 64
+        # Points of the palm's palmar face (H) and the clearance they and the finger joints
+        # (link radius 11.5 mm) keep while the collision check is off.
+        y, z = np.meshgrid(np.linspace(-0.05, 0.045, 4), np.linspace(0.005, 0.09, 4))
+        self.palm_points = np.column_stack([np.full(y.size, 0.033), y.ravel(), z.ravel()])
+        self.proxy_clearance = np.concatenate([np.full(16, SEARCH_CLEARANCE),
+                                               np.full(15, 0.0115 + SEARCH_CLEARANCE)])
+
+    def signed_distances(self, centers_O) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance [m] of each point to the surface (> 0 outside) and the closest points."""
+        out, points = np.empty(len(centers_O)), np.empty((len(centers_O), 3))
+        for i, c in enumerate(centers_O):
+            x, n_in = self.obj.surface.closest(c)
+            out[i], points[i] = -(c - x) @ n_in, x
+        return out, points
+
+    def pad_normals(self, q) -> np.ndarray:
+        from .kinematics import PAD_NORMAL
+
+        kin = self.kin
+        kin.set(q)
+        return np.array([f.CalcPose(kin.context, kin.hand_frame).rotation().matrix() @ PAD_NORMAL
+                         for f in kin.distal_frames])
+
+    def residuals(self, x, R0, collisions: bool = True) -> np.ndarray:
+        """Fingertip-sphere gaps to the surface (×1000, m → mm), pad-angle excesses [rad] and,
+        with ``collisions``, the clearance shortfall and distal-link penetration (×300)."""
+        from pydrake.math import RigidTransform, RotationMatrix
+
+        R_HO = _rotation(x[:3]) @ R0
+        p_HO, q = x[3:6], x[6:]
+        kin = self.kin
+        centers_O = (kin.centers(q) - p_HO) @ R_HO
+        d, points_O = self.signed_distances(centers_O)
+        directions_H = (points_O - centers_O) @ R_HO.T
+        directions_H /= np.linalg.norm(directions_H, axis=1, keepdims=True)
+        cos = np.einsum("fi,fi->f", directions_H, self.pad_normals(q))
+        pad = np.maximum(0.0, np.arccos(np.clip(cos, -1, 1)) - SEARCH_PAD_ANGLE)
+        out = [1000 * (d - kin.radius), pad]
+        if not collisions:  # a cheap stand-in: palm points and finger joints stay out of the object
+            proxies_H = np.vstack([self.palm_points] + [c[1:4] for c in kin.finger_chains(q)])
+            sd, _ = self.signed_distances((proxies_H - p_HO) @ R_HO)
+            out.append(1000 * np.maximum(0.0, self.proxy_clearance - sd))
+        if collisions:  # one residual per geometry pair (a fixed order), so each is smooth
+            pairs = self.checker.pair_distances(q, RigidTransform(RotationMatrix(R_HO), p_HO))
+            shortfall = np.zeros(len(self.pair_keys))
+            for key, distance in pairs.items():
+                target = 0.0 if key[0] == "tip" else SEARCH_CLEARANCE
+                if distance < target:
+                    if key not in self.pair_keys:
+                        self.pair_keys[key] = len(self.pair_keys)
+                        shortfall = np.append(shortfall, 0.0)
+                    shortfall[self.pair_keys[key]] = 100 * (target - distance)
+            out.append(shortfall[: self.max_pairs])
+            out.append(np.zeros(self.max_pairs - min(len(shortfall), self.max_pairs)))
+        return np.concatenate(out)
+
+    def attempt(self, rng):
+        """One draw: a posture and an orientation; least squares without, then with, the
+        collision terms. Returns (scipy result, R0)."""
+        from scipy.optimize import least_squares
+        from scipy.spatial.transform import Rotation
+
+        kin = self.kin
+        q0 = self.q_lower + rng.uniform(0.2, 0.6, size=15) * (self.q_upper - self.q_lower)
+        R0 = Rotation.random(random_state=rng).as_matrix()
+        normals = self.pad_normals(q0)
+        pads = kin.centers(q0) + kin.radius * normals
+        # The object's centre starts where the pads point to, about half its size in.
+        p_HO = pads.mean(axis=0) + normals.mean(axis=0) * 0.5 * self.obj.extent
+        x = np.concatenate([np.zeros(3), p_HO, q0])
+        bounds = (np.concatenate([-np.full(3, 2 * np.pi), p_HO - 0.3, self.q_lower]),
+                  np.concatenate([np.full(3, 2 * np.pi), p_HO + 0.3, self.q_upper]))
+        scale = np.concatenate([[1.0] * 3, [0.02] * 3, [0.3] * 15])
+        result = None
+        for collisions, evaluations in ((False, 300), (True, 150)):
+            result = least_squares(self.residuals, x, args=(R0, collisions), bounds=bounds, method="trf",
+                                   diff_step=1e-6, x_scale=scale, max_nfev=evaluations, xtol=1e-12,
+                                   ftol=1e-12, gtol=1e-12)
+            x = result.x
+            if result.cost > 1e-4:
+                break
+        return result, R0
+
+
+def _scenario_data(obj_spec_data: dict, grasp: InitialGrasp, weights, gravity, name: str) -> dict:
+    return {
+        "name": name,
+        "object": obj_spec_data,
+        "contact_points": {f: [float(v) for v in p] for f, p in zip(FINGERS, grasp.contact_points, strict=True)},
+        "wrist_xyz": [float(v) for v in grasp.p_OH],
+        "wrist_rpy": [float(v) for v in grasp.rpy],
+        "initial_q": [float(v) for v in grasp.q],
+        "weights": {"w1": weights[0], "w2": weights[1], "w3": weights[2]},
+        "gravity": [float(g) for g in gravity],
+        "sgi": dict(SGI_SETTINGS),
+    }
+
+
+def verify(scenario) -> tuple[str | None, dict]:
+    """Check a scenario's initial grasp as ``init`` promises: (why it fails or None, numbers)."""
+    from .evaluation import GfoInfeasibleError
+    from .kinematics import PAD_HALF_ANGLE, IkError
+    from .sgi import object_pose_in_hand
+
+    problem = scenario.problem()
+    try:
+        ev = problem.evaluate(scenario.initial_parameters, np.array(scenario.initial_q))
+    except GfoInfeasibleError as err:
+        return f"the GFO does not hold the object ({err})", {}
+    except IkError as err:
+        return f"a fingertip cannot reach its contact ({err})", {}
+    kin = problem.kinematics
+    margin = float(kin.limit_margin(ev.q).min())
+    pad = float(kin.pad_angles(ev.q, ev.directions).max())
+    from .collision import CollisionChecker
+
+    report = CollisionChecker(scenario.object).check(ev.q, object_pose_in_hand(ev.p))
+    numbers = {"F": ev.F, "inv_manipulability": ev.inv_manipulability, "Q": ev.joint_limit_measure,
+               "joint_margin": margin, "pad_angle": pad, "clearance": report.min_distance,
+               "tip_penetration": report.tip_penetration, "evaluation": ev}
+    if margin < ACCEPT_MARGIN:
+        return f"a joint is {margin:.3g} rad from its limit (need {ACCEPT_MARGIN})", numbers
+    if pad > PAD_HALF_ANGLE:
+        return f"a contact is {np.degrees(pad):.3g}° off its pad's normal", numbers
+    if report.collides(MIN_CLEARANCE):
+        return (f"the clearance is {report.min_distance * 1e3:.3g} mm (need {MIN_CLEARANCE * 1e3:g} mm)",
+                numbers)
+    return None, numbers
+
+
+def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0.0, -9.81),
+                       attempts: int = 40, time_limit: float = 120.0, name: str = "grasp",
+                       progress=None) -> tuple[InitialGrasp, dict]:
+    """Search a grasp of the object ``spec`` (ObjectSpec; ``obj_spec_data`` its YAML block)
+    for ``seed``; returns the grasp and the complete scenario (as a dict) that ``run``
+    accepts. Raises NoGraspFound when no draw passes the checks within the budget."""
+    from .objects.spec import build_object
+    from .scenario import Scenario, SgiSettings, Weights
+
+    t0 = time.perf_counter()
+    obj = build_object(spec)
+    search = _Search(obj)
+    rng = np.random.default_rng(seed)
+    reasons = []
+    for k in range(attempts):
+        if time.perf_counter() - t0 > time_limit:
+            reasons.append(f"the time limit of {time_limit:g} s was reached")
+            break
+        result, R0 = search.attempt(rng)
+        x = result.x
+        R_HO = _rotation(x[:3]) @ R0
+        p_HO, q = x[3:6], x[6:]
+        centers_O = (search.kin.centers(q) - p_HO) @ R_HO
+        _, points = search.signed_distances(centers_O)
+        if progress:
+            progress(k, float(result.cost))
+        gap = float(np.abs(result.fun[:5]).max()) / 1000  # m
+        if gap > 1e-4 or result.fun[5:10].max() > 0.05:
+            reasons.append(f"attempt {k}: the fingertips did not all reach the surface on their pads "
+                           f"(largest gap {gap * 1e3:.3g} mm)")
+            continue
+        R_OH, p_OH = R_HO.T, -R_HO.T @ p_HO
+        from pydrake.math import RollPitchYaw, RotationMatrix
+
+        rpy = RollPitchYaw(RotationMatrix(R_OH)).vector()
+        scenario = Scenario(name=name, object=spec, wrist_xyz=list(p_OH), wrist_rpy=list(rpy),
+                            weights=Weights(1.0, 1.0, 1.0), sgi=SgiSettings(**SGI_SETTINGS),
+                            contact_points={f: list(p) for f, p in zip(FINGERS, points, strict=True)},
+                            initial_q=list(q), gravity=list(gravity))
+        why, numbers = verify(scenario)
+        if why:
+            reasons.append(f"attempt {k}: {why}")
+            continue
+        ev = numbers["evaluation"]
+        grasp = InitialGrasp(ev.p_OC, p_OH, rpy, ev.q, ev.F, ev.inv_manipulability, ev.joint_limit_measure,
+                             numbers["clearance"], seed, k, time.perf_counter() - t0)
+        weights = (1 / ev.F, 1 / ev.inv_manipulability, 1 / ev.joint_limit_measure)
+        weights = tuple(float(f"{w:.6g}") for w in weights)
+        return grasp, _scenario_data(obj_spec_data, grasp, weights, gravity, name)
+    counts: dict[str, int] = {}
+    for reason in reasons:
+        kind = reason.split(": ", 1)[-1].split(" (")[0]
+        counts[kind] = counts.get(kind, 0) + 1
+    tally = "; ".join(f"{n}× {kind}" for kind, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+    raise NoGraspFound(f"no feasible grasp in {len(reasons)} attempts (seed {seed}): {tally}")

@@ -1,0 +1,163 @@
+"""Charts: the contact coordinates (u, v) of a surface, generic over float and AutoDiffXd.
+
+A chart answers ``frame(u, v) → (p_OC, R_OC)`` in the object frame O: the contact point
+[m] and the contact frame C as columns [t1, t2, n], with n the *inward* unit normal (the
+direction a finger pushes) and t2 = n × t1, so C is right-handed. That is all SGI asks of
+an object's surface; the analytic shapes' global charts (``objects.analytic``) follow the
+same contract.
+
+Local charts are centred on a contact: (u, v) = (du, dv) [m] along the tangents e1, e2 of
+a basis [e1, e2, e3] at the centre o (e3 the inward normal there), and the surface is a
+height field over that tangent plane,
+
+    p(u, v) = o + u e1 + v e2 + h(u, v) e3.
+
+``HeightFieldChart`` has h explicit (a quadric fitted to a mesh); ``ImplicitChart`` solves
+φ(p(u, v)) = 0 for h (an analytic shape's implicit function). In both, n is the unit
+normal of the height field (``HeightFieldChart``) or −∇φ/‖∇φ‖ (``ImplicitChart``), and
+t1 = e1 projected on the tangent plane and normalised, so at the centre C = [e1, e2, e3].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _normalized(v):
+    return v / np.sqrt(v @ v)
+
+
+def _cross(a, b) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def frame_from_normal(n, e1) -> np.ndarray:
+    """[t1, t2, n] as columns: t1 = e1 projected on the plane ⟂ n, normalised; t2 = n × t1."""
+    t1 = _normalized(e1 - (e1 @ n) * n)
+    return np.array([t1, _cross(n, t1), n]).T
+
+
+def basis_from_normal(n: np.ndarray, e1_hint: np.ndarray | None = None) -> np.ndarray:
+    """A right-handed float basis [e1, e2, n] (columns) around the unit normal ``n``;
+    e1 follows ``e1_hint`` where it is not (nearly) parallel to n."""
+    n = np.asarray(n, dtype=float)
+    for hint in ([] if e1_hint is None else [np.asarray(e1_hint, float)]) + [np.eye(3)[np.argmin(np.abs(n))]]:
+        t = hint - (hint @ n) * n
+        if np.linalg.norm(t) > 1e-6 * max(np.linalg.norm(hint), 1e-300):
+            return frame_from_normal(n, t)
+    raise ValueError("no tangent direction")  # unreachable: the axis least aligned with n works
+
+
+@dataclass(frozen=True)
+class HeightFieldChart:
+    """p(u, v) = o + u e1 + v e2 + h(u, v) e3 with the quadric
+    h = c0 + c1 u + c2 v + c3 u² + c4 u v + c5 v² (``coeffs``), valid for √(u² + v²) ≤
+    ``radius`` [m]. ``basis`` holds [e1, e2, e3] as columns (e3 inward)."""
+
+    origin: np.ndarray
+    basis: np.ndarray
+    coeffs: np.ndarray
+    radius: float
+
+    coordinate_names = ("du", "dv")
+
+    def height(self, u, v):
+        c = self.coeffs
+        return c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v
+
+    def frame(self, u, v) -> tuple[np.ndarray, np.ndarray]:
+        c = self.coeffs
+        e1, e2, e3 = self.basis.T
+        h = self.height(u, v)
+        h_u = c[1] + 2 * c[3] * u + c[4] * v
+        h_v = c[2] + c[4] * u + 2 * c[5] * v
+        p_OC = self.origin + u * e1 + v * e2 + h * e3
+        n = _normalized(_cross(e1 + h_u * e3, e2 + h_v * e3))  # = e3 where the patch is flat
+        return p_OC, frame_from_normal(n, e1)
+
+    def coordinate_error(self, u, v) -> str | None:
+        r = float(np.hypot(u, v))
+        if r > self.radius:
+            return (f"(du, dv) is {r * 1e3:.3g} mm from the chart's centre, beyond its "
+                    f"{self.radius * 1e3:.3g} mm patch")
+        return None
+
+
+@dataclass(frozen=True)
+class ImplicitChart:
+    """The local chart of the surface φ = 0 of ``shape`` (φ < 0 inside; ``shape.phi(p)``
+    and ``shape.phi_gradient(p)`` generic over the scalar type) centred at ``origin``.
+
+    h is found by Newton's method along e3 in floats, then one more Newton step is taken in
+    the caller's scalar type from that converged value: the value does not change, and with
+    AutoDiffXd the step carries exactly the implicit-function derivative ∂h = −∂φ/(∇φ·e3).
+    """
+
+    shape: object
+    origin: np.ndarray
+    basis: np.ndarray
+    radius: float
+
+    coordinate_names = ("du", "dv")
+    tolerance = 1e-14  # m: Newton's stopping step on h
+
+    def _height(self, u: float, v: float) -> float:
+        """h with φ(o + u e1 + v e2 + h e3) = 0: Newton's method, and bisection over
+        |h| ≤ 2·radius where Newton cycles (a piecewise-smooth φ, e.g. at a cylinder's rim)."""
+        e1, e2, e3 = self.basis.T
+        base = self.origin + u * e1 + v * e2
+        phi = self.shape.phi
+        h = 0.0
+        for _ in range(30):
+            p = base + h * e3
+            slope = self.shape.phi_gradient(p) @ e3
+            if not abs(slope) > 1e-12:
+                break
+            step = phi(p) / slope
+            h -= step
+            if abs(step) < self.tolerance:
+                return h
+        lo, hi = -2 * self.radius, 2 * self.radius  # φ > 0 outside (h < 0), < 0 inside
+        if not (phi(base + lo * e3) > 0 > phi(base + hi * e3)):
+            raise FloatingPointError(f"the surface is not a height field over this chart at (du, dv) "
+                                     f"= ({u:.6g}, {v:.6g}) m")
+        while hi - lo > self.tolerance:
+            mid = 0.5 * (lo + hi)
+            if phi(base + mid * e3) > 0:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
+
+    def frame(self, u, v) -> tuple[np.ndarray, np.ndarray]:
+        e1, e2, e3 = self.basis.T
+        h0 = self._height(_value(u), _value(v))
+        base = self.origin + u * e1 + v * e2
+        p0 = base + h0 * e3
+        h = h0 - self.shape.phi(p0) / (self.shape.phi_gradient(p0) @ e3)
+        p_OC = base + h * e3
+        n = -_normalized(self.shape.phi_gradient(p_OC))
+        return p_OC, frame_from_normal(n, e1)
+
+    def coordinate_error(self, u, v) -> str | None:
+        r = float(np.hypot(u, v))
+        if r > self.radius:
+            return (f"(du, dv) is {r * 1e3:.3g} mm from the chart's centre, beyond the "
+                    f"{self.radius * 1e3:.3g} mm a step may move")
+        try:
+            self._height(float(u), float(v))
+        except FloatingPointError as err:
+            return str(err)
+        return None
+
+
+def _value(x) -> float:
+    return float(x.value()) if hasattr(x, "value") else float(x)
+
+
+def chart_frames(charts, uv) -> tuple[np.ndarray, np.ndarray]:
+    """Contact positions (nc, 3) and frames (nc, 3, 3): contact i in ``charts[i]`` at uv[i]."""
+    frames = [chart.frame(u, v) for chart, (u, v) in zip(charts, uv, strict=True)]
+    return np.array([p for p, _ in frames]), np.array([R for _, R in frames])
