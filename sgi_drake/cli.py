@@ -19,7 +19,8 @@ EPILOG = """exit codes:
      the check ran, whether or not the object was held)
   2  bad input: unreadable file, malformed JSON/YAML, a missing, unknown or ill-typed
      field, an out-of-range value; the message names the file, line and field
-  3  gfo: the single grasp given is infeasible (no force closure for its load)
+  3  gfo: the single grasp given is infeasible (no force closure for its load);
+     init: no feasible grasp was found (the message counts why the draws failed)
      (for `hold`, no forces holding the object at the --friction-margin given is exit 2)
   4  gfo: the solver failed on the single grasp given
   5  run/demo: another run is writing the same --out folder now (nothing was done)
@@ -263,6 +264,58 @@ def _load_heavy_modules(command: str) -> None:
         _SIGNALS["deferring"] = False
     if _SIGNALS["pending"] is not None:
         raise KeyboardInterrupt
+
+
+def cmd_init(args) -> int:
+    import math
+    import os
+    from pathlib import Path
+
+    import yaml
+
+    from . import __version__
+    from .grasp_search import NoGraspFound, find_initial_grasp
+    from .report import atomic_write, check_writable_file
+    from .scenario import ScenarioError, load_object_file, load_scenario
+
+    if args.seed < 0:
+        raise InputError(f"--seed: must be >= 0, got {args.seed}")
+    if not (math.isfinite(args.time_limit) and 0 < args.time_limit <= 36000):
+        raise InputError(f"--time-limit: must be in (0, 36000] s, got {args.time_limit}")
+    out = Path(args.out)
+    check_writable_file(out, "--out")
+    try:
+        spec, block, gravity = load_object_file(args.object)
+    except ScenarioError as err:
+        raise InputError(str(err)) from None
+    if spec.shape == "mesh":  # the written scenario's mesh path is relative to it
+        block["file"] = os.path.relpath(spec.path.resolve(), out.resolve().parent)
+    name = args.name or out.stem
+    progress = None if args.quiet else (lambda k, cost: print(f"attempt {k}: residual {cost:.3g}",
+                                                                file=sys.stderr))
+    try:
+        grasp, data = find_initial_grasp(spec, block, args.seed, gravity, attempts=args.attempts,
+                                         time_limit=args.time_limit, name=name, progress=progress)
+    except NoGraspFound as err:
+        print(f"sgi-drake init: {args.object}: {err}", file=sys.stderr)
+        return EXIT_INFEASIBLE
+    header = (f"# Found by `sgi-drake init {args.object} --seed {args.seed}` (sgi-drake {__version__}):\n"
+              f"# attempt {grasp.attempt} of a seeded search ({grasp.wall_time_s:.1f} s): every fingertip\n"
+              f"# on the surface on its pad, joints >= 0.1 rad inside their limits, clearance "
+              f"{grasp.clearance * 1e3:.2f} mm, GFO feasible.\n"
+              f"# At the initial grasp F = {grasp.F:.6g} N, 1/M = {grasp.inv_manipulability:.6g}, "
+              f"Q = {grasp.joint_limit_measure:.6g};\n"
+              "# the weights make each term of z equal to 1 there (w1 = 1/F0, w2 = M0, w3 = 1/Q0).\n")
+    text = header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+    atomic_write(out, text)
+    try:
+        load_scenario(out)  # what `run` will read
+    except ScenarioError as err:  # a bug, not bad input: say so and keep nothing
+        out.unlink()
+        raise RuntimeError(f"init wrote a scenario that does not load: {err}") from None
+    print(f"{out}: grasp found at attempt {grasp.attempt} in {grasp.wall_time_s:.1f} s "
+          f"(F = {grasp.F:.4g} N, clearance {grasp.clearance * 1e3:.2f} mm)")
+    return EXIT_OK
 
 
 def cmd_run(args) -> int:
@@ -569,6 +622,19 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("--json", action="store_true", help="print the report as JSON")
     hold.add_argument("--html", metavar="FILE", help="save the Meshcat recording as HTML")
     hold.set_defaults(func=cmd_hold)
+
+    init = _command(sub, "init", "search a feasible five-finger pad grasp of an object and write a "
+                    "complete scenario (exit 3 when none is found)")
+    init.add_argument("object", metavar="OBJECT", help="YAML with an object: block, or a scenario whose "
+                      "object (and gravity) is used")
+    init.add_argument("--out", metavar="SCENARIO", required=True, help="the scenario YAML to write")
+    init.add_argument("--seed", type=int, default=0, help="the search's seed (default 0): same seed, "
+                      "same grasp")
+    init.add_argument("--attempts", type=int, default=60, help="draws to try (default 60)")
+    init.add_argument("--time-limit", type=float, default=180.0, help="seconds (default 180)")
+    init.add_argument("--name", help="the scenario's name (default: the --out file's stem)")
+    init.add_argument("--quiet", action="store_true")
+    init.set_defaults(func=cmd_init)
 
     dia = _command(sub, "diagram", "write the Diagram's Graphviz picture (SVG, or .dot without Graphviz)")
     dia.add_argument("scenario", metavar="SCENARIO", nargs="?", default=None,

@@ -168,7 +168,8 @@ def _scenario_data(obj_spec_data: dict, grasp: InitialGrasp, weights, gravity, n
     return {
         "name": name,
         "object": obj_spec_data,
-        "contact_points": {f: [float(v) for v in p] for f, p in zip(FINGERS, grasp.contact_points, strict=True)},
+        "contact_points": {f: [float(v) for v in p]
+                           for f, p in zip(FINGERS, grasp.contact_points, strict=True)},
         "wrist_xyz": [float(v) for v in grasp.p_OH],
         "wrist_rpy": [float(v) for v in grasp.rpy],
         "initial_q": [float(v) for v in grasp.q],

@@ -292,14 +292,12 @@ def _yaml_loader():
     return NoAliasLoader
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario YAML file."""
+def _read_yaml(path: Path):
     import yaml
 
-    path = Path(path)
     try:
         if path.is_dir():
-            raise ScenarioError(f"{path}: is a directory, not a scenario file")
+            raise ScenarioError(f"{path}: is a directory, not a YAML file")
         with open(path, "rb") as stream:
             raw = stream.read(MAX_SCENARIO_BYTES + 1)
     except OSError as err:
@@ -312,7 +310,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{raw[err.start]:02x} at offset "
                             f"{err.start})") from None
     try:
-        data = yaml.load(text, Loader=_yaml_loader())  # noqa: S506 (a SafeLoader)
+        return yaml.load(text, Loader=_yaml_loader())  # noqa: S506 (a SafeLoader)
     except ScenarioError as err:
         raise ScenarioError(f"{path}: {err}") from None
     except yaml.YAMLError as err:
@@ -320,6 +318,32 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: malformed YAML: {message[:200]}") from None
     except RecursionError:
         raise ScenarioError(f"{path}: malformed YAML: nested too deeply") from None
+
+
+def load_object_file(path: str | Path) -> tuple[ObjectSpec, dict, list[float]]:
+    """The object of a YAML file holding an ``object:`` block, or of a scenario (its other
+    keys are then ignored but for ``gravity``): (spec, the block as given, gravity in O).
+    A mesh's ``file`` stays relative to this file (``spec.path`` resolves it)."""
+    path = Path(path)
+    data = _read_yaml(path)
+    if not isinstance(data, dict) or "object" not in data:
+        raise ScenarioError(f"{path}: object: missing (expected an object: block or a scenario)")
+    try:
+        spec = _build(ObjectSpec, data["object"], "object")
+        spec._base = str(path.parent)
+        check_object(spec)
+        build_object(spec)  # a mesh is read and checked here
+        gravity = _check_type(data.get("gravity", [0.0, 0.0, -9.81]), list[float], "gravity")
+        _require(len(gravity) == 3 and any(gravity), "gravity", "expected 3 numbers, not all zero")
+    except (ScenarioError, ValueError) as err:
+        raise ScenarioError(f"{path}: {err}") from None
+    return spec, dict(data["object"]), gravity
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file."""
+    path = Path(path)
+    data = _read_yaml(path)
     try:
         scenario = _build(Scenario, data, "")
         scenario.object._base = str(path.parent)  # a mesh file is relative to the scenario

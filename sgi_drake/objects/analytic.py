@@ -190,23 +190,31 @@ class Ellipsoid(_Implicit):
     def closest(self, p_O) -> tuple[np.ndarray, np.ndarray]:
         """The nearest surface point and the inward normal there: x_k = a_k² p_k / (t + a_k²)
         with t the root of Σ (a_k p_k / (t + a_k²))² = 1 above −min a_k² (the normal
-        through x passes through p), found by bisection then Newton."""
+        through x passes through p): Newton's method outside, bisection inside."""
         r2 = np.square(self.radii)
         p = np.asarray(p_O, dtype=float)
 
         def g(t):
             return np.sum(r2 * (p / (t + r2)) ** 2) - 1.0
 
-        lo = -r2.min() * (1 - 1e-12)
-        hi = max(1e-300, float(np.linalg.norm(p) * np.sqrt(r2.max())))
-        while g(hi) > 0:
-            hi *= 2
-        for _ in range(200):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if g(mid) > 0 else (lo, mid)
-            if hi - lo <= 1e-15 * max(1.0, abs(hi)):
-                break
-        x = r2 * p / (0.5 * (lo + hi) + r2)
+        if g(0.0) >= 0:  # outside: g is convex and decreasing, so Newton from 0 climbs to the root
+            t = 0.0
+            for _ in range(100):
+                w = p / (t + r2)
+                value, slope = np.sum(r2 * w * w) - 1.0, -2.0 * np.sum(r2 * w * w / (t + r2))
+                step = -value / slope
+                t += step
+                if abs(step) <= 1e-16 * max(1.0, abs(t)) + 1e-300:
+                    break
+        else:  # inside: bisection between the pole of g and 0
+            lo, hi = -r2.min() * (1 - 1e-12), 0.0
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if g(mid) > 0 else (lo, mid)
+                if hi - lo <= 1e-15 * max(1.0, abs(hi)):
+                    break
+            t = 0.5 * (lo + hi)
+        x = r2 * p / (t + r2)
         x = x / np.sqrt(np.sum(x * x / r2))  # exactly on the surface
         n = x / r2
         return x, -n / _norm(n)

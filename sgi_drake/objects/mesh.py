@@ -1,0 +1,701 @@
+"""Triangle-mesh objects: checked loading, mass properties, local surface charts, convex pieces.
+
+``load_mesh`` reads an OBJ/STL/PLY file and refuses, with a ``MeshError`` naming the file,
+anything SGI cannot use (unreadable, empty, absurdly scaled, degenerate, too big, or open
+when mass properties are to come from it). ``mass_properties`` integrates a uniform
+density over the closed mesh. ``MeshSurface`` gives SGI its contact coordinates on a mesh:
+around a contact it fits a smooth quadric height field (``charts.HeightFieldChart``) to
+the nearby vertices and vertex normals, so the contact point, its normal and their
+derivatives vary smoothly instead of jumping from facet to facet. ``convex_pieces`` splits
+a non-convex mesh into convex pieces (CoACD) for collision geometry, cached on disk.
+
+All lengths are metres; a mesh's coordinates are in its own frame M (``load_mesh``) or,
+once shifted so that the centre of mass is the origin, in the object frame O.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+import math
+import os
+import secrets
+import shutil
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from numba import njit
+from scipy.spatial import cKDTree
+
+from .charts import HeightFieldChart
+
+MAX_TRIANGLES = 200_000
+MIN_SCALE = 1e-5
+MAX_SCALE = 1e3
+MESH_EXTENSIONS = (".obj", ".stl", ".ply")
+# An ASCII STL spends ~250 bytes on a triangle: a file much larger than that per allowed
+# triangle is refused before it is parsed (and held in memory).
+_MAX_BYTES_PER_TRIANGLE = 400
+
+
+class MeshError(ValueError):
+    """A mesh file or mesh that cannot be used; the message names the file and the problem."""
+
+
+def _name(mesh: trimesh.Trimesh) -> str:
+    return str(mesh.metadata.get("file_path") or mesh.metadata.get("name") or "the mesh")
+
+
+def load_mesh(path: str | os.PathLike, scale: float = 1.0, require_closed: bool = True) -> trimesh.Trimesh:
+    """The triangle mesh in ``path`` (OBJ, STL or PLY), its coordinates multiplied by
+    ``scale`` (file units → metres), in the file's frame M. Raises ``MeshError`` for a file
+    that is missing or unreadable, not a mesh, empty, over ``MAX_TRIANGLES`` triangles, or
+    degenerate; for a scale that is not finite or outside [1e-5, 1e3]; and, when
+    ``require_closed``, for a mesh that is not watertight (its volume is then undefined)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MeshError(f"{path}: no such mesh file" + (" (it is a directory)" if path.is_dir() else ""))
+    if path.suffix.lower() not in MESH_EXTENSIONS:
+        raise MeshError(f"{path}: unsupported mesh format {path.suffix!r} (expected one of "
+                        f"{', '.join(MESH_EXTENSIONS)})")
+    try:
+        scale = float(scale)
+    except (TypeError, ValueError):
+        raise MeshError(f"{path}: the scale {scale!r} is not a number") from None
+    if not (math.isfinite(scale) and MIN_SCALE <= scale <= MAX_SCALE):
+        raise MeshError(f"{path}: the scale {scale!r} is not a finite number in "
+                        f"[{MIN_SCALE:g}, {MAX_SCALE:g}]")
+    try:
+        size = path.stat().st_size
+        with path.open("rb"):
+            pass
+    except OSError as err:
+        raise MeshError(f"{path}: cannot read the file ({err.strerror or err})") from None
+    if size > MAX_TRIANGLES * _MAX_BYTES_PER_TRIANGLE:
+        raise MeshError(f"{path}: the file is {size / 1e6:.3g} MB, too large for a mesh of at most "
+                        f"{MAX_TRIANGLES} triangles (the limit); simplify the mesh")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=True)
+    except Exception as err:  # trimesh raises anything from its parsers: report, no traceback
+        raise MeshError(f"{path}: cannot parse the file as a mesh ({type(err).__name__}: {err})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise MeshError(f"{path}: the file holds no triangles (empty, or not a mesh)")
+    if len(mesh.faces) > MAX_TRIANGLES:
+        raise MeshError(f"{path}: the mesh has {len(mesh.faces)} triangles, more than the limit of "
+                        f"{MAX_TRIANGLES}; simplify the mesh")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise MeshError(f"{path}: the mesh has non-finite vertex coordinates")
+    mesh.apply_scale(scale)
+    mesh.metadata["file_path"] = str(path)
+    extents = mesh.extents
+    if len(mesh.faces) < 4 or not np.all(extents > 1e-9 * max(float(extents.max()), 1e-300)):
+        raise MeshError(f"{path}: the mesh is degenerate ({len(mesh.faces)} triangles, extents "
+                        f"{np.array2string(extents, precision=3)} m): it encloses no volume")
+    if not mesh.is_watertight:
+        if require_closed:
+            raise MeshError(f"{path}: the mesh is not closed (watertight), so its volume, centre of "
+                            f"mass and inertia are undefined: repair the mesh or give the object's mass "
+                            f"properties explicitly")
+        return mesh
+    if not mesh.is_winding_consistent or mesh.volume < 0:
+        mesh.fix_normals()  # consistent winding, outward (a mesh wound inside out is flipped)
+    if not abs(mesh.volume) > 1e-9 * float(np.prod(extents)):
+        raise MeshError(f"{path}: the closed mesh encloses no volume ({mesh.volume:.3g} m³)")
+    return mesh
+
+
+def mass_properties(mesh: trimesh.Trimesh, mass: float) -> tuple[np.ndarray, np.ndarray]:
+    """(p_MCm (3,) [m], I_Cm (3, 3) [kg m²]): the centre of mass in the mesh frame M and the
+    rotational inertia about it (axes of M) of the closed ``mesh`` filled with a uniform
+    density ``mass`` [kg] / volume. A mesh wound inside out (negative volume) is integrated
+    with its winding reversed; an open or empty one is refused."""
+    mass = float(mass)
+    if not (math.isfinite(mass) and mass > 0):
+        raise MeshError(f"{_name(mesh)}: the mass {mass!r} kg is not a positive finite number")
+    if not (mesh.is_watertight and mesh.is_winding_consistent):
+        raise MeshError(f"{_name(mesh)}: the mesh is not closed with a consistent winding, so its mass "
+                        f"properties are undefined: give them explicitly")
+    triangles = np.asarray(mesh.triangles, dtype=float)
+    volume = trimesh.triangles.mass_properties(triangles, skip_inertia=True).volume
+    if not abs(volume) > 1e-9 * float(np.prod(mesh.extents)):
+        raise MeshError(f"{_name(mesh)}: the mesh encloses no volume ({volume:.3g} m³)")
+    if volume < 0:
+        triangles = triangles[:, ::-1]
+    props = trimesh.triangles.mass_properties(triangles, density=mass / abs(volume))
+    return np.array(props.center_mass, dtype=float), np.array(props.inertia, dtype=float)
+
+
+# ----------------------------------------------------------------------------- local charts
+_jit = njit(cache=True, error_model="numpy")
+
+_OK, _NO_FIT = 0, 1
+
+
+@_jit
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@_jit
+def _frame_from_normal(n, e1):
+    """charts.frame_from_normal: columns [t1, n × t1, n], t1 = e1 ⟂ n, normalised."""
+    t = e1 - _dot(e1, n) * n
+    t = t / np.sqrt(_dot(t, t))
+    out = np.empty((3, 3))
+    out[:, 0] = t
+    out[0, 1] = n[1] * t[2] - n[2] * t[1]
+    out[1, 1] = n[2] * t[0] - n[0] * t[2]
+    out[2, 1] = n[0] * t[1] - n[1] * t[0]
+    out[:, 2] = n
+    return out
+
+
+@_jit
+def _basis(n, hint, has_hint):
+    """charts.basis_from_normal(n, hint if has_hint else None), the same rule."""
+    if has_hint:
+        t = hint - _dot(hint, n) * n
+        if np.sqrt(_dot(t, t)) > 1e-6 * max(np.sqrt(_dot(hint, hint)), 1e-300):
+            return _frame_from_normal(n, t)
+    k = 0
+    for i in range(1, 3):
+        if abs(n[i]) < abs(n[k]):
+            k = i
+    axis = np.zeros(3)
+    axis[k] = 1.0
+    return _frame_from_normal(n, axis - _dot(axis, n) * n)
+
+
+@_jit
+def _closest_on_triangle(p, a, b, c):
+    """The point of triangle abc closest to p (Ericson, Real-Time Collision Detection 5.1.5),
+    as barycentric weights (wa, wb, wc); scalar code, no temporaries."""
+    ab0, ab1, ab2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    ac0, ac1, ac2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    ap0, ap1, ap2 = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+    d1 = ab0 * ap0 + ab1 * ap1 + ab2 * ap2
+    d2 = ac0 * ap0 + ac1 * ap1 + ac2 * ap2
+    if d1 <= 0 and d2 <= 0:
+        return 1.0, 0.0, 0.0
+    bp0, bp1, bp2 = p[0] - b[0], p[1] - b[1], p[2] - b[2]
+    d3 = ab0 * bp0 + ab1 * bp1 + ab2 * bp2
+    d4 = ac0 * bp0 + ac1 * bp1 + ac2 * bp2
+    if d3 >= 0 and d4 <= d3:
+        return 0.0, 1.0, 0.0
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0 and d1 >= 0 and d3 <= 0:
+        t = d1 / (d1 - d3)
+        return 1.0 - t, t, 0.0
+    cp0, cp1, cp2 = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+    d5 = ab0 * cp0 + ab1 * cp1 + ab2 * cp2
+    d6 = ac0 * cp0 + ac1 * cp1 + ac2 * cp2
+    if d6 >= 0 and d5 <= d6:
+        return 0.0, 0.0, 1.0
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0 and d2 >= 0 and d6 <= 0:
+        t = d2 / (d2 - d6)
+        return 1.0 - t, 0.0, t
+    va = d3 * d6 - d5 * d4
+    if va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return 0.0, 1.0 - t, t
+    denom = 1.0 / (va + vb + vc)
+    return va * denom, vb * denom, vc * denom
+
+
+@_jit
+def _cholesky_solve(M, rhs):
+    """x with M x = rhs for a symmetric positive definite M; ok False if M is not."""
+    n = M.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = M[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 1e-14 * M[j, j]:
+            return rhs, False
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = M[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = rhs[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+    return x, True
+
+
+@_jit
+def _accumulate(M, rhs, phi, target, w):
+    for i in range(6):
+        rhs[i] += w * phi[i] * target
+        for j in range(6):
+            M[i, j] += w * phi[i] * phi[j]
+
+
+@_jit
+def _quadric_fit(o, B, sel, V, N, radius, cos_feature, fallback):
+    """Weighted least squares of h(u, v) (the quadric of HeightFieldChart, basis B at o) to
+    the selected vertices' heights and their inward normals' slopes; Gaussian weights of
+    width radius/2. Vertices whose normal is over the feature angle from e3 (another face
+    across a crease, or the far side of a thin part) are left out; ``fallback`` holds the
+    closest triangle's corners and inward normal, used when fewer than 6 vertices remain.
+    Returns (coeffs [m, 1, 1/m], weighted RMS height residual [m], vertices used, nearest
+    left-out vertex's tangential distance [m], ok)."""
+    e1 = B[:, 0]
+    e2 = B[:, 1]
+    e3 = B[:, 2]
+    s = radius  # coordinates are fitted in units of the radius: a well-conditioned system
+    M = np.zeros((6, 6))
+    rhs = np.zeros(6)
+    phi = np.zeros(6)
+    used = 0
+    total = 0.0
+    rejected = np.inf
+    abc = np.empty((sel.size, 4))
+    for j in range(sel.size):
+        i = sel[j]
+        x0, x1, x2 = V[i, 0] - o[0], V[i, 1] - o[1], V[i, 2] - o[2]
+        a = (x0 * e1[0] + x1 * e1[1] + x2 * e1[2]) / s
+        b = (x0 * e2[0] + x1 * e2[1] + x2 * e2[2]) / s
+        c = (x0 * e3[0] + x1 * e3[1] + x2 * e3[2]) / s
+        mx = -(N[i, 0] * e1[0] + N[i, 1] * e1[1] + N[i, 2] * e1[2])
+        my = -(N[i, 0] * e2[0] + N[i, 1] * e2[1] + N[i, 2] * e2[2])
+        mz = -(N[i, 0] * e3[0] + N[i, 1] * e3[1] + N[i, 2] * e3[2])
+        abc[j, 3] = -1.0
+        if not mz > cos_feature:
+            rejected = min(rejected, s * np.sqrt(a * a + b * b))
+            continue
+        w = np.exp(-2.0 * (a * a + b * b))
+        abc[j, 0] = a
+        abc[j, 1] = b
+        abc[j, 2] = c
+        abc[j, 3] = w
+        phi[:] = (1.0, a, b, a * a, a * b, b * b)
+        _accumulate(M, rhs, phi, c, w)
+        # Slopes h_u = −m·e1 / m·e3 (the height field's normal ∝ −h_u e1 − h_v e2 + e3),
+        # weighted as heights over half the radius.
+        phi[:] = (0.0, 1.0, 0.0, 2 * a, b, 0.0)
+        _accumulate(M, rhs, phi, -mx / mz, 0.25 * w)
+        phi[:] = (0.0, 0.0, 1.0, 0.0, a, 2 * b)
+        _accumulate(M, rhs, phi, -my / mz, 0.25 * w)
+        used += 1
+        total += w
+    ridge = 1e-9
+    if used < 6:  # too few vertices on this side of a crease: the closest facet, flat
+        for k in range(3):
+            x = fallback[k] - o
+            a = _dot(x, e1) / s
+            b = _dot(x, e2) / s
+            phi[:] = (1.0, a, b, a * a, a * b, b * b)
+            _accumulate(M, rhs, phi, _dot(x, e3) / s, 1.0)
+        m = fallback[3]
+        mz = _dot(m, e3)
+        if mz > 1e-6:
+            phi[:] = (0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+            _accumulate(M, rhs, phi, -_dot(m, e1) / mz, 1.0)
+            phi[:] = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+            _accumulate(M, rhs, phi, -_dot(m, e2) / mz, 1.0)
+        total += 3.0
+        ridge = 1e-3
+    for k in range(3, 6):
+        M[k, k] += ridge * total
+    k_scaled, ok = _cholesky_solve(M, rhs)
+    coeffs = np.empty(6)
+    coeffs[0] = s * k_scaled[0]
+    coeffs[1] = k_scaled[1]
+    coeffs[2] = k_scaled[2]
+    coeffs[3] = k_scaled[3] / s
+    coeffs[4] = k_scaled[4] / s
+    coeffs[5] = k_scaled[5] / s
+    sq = 0.0
+    for j in range(sel.size):
+        w = abc[j, 3]
+        if w >= 0:
+            a = abc[j, 0]
+            b = abc[j, 1]
+            r = (k_scaled[0] + k_scaled[1] * a + k_scaled[2] * b + k_scaled[3] * a * a
+                 + k_scaled[4] * a * b + k_scaled[5] * b * b - abc[j, 2])
+            sq += w * r * r
+    rms = s * np.sqrt(sq / total) if used > 0 else 0.0
+    return coeffs, rms, used, rejected, ok
+
+
+@_jit
+def _height(c, u, v):
+    h = c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v
+    return h, c[1] + 2 * c[3] * u + c[4] * v, c[2] + c[4] * u + 2 * c[5] * v
+
+
+@_jit
+def _project(c, q, radius):
+    """(u, v) of the patch point closest to q (patch coordinates), within the radius."""
+    u = q[0]
+    v = q[1]
+    for _ in range(10):
+        h, hu, hv = _height(c, u, v)
+        r0 = u - q[0]
+        r1 = v - q[1]
+        r2 = h - q[2]
+        a11 = 1 + hu * hu
+        a12 = hu * hv
+        a22 = 1 + hv * hv
+        g1 = r0 + hu * r2
+        g2 = r1 + hv * r2
+        det = a11 * a22 - a12 * a12
+        du = (a22 * g1 - a12 * g2) / det
+        dv = (a11 * g2 - a12 * g1) / det
+        u -= du
+        v -= dv
+        rho = np.sqrt(u * u + v * v)
+        if rho > radius:
+            u *= radius / rho
+            v *= radius / rho
+        if abs(du) + abs(dv) < 1e-14 * radius:
+            break
+    return u, v
+
+
+@_jit
+def _principal_curvature(c):
+    """The largest |principal curvature| [1/m] of the quadric at (0, 0) (slopes ~0)."""
+    mean = c[3] + c[5]
+    return abs(mean) + np.sqrt((c[3] - c[5]) ** 2 + c[4] * c[4])
+
+
+@_jit
+def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, r_min, max_turn,
+                 cos_feature, n_fits):
+    """The fit behind MeshSurface.fit: (origin, basis, coeffs, radius, rms, status)."""
+    count = 0
+    while count < idx.size and np.isfinite(dist[count]):
+        count += 1
+    # The closest point on the triangles around the nearest vertices, and that facet.
+    best = np.inf
+    origin = V[idx[0]].copy()
+    face = VF[idx[0], 0]
+    for j in range(min(4, count)):
+        for k in range(VF.shape[1]):
+            f = VF[idx[j], k]
+            if f < 0:
+                break
+            a = V[F[f, 0]]
+            b = V[F[f, 1]]
+            c = V[F[f, 2]]
+            wa, wb, wc = _closest_on_triangle(p, a, b, c)
+            d = 0.0
+            for m in range(3):
+                d += (wa * a[m] + wb * b[m] + wc * c[m] - p[m]) ** 2
+            if d < best:
+                best = d
+                face = f
+                for m in range(3):
+                    origin[m] = wa * a[m] + wb * b[m] + wc * c[m]
+    fallback = np.empty((4, 3))
+    for k in range(3):
+        fallback[k] = V[F[face, k]]
+    fallback[3] = -FN[face]
+    # The neighbours' distances from that surface point, not from p (which may be off the
+    # surface): the k nearest to p around its foot are the disc nearest the foot.
+    d_o = np.empty(count)
+    for j in range(count):
+        d = 0.0
+        for m in range(3):
+            d += (V[idx[j], m] - origin[m]) ** 2
+        d_o[j] = np.sqrt(d)
+    order = np.argsort(d_o)
+    near = idx[:count][order]
+    d_o = d_o[order]
+    radius = max(r_min, d_o[min(k_min, count) - 1])
+    if count == idx.size:  # every neighbour asked for is inside r_min: the data end there
+        radius = min(radius, d_o[count - 1])
+    radius = max(radius, 1e-12)
+    n_sel = 0
+    while n_sel < count and d_o[n_sel] <= radius:
+        n_sel += 1
+    sel = near[:n_sel]
+    # The first normal: the weighted mean of the vertex normals on the facet's side.
+    n = np.zeros(3)
+    nf = fallback[3]
+    for j in range(n_sel):
+        i = sel[j]
+        if -(N[i, 0] * nf[0] + N[i, 1] * nf[1] + N[i, 2] * nf[2]) > cos_feature:
+            w = np.exp(-2.0 * (d_o[j] / radius) ** 2)
+            for m in range(3):
+                n[m] -= w * N[i, m]
+    if not _dot(n, n) > 0:
+        n = fallback[3].copy()
+    n = n / np.sqrt(_dot(n, n))
+    B = np.eye(3)
+    coeffs = np.zeros(6)
+    rms = 0.0
+    rejected = np.inf
+    it = 0
+    shrunk = False
+    while it < n_fits:
+        B = _basis(n, hint, has_hint)
+        coeffs, rms, used, rejected, ok = _quadric_fit(origin, B, sel, V, N, radius, cos_feature, fallback)
+        if not ok:
+            return origin, B, coeffs, radius, rms, _NO_FIT
+        # A patch turning more than max_turn [rad] over its radius (a fillet, a small
+        # feature) is no quadric: shrink it (once), down to k_floor vertices, and fit again.
+        kappa = _principal_curvature(coeffs)
+        if not shrunk and kappa * radius > max_turn and n_sel > k_floor:
+            shrunk = True
+            radius = max(max_turn / kappa, d_o[min(k_floor, count) - 1])
+            n_sel = 0
+            while n_sel < count and d_o[n_sel] <= radius:
+                n_sel += 1
+            sel = near[:n_sel]
+            continue
+        it += 1
+        if it == n_fits:
+            break
+        # Re-centre on the patch point closest to p, with the patch's normal there.
+        q = B.T @ (p - origin)
+        u, v = _project(coeffs, q, radius)
+        h, hu, hv = _height(coeffs, u, v)
+        origin = origin + u * B[:, 0] + v * B[:, 1] + h * B[:, 2]
+        n = -hu * B[:, 0] - hv * B[:, 1] + B[:, 2]
+        n = n / np.sqrt(_dot(n, n))
+    origin = origin + coeffs[0] * B[:, 2]  # the origin on the patch: h(0, 0) = 0
+    coeffs[0] = 0.0
+    if rejected < radius:  # a crease inside the patch: the chart ends at it
+        radius = max(rejected, 0.1 * radius)
+    return origin, B, coeffs, radius, rms, _OK
+
+
+class MeshSurface:
+    """Local charts of a closed triangle mesh given in the object frame O [m].
+
+    ``fit(p_O)`` fits the quadric height field of ``HeightFieldChart`` around the surface
+    point nearest p_O (on the closest facet near the nearest vertices): to the vertices
+    within max(``r_min``, the ``k_min``-th nearest vertex's distance) of it (at most
+    ``k_max``) — the chart's radius — using both their positions and their normals (Gaussian
+    weights, width radius / 2). A patch whose normal would turn more than ``max_turn`` [rad]
+    over its radius (a fillet) is shrunk to that, keeping at least 10 vertices. It then
+    re-centres on the patch point nearest p_O with the patch's normal as e3 and fits again
+    (twice), so that ``frame(0, 0)`` is the contact point and its inward normal (h(0, 0) = 0;
+    the slopes c1, c2 there are ~1e-7, not exactly zero). Vertices whose normal turns more
+    than ``feature_angle`` [rad] from the patch's (across a crease, or the far side of a
+    thin part) are left out and end the chart's radius there; with fewer than 6 left the
+    closest facet's plane is used. The basis is ``charts.basis_from_normal(n, e1_hint)``'s."""
+
+    def __init__(self, mesh: trimesh.Trimesh, *, k_min: int = 24, k_max: int = 64, r_min: float = 2e-3,
+                 max_turn: float = 0.4, feature_angle: float = math.radians(40.0)):
+        if len(mesh.faces) == 0:
+            raise MeshError(f"{_name(mesh)}: the mesh has no triangles")
+        self.mesh = mesh
+        self.vertices = np.ascontiguousarray(mesh.vertices, dtype=float)
+        self.normals = np.ascontiguousarray(mesh.vertex_normals, dtype=float)  # outward
+        self.faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+        self.face_normals = np.ascontiguousarray(mesh.face_normals, dtype=float)
+        self.vertex_faces = np.ascontiguousarray(mesh.vertex_faces, dtype=np.int64)
+        self.tree = cKDTree(self.vertices)
+        self.k_min = int(min(k_min, len(self.vertices)))
+        self.k_max = int(min(max(k_max, k_min), len(self.vertices)))
+        self.k_floor = int(min(10, self.k_min))
+        self.r_min = float(r_min)
+        self.max_turn = float(max_turn)
+        self.cos_feature = float(math.cos(feature_angle))
+        self.fits = 3
+
+    def fit(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> tuple[HeightFieldChart, float]:
+        """(chart, rms): the local chart around the surface point nearest ``p_O`` [m, frame
+        O] and the fit's weighted RMS height residual [m] at the vertices."""
+        p = np.asarray(p_O, dtype=float).reshape(3)
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"the query point {p_O!r} is not finite")
+        if e1_hint is None:
+            hint, has_hint = np.zeros(3), False
+        else:
+            hint, has_hint = np.asarray(e1_hint, dtype=float).reshape(3), True
+        dist, idx = self.tree.query(p, k=self.k_max)
+        dist = np.atleast_1d(dist)
+        idx = np.atleast_1d(idx).astype(np.int64, copy=False)
+        origin, basis, coeffs, radius, rms, status = _local_chart(
+            p, hint, has_hint, idx, dist, self.vertices, self.normals, self.faces, self.vertex_faces,
+            self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.cos_feature,
+            self.fits)
+        if status != _OK:
+            raise ValueError(f"{_name(self.mesh)}: cannot fit a surface patch near {p.tolist()} m")
+        return HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)
+
+    def local_chart(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> HeightFieldChart:
+        """The local chart around the surface point nearest ``p_O`` [m, frame O]; see ``fit``."""
+        return self.fit(p_O, e1_hint)[0]
+
+    def closest(self, p_O: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(point (3,) [m], inward unit normal (3,)) in frame O: the local chart's frame at (0, 0)."""
+        p, R = self.local_chart(p_O).frame(0.0, 0.0)
+        return p, R[:, 2]
+
+
+# ----------------------------------------------------------------------------- convex pieces
+# CoACD's own defaults, written out: they are part of the cache key. Any other keyword of
+# coacd.run_coacd (decimate, max_ch_vertex, extrude, …) may be passed to convex_pieces.
+COACD_DEFAULTS = {"threshold": 0.05, "max_convex_hull": -1, "preprocess_mode": "auto",
+                  "preprocess_resolution": 50, "resolution": 2000, "mcts_nodes": 20,
+                  "mcts_iterations": 150, "mcts_max_depth": 3, "merge": True, "seed": 0}
+_CACHE_FORMAT = 1
+_MANIFEST = "pieces.json"
+
+
+def _create_unique(parent: Path, prefix: str, directory: bool = False) -> Path:
+    """A new file (or folder) ``parent/prefix<random>.tmp``, made with the usual permissions
+    (0666 / 0777 less the umask, unlike ``tempfile``'s private 0600 / 0700)."""
+    for _ in range(100):
+        candidate = parent / f"{prefix}{secrets.token_hex(6)}.tmp"
+        try:
+            if directory:
+                os.mkdir(candidate, 0o777)
+            else:
+                os.close(os.open(candidate, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
+            return candidate
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name in {parent}")
+
+
+def write_obj(mesh: trimesh.Trimesh, path: str | os.PathLike, fmt: str = "%.10g") -> Path:
+    """Write ``mesh`` as an OBJ (vertices formatted with ``fmt``, in the mesh's frame and
+    units) atomically: to a temporary file beside ``path``, then renamed over it."""
+    path = Path(path)
+    vertices = np.asarray(mesh.vertices, dtype=float)
+    faces = np.asarray(mesh.faces, dtype=np.int64) + 1
+    lines = [f"v {fmt % x} {fmt % y} {fmt % z}" for x, y, z in vertices.tolist()]
+    lines += [f"f {a} {b} {c}" for a, b, c in faces.tolist()]
+    tmp = _create_unique(path.parent, f".{path.name}.")
+    try:
+        with open(tmp, "w", encoding="ascii", newline="\n") as out:
+            out.write("\n".join(lines) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _user_cache() -> Path:
+    root = os.environ.get("XDG_CACHE_HOME")
+    return (Path(root) if root else Path.home() / ".cache") / "sgi_drake"
+
+
+def _usable_dir(folder: Path) -> bool:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(folder, os.W_OK | os.X_OK)
+
+
+def _cached(folder: Path) -> list[Path] | None:
+    try:
+        manifest = json.loads((folder / _MANIFEST).read_text())
+        pieces = [folder / name for name in manifest["pieces"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return pieces if pieces and all(p.is_file() for p in pieces) else None
+
+
+def _mesh_hash(mesh: trimesh.Trimesh, parameters: dict) -> str:
+    digest = hashlib.sha256()
+    try:
+        version = metadata.version("coacd")
+    except metadata.PackageNotFoundError:
+        version = "unknown"
+    digest.update(json.dumps({"format": _CACHE_FORMAT, "coacd": version, "parameters": parameters},
+                             sort_keys=True).encode())
+    digest.update(np.ascontiguousarray(mesh.vertices, dtype="<f8").tobytes())
+    digest.update(np.ascontiguousarray(mesh.faces, dtype="<i8").tobytes())
+    return digest.hexdigest()[:32]
+
+
+def convex_pieces(mesh: trimesh.Trimesh, source_file: str | os.PathLike,
+                  cache_dir: str | os.PathLike | None = None, **coacd_options) -> list[Path]:
+    """OBJ files of convex pieces covering ``mesh`` (vertices in the mesh's frame, metres):
+    its hull if the mesh is convex (volume within 1e-3 of the hull's), else a CoACD
+    decomposition (``COACD_DEFAULTS`` updated by ``coacd_options``, e.g. ``threshold``).
+
+    Cached by content (the vertices, faces and parameters) in ``cache_dir/<hash>/``; by
+    default in ``.sgi_cache/`` beside ``source_file`` if writable, else in
+    ``$XDG_CACHE_HOME/sgi_drake`` (or ``~/.cache/sgi_drake``). A cache entry is written in a
+    temporary folder and renamed into place, so an interrupted run leaves none half-written."""
+    import coacd
+
+    known = set(inspect.signature(coacd.run_coacd).parameters) - {"mesh"}
+    unknown = set(coacd_options) - known
+    if unknown:
+        raise TypeError(f"unknown CoACD options {sorted(unknown)}; known: {sorted(known)}")
+    parameters = {**COACD_DEFAULTS, **coacd_options}
+    key = _mesh_hash(mesh, parameters)
+    if cache_dir is not None:
+        roots = [Path(cache_dir)]
+    else:
+        roots = [Path(source_file).resolve().parent / ".sgi_cache", _user_cache()]
+    for root in roots:
+        hit = _cached(root / key)
+        if hit is not None:
+            return hit
+    root = next((r for r in roots if _usable_dir(r)), None)
+    if root is None:
+        raise MeshError(f"{source_file}: no writable cache folder for its convex pieces "
+                        f"(tried {', '.join(map(str, roots))})")
+    pieces = _decompose(mesh, parameters, source_file)
+    tmp = _create_unique(root, f".{key}.", directory=True)
+    try:
+        names = [f"piece_{k:03d}.obj" for k in range(len(pieces))]
+        for piece, name in zip(pieces, names, strict=True):
+            write_obj(piece, tmp / name, fmt="%.17g")
+        manifest = {"format": _CACHE_FORMAT, "source": str(source_file), "parameters": parameters,
+                    "pieces": names, "volumes": [float(p.volume) for p in pieces]}
+        (tmp / _MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+        try:
+            os.rename(tmp, root / key)
+        except OSError:  # another run finished the same entry first: use it
+            hit = _cached(root / key)
+            if hit is None:
+                raise
+            shutil.rmtree(tmp, ignore_errors=True)
+            return hit
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return [root / key / name for name in names]
+
+
+def _decompose(mesh: trimesh.Trimesh, parameters: dict, source_file) -> list[trimesh.Trimesh]:
+    hull = mesh.convex_hull
+    if abs(hull.volume - abs(mesh.volume)) <= 1e-3 * hull.volume:
+        return [hull]
+    import coacd
+
+    coacd.set_log_level("error")  # CoACD logs to stdout otherwise
+    vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32)
+    try:
+        parts = coacd.run_coacd(coacd.Mesh(vertices, faces), **parameters)
+    except Exception as err:
+        raise MeshError(f"{source_file}: CoACD failed to decompose the mesh "
+                        f"({type(err).__name__}: {err})") from None
+    pieces = []
+    for part_vertices, _ in parts:
+        if len(part_vertices) >= 4:
+            piece = trimesh.convex.convex_hull(np.asarray(part_vertices, float))
+            if piece.volume > 0:
+                pieces.append(piece)
+    if not pieces:
+        raise MeshError(f"{source_file}: CoACD returned no convex pieces")
+    return pieces

@@ -1,0 +1,235 @@
+"""Any object: analytic shapes, their charts, the Drake geometry built from the object block,
+local-chart sensitivities, and the scenarios `sgi-drake init` wrote."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import yaml
+
+from sgi_drake.objects.analytic import Capsule, Cylinder, Ellipsoid, RoundedBox, Sphere
+from sgi_drake.objects.spec import ObjectSpec, build_object
+from sgi_drake.resources import diagrams_dir
+from sgi_drake.scenario import ScenarioError, load_scenario
+
+SHAPES = [Cylinder(0.03, 0.15), Sphere(0.02), Ellipsoid((0.04, 0.03, 0.05)), Capsule(0.02, 0.08),
+          RoundedBox((0.06, 0.04, 0.12), 0.005)]
+BLOCKS = [dict(shape="cylinder", radius=0.03, height=0.15), dict(shape="sphere", radius=0.02),
+          dict(shape="ellipsoid", radii=[0.04, 0.03, 0.05]), dict(shape="capsule", radius=0.02, length=0.08),
+          dict(shape="box", size=[0.06, 0.04, 0.12], edge_radius=0.005)]
+
+
+def _spec(block: dict) -> ObjectSpec:
+    data = dict(block, mass=0.2, friction=0.8)
+    spec = ObjectSpec(**data)
+    spec._given = frozenset(data)
+    return spec
+
+
+def _frame_vector(chart, uv):
+    p, R = chart.frame(*uv)
+    return np.concatenate([p, np.ravel(R)])
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda s: type(s).__name__)
+def test_local_charts_are_on_the_surface_and_their_autodiff_matches_differences(shape):
+    from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+
+    rng = np.random.default_rng(7)
+    for _ in range(15):
+        chart = shape.local_chart(rng.normal(size=3) * 0.04)
+        p0, R0 = chart.frame(0.0, 0.0)
+        assert abs(shape.phi(p0)) < 1e-12 and np.allclose(R0, chart.basis, atol=1e-12)
+        uv = rng.normal(size=2) * 0.002
+        try:
+            p, R = chart.frame(*uv)
+        except FloatingPointError:  # off a cylinder's rim: no height field there (reported)
+            continue
+        assert abs(shape.phi(p)) < 1e-12
+        assert np.allclose(R.T @ R, np.eye(3), atol=1e-12) and np.linalg.det(R) > 0
+        assert shape.phi(p + 1e-5 * R[:, 2]) < 0 < shape.phi(p - 1e-5 * R[:, 2])  # n points inward
+        J = ExtractGradient(np.concatenate([a.ravel() for a in chart.frame(*InitializeAutoDiff(uv).flatten())]))
+        h = 1e-6
+        fd = np.column_stack([(_frame_vector(chart, uv + h * e) - _frame_vector(chart, uv - h * e)) / (2 * h)
+                              for e in np.eye(2)])
+        # C¹ shapes (box, capsule): a difference may straddle a seam where the curvature jumps.
+        tol = 1e-6 if isinstance(shape, (Cylinder, Sphere, Ellipsoid)) else 1e-4
+        assert np.abs(J - fd).max() < tol
+
+
+def test_ellipsoid_closest_point_matches_an_optimiser():
+    from scipy.optimize import minimize
+
+    e = Ellipsoid((0.035, 0.03, 0.05))
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        p = rng.normal(size=3) * 0.06
+        x, n = e.closest(p)
+        runs = [minimize(lambda uv: np.sum((e.frame(*uv)[0] - p) ** 2), x0, method="Nelder-Mead",
+                         options=dict(xatol=1e-12, fatol=1e-22, maxiter=5000))
+                for x0 in ([0.5, 1.0], [2.0, 2.0], [-2.0, 1.0], [4.0, 0.5])]
+        assert np.linalg.norm(x - p) <= np.sqrt(min(r.fun for r in runs)) + 1e-12
+        # The global chart and the closest point agree on the normal.
+        _, R = e.frame(*e.coordinates_of(x))
+        assert np.allclose(R[:, 2], n, atol=1e-9)
+
+
+@pytest.mark.parametrize("block", BLOCKS, ids=lambda b: b["shape"])
+def test_drake_geometry_is_the_object_block(block):
+    """SceneGraph's signed distance to the registered geometry equals the shape's own φ
+    (a signed distance for all but the ellipsoid, which is checked on its surface), and the
+    body's inertia is the uniform solid's."""
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.multibody.tree import SpatialInertia
+    from pydrake.systems.framework import DiagramBuilder
+
+    obj = build_object(_spec(block))
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    obj.add_to(plant)
+    plant.Finalize()
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        p = rng.normal(size=3) * 0.05
+        x, _ = obj.surface.closest(p)
+        outside = x - 0.004 * obj.surface.closest(p)[1]  # 4 mm out along the normal
+        for point in (outside, x):
+            d = min(r.distance for r in query.ComputeSignedDistanceToPoint(point, 1.0))
+            if block["shape"] == "ellipsoid":
+                expected = np.linalg.norm(point - obj.surface.closest(point)[0])
+                expected *= 1 if obj.surface.phi(point) > 1e-15 else 0
+            else:
+                expected = obj.surface.phi(point)
+            # Drake's point distance to an ellipsoid is approximate off the surface (16 µm at
+            # 4 mm, 9 µm on it; our closest point is checked against an optimiser above).
+            tol = 2e-9 if block["shape"] != "ellipsoid" else (2e-5 if point is x else 1e-4)
+            assert d == pytest.approx(expected, abs=tol), (point, d, expected)
+    body = plant.GetBodyByName(block["shape"])
+    assert body.default_mass() == 0.2
+    I = body.default_rotational_inertia().CopyToFullMatrix3()
+    solid = {"cylinder": lambda: SpatialInertia.SolidCylinderWithMass(0.2, 0.03, 0.15, [0, 0, 1]),
+             "sphere": lambda: SpatialInertia.SolidSphereWithMass(0.2, 0.02),
+             "ellipsoid": lambda: SpatialInertia.SolidEllipsoidWithMass(0.2, 0.04, 0.03, 0.05),
+             "capsule": lambda: SpatialInertia.SolidCapsuleWithMass(0.2, 0.02, 0.08, [0, 0, 1]),
+             # a box with sharp edges: the rounded box is a little lighter in its corners
+             "box": lambda: SpatialInertia.SolidBoxWithMass(0.2, 0.06, 0.04, 0.12)}[block["shape"]]()
+    expected = solid.CalcRotationalInertia().CopyToFullMatrix3()
+    assert np.allclose(I, expected, rtol=0.03 if block["shape"] == "box" else 1e-12, atol=1e-15)
+
+
+def _paper_cylinder_data() -> dict:
+    return yaml.safe_load((diagrams_dir() / "cylinder.yaml").read_text())
+
+
+def _write(tmp_path, data, name="s.yaml"):
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _local(tmp_path):
+    """The paper's cylinder grasp, its contacts as points in O and local charts."""
+    from sgi_drake.objects.analytic import Cylinder
+
+    data = _paper_cylinder_data()
+    c = Cylinder(0.03, 0.15)
+    data["contact_points"] = {f: c.frame(*uv)[0].tolist() for f, uv in data.pop("contacts").items()}
+    data["sgi"]["epsilon_contact"] = [0.00012, 0.0004]  # m: the global steps' lengths
+    return load_scenario(_write(tmp_path, data))
+
+
+def test_local_charts_give_the_same_grasp_and_exact_sensitivities(tmp_path):
+    """Points in O with local charts: the same z as the global (u, v), and dz/dp against
+    central differences of re-solved evaluations within the same (frozen) charts, with a
+    Richardson extrapolation."""
+    from sgi_drake.evaluation import evaluate
+    from sgi_drake.sensitivities import sensitivity
+
+    s = _local(tmp_path)
+    assert s.chart == "local" and s.parameter_names()[:2] == ["thumb.du", "thumb.dv"]
+    ev = evaluate(s)
+    ev_global = evaluate(load_scenario(diagrams_dir() / "cylinder.yaml"))
+    assert ev.z == pytest.approx(ev_global.z, rel=1e-12)
+    sens = sensitivity(s)
+    problem = s.problem()
+    p0 = s.initial_parameters
+
+    def z(p):
+        return problem.evaluate(p, ev.q).z
+
+    for i in range(p0.size):
+        e = np.zeros_like(p0)
+        e[i] = 1.0
+        h = 2e-6 if i < 10 else (2e-6 if i < 13 else 2e-5)
+        d1 = (z(p0 + h * e) - z(p0 - h * e)) / (2 * h)
+        d2 = (z(p0 + h / 2 * e) - z(p0 - h / 2 * e)) / h
+        richardson = (4 * d2 - d1) / 3
+        scale = max(np.abs(sens.dz_dp).max(), 1e-12)
+        assert abs(sens.dz_dp[i] - richardson) <= 1e-5 * scale, (i, sens.dz_dp[i], richardson)
+
+
+def test_sgi_in_local_charts_recentres_and_lowers_z(tmp_path):
+    from sgi_drake.sgi import Sgi
+
+    s = _local(tmp_path)
+    result = Sgi(s, "corrected", max_iterations=15).run()
+    assert result.final.z < result.initial.z - 0.05
+    for r in result.records:  # the contact parameters are re-centred (0) after every step
+        assert np.all(r.p[:10] == 0.0)
+        for p in r.contact_points:  # and every contact point is on the cylinder
+            assert abs(np.hypot(p[0], p[1]) - 0.03) < 1e-12
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["object"].update(shape="box", size=[0.06, 0.04, 0.12]), "object.radius: not a key of a box"),
+    (lambda d: d["object"].update(radius=1e-5), "object.radius: must be between 0.001 and 1 m"),
+    (lambda d: d.update(object={"shape": "box", "size": [0.06, 0.04, 0.12], "mass": 0.2, "friction": 0.8}),
+     "has no global (u, v) chart"),
+    (lambda d: d.update(object={"shape": "ellipsoid", "radii": [0.04, 0.03], "mass": 0.2, "friction": 0.8}),
+     "object.radii: expected 3 semi-axes"),
+    (lambda d: d.update(contact_points={f: [0.05, 0.0, 0.0] for f in d["contacts"]}),
+     "give exactly one of contacts"),
+    (lambda d: d.update(contact_points={f: [0.05, 0.0, 0.0] for f in d.pop("contacts")}),
+     "mm from the object's surface"),
+    (lambda d: d["sgi"].update(chart="polar"), "sgi.chart: must be global or local"),
+    (lambda d: d["object"].update(shape="mesh", file="nowhere.obj"), "object.radius: not a key of a mesh"),
+])
+def test_bad_object_blocks_name_the_key(tmp_path, edit, message):
+    data = copy.deepcopy(_paper_cylinder_data())
+    edit(data)
+    with pytest.raises(ScenarioError, match=".*") as err:
+        load_scenario(_write(tmp_path, data))
+    assert message in str(err.value)
+
+
+INIT_SCENARIOS = ["cylinder_r4", "ellipsoid", "rounded_box"]
+
+
+@pytest.mark.parametrize("name", INIT_SCENARIOS)
+def test_init_scenarios_keep_their_promises(name):
+    """The scenarios `sgi-drake init` wrote: re-checked independently of the search —
+    every fingertip touches the object in SceneGraph (0 ± 0.1 mm: the object block is the
+    geometry), joints ≥ 0.1 rad inside their limits, links ≥ 1 mm clear, the GFO holds, and
+    the weights make each term of z equal 1."""
+    from sgi_drake.collision import CollisionChecker
+    from sgi_drake.evaluation import evaluate
+    from sgi_drake.sgi import object_pose_in_hand
+
+    s = load_scenario(diagrams_dir() / f"{name}.yaml")
+    ev = evaluate(s)
+    checker = CollisionChecker(s.object)
+    pairs = checker.pair_distances(ev.q, object_pose_in_hand(ev.p))
+    tips = [pairs.get(("tip", f), np.inf) for f in ("thumb", "index", "middle", "ring", "little")]
+    assert np.all(np.abs(tips) <= 1e-4), tips
+    assert s.problem().kinematics.limit_margin(ev.q).min() >= 0.1 - 1e-9
+    report = checker.check(ev.q, object_pose_in_hand(ev.p))
+    assert report.min_distance >= 1e-3 and report.tip_penetration <= 1e-4
+    w = s.weights
+    assert w.w1 * ev.F == pytest.approx(1, rel=1e-5)
+    assert w.w2 * ev.inv_manipulability == pytest.approx(1, rel=1e-5)
+    assert w.w3 * ev.joint_limit_measure == pytest.approx(1, rel=1e-5)
