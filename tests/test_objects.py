@@ -186,7 +186,7 @@ def test_sgi_in_local_charts_recentres_and_lowers_z(tmp_path):
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda d: d["object"].update(shape="box", size=[0.06, 0.04, 0.12]), "object.radius: not a key of a box"),
+    (lambda d: d["object"].update(shape="box", size=[0.06, 0.04, 0.12]), "object.height: not a key of a box"),
     (lambda d: d["object"].update(radius=1e-5), "object.radius: must be between 0.001 and 1 m"),
     (lambda d: d.update(object={"shape": "box", "size": [0.06, 0.04, 0.12], "mass": 0.2, "friction": 0.8}),
      "has no global (u, v) chart"),
@@ -197,7 +197,7 @@ def test_sgi_in_local_charts_recentres_and_lowers_z(tmp_path):
     (lambda d: d.update(contact_points={f: [0.05, 0.0, 0.0] for f in d.pop("contacts")}),
      "mm from the object's surface"),
     (lambda d: d["sgi"].update(chart="polar"), "sgi.chart: must be global or local"),
-    (lambda d: d["object"].update(shape="mesh", file="nowhere.obj"), "object.radius: not a key of a mesh"),
+    (lambda d: d["object"].update(shape="mesh", file="nowhere.obj"), "object.height: not a key of a mesh"),
 ])
 def test_bad_object_blocks_name_the_key(tmp_path, edit, message):
     data = copy.deepcopy(_paper_cylinder_data())
