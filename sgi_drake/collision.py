@@ -94,7 +94,7 @@ class CollisionChecker:
     def pair_distances(self, q: np.ndarray, X_HO) -> dict:
         """{(id_A, id_B): signed distance [m]} of the pairs ``check`` weighs, closer than the
         query distance; a touching distal link and the object are keyed ("tip", finger) with
-        minus their penetration (for searches that need one residual per pair)."""
+        their least distance (for searches that need one residual per pair)."""
         self.set_state(q, X_HO)
         query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         obj = self.object_body.name()
@@ -105,7 +105,7 @@ class CollisionChecker:
                 link = b if a == obj else a
                 if link.endswith("_distal"):
                     key = ("tip", self._finger_of[link])
-                    out[key] = min(out.get(key, 0.0), distance)
+                    out[key] = min(out.get(key, np.inf), distance)
                     continue
             elif self._finger_of[a] == self._finger_of[b]:
                 continue

@@ -9,7 +9,8 @@ of the pad normal), the links keep SEARCH_CLEARANCE from each other, the palm an
 object, and every joint stays JOINT_MARGIN inside its limits (bounds). A candidate is then
 checked by the real pipeline: the scenario's IK puts each fingertip exactly on its contact,
 the GFO must hold the object, joints ≥ ACCEPT_MARGIN from their limits, the pads within
-PAD_HALF_ANGLE and every link ≥ MIN_CLEARANCE clear. Up to ``attempts`` draws are tried.
+PAD_HALF_ANGLE, every link ≥ MIN_CLEARANCE clear, and the GFO feasible also with the hold
+check's friction margin (μ/1.25). Up to ``attempts`` draws are tried.
 """
 
 from __future__ import annotations
@@ -27,6 +28,9 @@ MIN_FLEXION = 0.15  # rad: J1 and J2 of every finger stay flexed (a straight fin
 SEARCH_CLEARANCE = 0.002  # m: the search's target between links, palm and object
 MIN_CLEARANCE = 0.001  # m: what a found grasp keeps
 SEARCH_PAD_ANGLE = np.radians(40.0)
+# Least squares without the collision check first; from a residual above this (½‖r‖², r in
+# mm and rad) the draw is given up rather than polished with the collision check.
+STAGE_ONE_GIVE_UP = 5.0
 # The SGI settings written into a found scenario (local charts: steps in metres).
 SGI_SETTINGS = {"epsilon_contact": [0.0004, 0.0004], "epsilon_wrist": [0.0004, 0.0004, 0.0004, 0.004, 0.004,
                                                                          0.004],
@@ -154,12 +158,11 @@ class _Search:
                   np.concatenate([np.full(3, 2 * np.pi), p_HO + 0.3, self.q_upper]))
         scale = np.concatenate([[1.0] * 3, [0.02] * 3, [0.3] * 15])
         result = None
-        for collisions, evaluations in ((False, 300), (True, 150)):
+        for collisions, evaluations in ((False, 300), (True, 300)):
             result = least_squares(self.residuals, x, args=(R0, collisions), bounds=bounds, method="trf",
-                                   diff_step=1e-6, x_scale=scale, max_nfev=evaluations, xtol=1e-12,
-                                   ftol=1e-12, gtol=1e-12)
+                                   diff_step=1e-6, x_scale=scale, max_nfev=evaluations)
             x = result.x
-            if result.cost > 1e-4:
+            if result.cost > STAGE_ONE_GIVE_UP:  # the fingers cannot get around the object from here
                 break
         return result, R0
 
@@ -192,6 +195,13 @@ def verify(scenario) -> tuple[str | None, dict]:
         return f"the GFO does not hold the object ({err})", {}
     except IkError as err:
         return f"a fingertip cannot reach its contact ({err})", {}
+    from .gfo import GfoSolver
+    from .hold import FRICTION_MARGIN
+
+    held = GfoSolver(len(FINGERS), problem.friction / FRICTION_MARGIN).solve(ev.G, problem.w_ext)
+    if not held.optimal:
+        return (f"the GFO needs more friction than μ/{FRICTION_MARGIN:g}, the hold check's margin",
+                {"F": ev.F})
     kin = problem.kinematics
     margin = float(kin.limit_margin(ev.q).min())
     pad = float(kin.pad_angles(ev.q, ev.directions).max())

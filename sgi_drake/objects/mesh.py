@@ -16,7 +16,6 @@ once shifted so that the centre of mass is the origin, in the object frame O.
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
 import math
 import os
@@ -112,7 +111,10 @@ def mass_properties(mesh: trimesh.Trimesh, mass: float) -> tuple[np.ndarray, np.
     rotational inertia about it (axes of M) of the closed ``mesh`` filled with a uniform
     density ``mass`` [kg] / volume. A mesh wound inside out (negative volume) is integrated
     with its winding reversed; an open or empty one is refused."""
-    mass = float(mass)
+    try:
+        mass = float(mass)
+    except (TypeError, ValueError):
+        raise MeshError(f"{_name(mesh)}: the mass {mass!r} is not a number") from None
     if not (math.isfinite(mass) and mass > 0):
         raise MeshError(f"{_name(mesh)}: the mass {mass!r} kg is not a positive finite number")
     if not (mesh.is_watertight and mesh.is_winding_consistent):
@@ -238,30 +240,39 @@ def _cholesky_solve(M, rhs):
     return x, True
 
 
+_NB = 10  # the fit's basis: 1, u, v, u², uv, v², u³, u²v, uv², v³
+
+
 @_jit
 def _accumulate(M, rhs, phi, target, w):
-    for i in range(6):
-        rhs[i] += w * phi[i] * target
-        for j in range(6):
-            M[i, j] += w * phi[i] * phi[j]
+    """Add w (phi·x − target)² to the normal equations (upper triangle of M only)."""
+    for i in range(_NB):
+        if phi[i] != 0.0:
+            wp = w * phi[i]
+            rhs[i] += wp * target
+            for j in range(i, _NB):
+                M[i, j] += wp * phi[j]
 
 
 @_jit
-def _quadric_fit(o, B, sel, V, N, radius, cos_feature, fallback):
-    """Weighted least squares of h(u, v) (the quadric of HeightFieldChart, basis B at o) to
-    the selected vertices' heights and their inward normals' slopes; Gaussian weights of
-    width radius/2. Vertices whose normal is over the feature angle from e3 (another face
-    across a crease, or the far side of a thin part) are left out; ``fallback`` holds the
-    closest triangle's corners and inward normal, used when fewer than 6 vertices remain.
-    Returns (coeffs [m, 1, 1/m], weighted RMS height residual [m], vertices used, nearest
-    left-out vertex's tangential distance [m], ok)."""
+def _quadric_fit(o, B, sel, V, N, radius, cos_feature, fallback, slope_weight):
+    """The quadric of HeightFieldChart (basis B at o) that is the second-order Taylor
+    expansion at o of a cubic height field fitted by weighted least squares to the selected
+    vertices' heights and their inward normals' slopes (Gaussian weights of width radius/2):
+    the cubic terms take up the change of curvature across the patch, which would otherwise
+    tilt the fitted normal and bias the curvature at o. Vertices whose normal is over the
+    feature angle from e3 (another face across a crease, or the far side of a thin part) are
+    left out; ``fallback`` holds the closest triangle's corners and inward normal, used when
+    fewer than 6 vertices remain. Returns (coeffs [m, 1, 1/m], the quadric's weighted RMS
+    height residual at the vertices [m], vertices used, nearest left-out vertex's tangential
+    distance [m], ok)."""
     e1 = B[:, 0]
     e2 = B[:, 1]
     e3 = B[:, 2]
     s = radius  # coordinates are fitted in units of the radius: a well-conditioned system
-    M = np.zeros((6, 6))
-    rhs = np.zeros(6)
-    phi = np.zeros(6)
+    M = np.zeros((_NB, _NB))
+    rhs = np.zeros(_NB)
+    phi = np.zeros(_NB)
     used = 0
     total = 0.0
     rejected = np.inf
@@ -277,42 +288,54 @@ def _quadric_fit(o, B, sel, V, N, radius, cos_feature, fallback):
         mz = -(N[i, 0] * e3[0] + N[i, 1] * e3[1] + N[i, 2] * e3[2])
         abc[j, 3] = -1.0
         if not mz > cos_feature:
-            rejected = min(rejected, s * np.sqrt(a * a + b * b))
+            if mz > -0.5:  # across a crease (not the far side of a thin part): the patch ends
+                rejected = min(rejected, s * np.sqrt(a * a + b * b))
             continue
         w = np.exp(-2.0 * (a * a + b * b))
         abc[j, 0] = a
         abc[j, 1] = b
         abc[j, 2] = c
         abc[j, 3] = w
-        phi[:] = (1.0, a, b, a * a, a * b, b * b)
+        aa = a * a
+        ab = a * b
+        bb = b * b
+        phi[:] = (1.0, a, b, aa, ab, bb, aa * a, aa * b, a * bb, bb * b)
         _accumulate(M, rhs, phi, c, w)
         # Slopes h_u = −m·e1 / m·e3 (the height field's normal ∝ −h_u e1 − h_v e2 + e3),
-        # weighted as heights over half the radius.
-        phi[:] = (0.0, 1.0, 0.0, 2 * a, b, 0.0)
-        _accumulate(M, rhs, phi, -mx / mz, 0.25 * w)
-        phi[:] = (0.0, 0.0, 1.0, 0.0, a, 2 * b)
-        _accumulate(M, rhs, phi, -my / mz, 0.25 * w)
+        # weighted as heights over √slope_weight × radius.
+        phi[:] = (0.0, 1.0, 0.0, 2 * a, b, 0.0, 3 * aa, 2 * ab, bb, 0.0)
+        _accumulate(M, rhs, phi, -mx / mz, slope_weight * w)
+        phi[:] = (0.0, 0.0, 1.0, 0.0, a, 2 * b, 0.0, aa, 2 * ab, 3 * bb)
+        _accumulate(M, rhs, phi, -my / mz, slope_weight * w)
         used += 1
         total += w
-    ridge = 1e-9
+    # A weak pull of the curvature (and a firmer one of the cubic terms) to zero: it only
+    # matters where the vertices leave them undetermined (few, or all on one side).
+    ridge2 = 1e-9 * total
+    ridge3 = 1e-5 * total
     if used < 6:  # too few vertices on this side of a crease: the closest facet, flat
         for k in range(3):
             x = fallback[k] - o
             a = _dot(x, e1) / s
             b = _dot(x, e2) / s
-            phi[:] = (1.0, a, b, a * a, a * b, b * b)
+            phi[:] = (1.0, a, b, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             _accumulate(M, rhs, phi, _dot(x, e3) / s, 1.0)
         m = fallback[3]
         mz = _dot(m, e3)
         if mz > 1e-6:
-            phi[:] = (0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+            phi[:] = (0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             _accumulate(M, rhs, phi, -_dot(m, e1) / mz, 1.0)
-            phi[:] = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+            phi[:] = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             _accumulate(M, rhs, phi, -_dot(m, e2) / mz, 1.0)
-        total += 3.0
-        ridge = 1e-3
+        ridge2 = 1e-3 * (total + 3.0)
+        ridge3 = 1.0 * (total + 3.0)
     for k in range(3, 6):
-        M[k, k] += ridge * total
+        M[k, k] += ridge2
+    for k in range(6, _NB):
+        M[k, k] += ridge3
+    for i in range(_NB):
+        for j in range(i):
+            M[i, j] = M[j, i]
     k_scaled, ok = _cholesky_solve(M, rhs)
     coeffs = np.empty(6)
     coeffs[0] = s * k_scaled[0]
@@ -377,8 +400,8 @@ def _principal_curvature(c):
 
 
 @_jit
-def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, r_min, max_turn,
-                 cos_feature, n_fits):
+def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, r_min, max_turn, max_rms,
+                 cos_feature, slope_weight, n_fits):
     """The fit behind MeshSurface.fit: (origin, basis, coeffs, radius, rms, status)."""
     count = 0
     while count < idx.size and np.isfinite(dist[count]):
@@ -443,19 +466,28 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
     coeffs = np.zeros(6)
     rms = 0.0
     rejected = np.inf
+    used = 0
     it = 0
     shrunk = False
     while it < n_fits:
         B = _basis(n, hint, has_hint)
-        coeffs, rms, used, rejected, ok = _quadric_fit(origin, B, sel, V, N, radius, cos_feature, fallback)
+        coeffs, rms, used, rejected, ok = _quadric_fit(origin, B, sel, V, N, radius, cos_feature, fallback,
+                                                       slope_weight)
         if not ok:
             return origin, B, coeffs, radius, rms, _NO_FIT
         # A patch turning more than max_turn [rad] over its radius (a fillet, a small
-        # feature) is no quadric: shrink it (once), down to k_floor vertices, and fit again.
+        # feature), or fitted with an RMS residual over max_rms × radius (the curvature
+        # changes within it; a quadric's error grows as radius³), is shrunk (once) down to
+        # k_floor vertices and fitted again.
+        target = radius
         kappa = _principal_curvature(coeffs)
-        if not shrunk and kappa * radius > max_turn and n_sel > k_floor:
+        if kappa * radius > max_turn:
+            target = max_turn / kappa
+        if rms > max_rms * radius:
+            target = min(target, radius * (max_rms * radius / rms) ** (1.0 / 3.0))
+        if not shrunk and target < radius and n_sel > k_floor:
             shrunk = True
-            radius = max(max_turn / kappa, d_o[min(k_floor, count) - 1])
+            radius = max(target, d_o[min(k_floor, count) - 1])
             n_sel = 0
             while n_sel < count and d_o[n_sel] <= radius:
                 n_sel += 1
@@ -475,27 +507,43 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
     coeffs[0] = 0.0
     if rejected < radius:  # a crease inside the patch: the chart ends at it
         radius = max(rejected, 0.1 * radius)
+    if used < 6:  # the facet's plane: valid about as far as the facet reaches
+        reach = 0.0
+        for k in range(3):
+            a = fallback[k]
+            b = fallback[(k + 1) % 3]
+            ab = b - a
+            t = min(max(_dot(origin - a, ab) / max(_dot(ab, ab), 1e-300), 0.0), 1.0)
+            x = a + t * ab - origin
+            reach = max(reach, np.sqrt(_dot(x, x)))
+        radius = max(min(radius, reach), 1e-12)
     return origin, B, coeffs, radius, rms, _OK
 
 
 class MeshSurface:
     """Local charts of a closed triangle mesh given in the object frame O [m].
 
-    ``fit(p_O)`` fits the quadric height field of ``HeightFieldChart`` around the surface
-    point nearest p_O (on the closest facet near the nearest vertices): to the vertices
-    within max(``r_min``, the ``k_min``-th nearest vertex's distance) of it (at most
-    ``k_max``) — the chart's radius — using both their positions and their normals (Gaussian
-    weights, width radius / 2). A patch whose normal would turn more than ``max_turn`` [rad]
-    over its radius (a fillet) is shrunk to that, keeping at least 10 vertices. It then
-    re-centres on the patch point nearest p_O with the patch's normal as e3 and fits again
-    (twice), so that ``frame(0, 0)`` is the contact point and its inward normal (h(0, 0) = 0;
-    the slopes c1, c2 there are ~1e-7, not exactly zero). Vertices whose normal turns more
-    than ``feature_angle`` [rad] from the patch's (across a crease, or the far side of a
-    thin part) are left out and end the chart's radius there; with fewer than 6 left the
-    closest facet's plane is used. The basis is ``charts.basis_from_normal(n, e1_hint)``'s."""
+    ``fit(p_O)`` starts from the surface point nearest p_O (on the closest facet around the
+    nearest vertices) and takes the vertices within max(``r_min``, the ``k_min``-th nearest
+    vertex's distance) of it (at most ``k_max``): that distance is the chart's radius. It
+    fits a cubic height field to their positions and normals by weighted least squares
+    (Gaussian weights of width radius / 2; a slope error counts as a height error over
+    √``normal_weight`` × radius, since the vertices lie on the surface while vertex normals
+    are facet averages, biased where the mesh is irregular) and keeps its second-order
+    Taylor expansion, the quadric of ``HeightFieldChart``. A patch whose normal would turn
+    more than ``max_turn`` [rad] over the radius (a fillet), or whose quadric misses the
+    vertices by more than ``max_rms`` × radius RMS (a fast-changing curvature), is shrunk
+    once, keeping at least 10 vertices. The fit is then re-centred on the patch point
+    nearest p_O, with the patch's normal there as e3, and repeated (twice), so that
+    ``frame(0, 0)`` is the contact point and its inward normal (h(0, 0) = 0; the slopes c1,
+    c2 left there are ~1e-10). Vertices whose normal turns more than ``feature_angle``
+    [rad] from the patch's (across a crease, or on the far side of a thin part) are left out
+    and end the chart's radius there; with fewer than 6 left, the closest facet's plane is
+    used. The basis is ``charts.basis_from_normal(n, e1_hint)``'s."""
 
     def __init__(self, mesh: trimesh.Trimesh, *, k_min: int = 24, k_max: int = 64, r_min: float = 2e-3,
-                 max_turn: float = 0.4, feature_angle: float = math.radians(40.0)):
+                 max_turn: float = 0.4, max_rms: float = 1e-3, normal_weight: float = 0.01,
+                 feature_angle: float = math.radians(40.0)):
         if len(mesh.faces) == 0:
             raise MeshError(f"{_name(mesh)}: the mesh has no triangles")
         self.mesh = mesh
@@ -510,6 +558,8 @@ class MeshSurface:
         self.k_floor = int(min(10, self.k_min))
         self.r_min = float(r_min)
         self.max_turn = float(max_turn)
+        self.max_rms = float(max_rms)
+        self.slope_weight = float(normal_weight)
         self.cos_feature = float(math.cos(feature_angle))
         self.fits = 3
 
@@ -528,8 +578,8 @@ class MeshSurface:
         idx = np.atleast_1d(idx).astype(np.int64, copy=False)
         origin, basis, coeffs, radius, rms, status = _local_chart(
             p, hint, has_hint, idx, dist, self.vertices, self.normals, self.faces, self.vertex_faces,
-            self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.cos_feature,
-            self.fits)
+            self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
+            self.cos_feature, self.slope_weight, self.fits)
         if status != _OK:
             raise ValueError(f"{_name(self.mesh)}: cannot fit a surface patch near {p.tolist()} m")
         return HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)
@@ -545,11 +595,13 @@ class MeshSurface:
 
 
 # ----------------------------------------------------------------------------- convex pieces
-# CoACD's own defaults, written out: they are part of the cache key. Any other keyword of
-# coacd.run_coacd (decimate, max_ch_vertex, extrude, …) may be passed to convex_pieces.
+# CoACD's own defaults, written out: they are part of the cache key. The other keywords of
+# coacd.run_coacd (1.0) may be passed to convex_pieces too.
 COACD_DEFAULTS = {"threshold": 0.05, "max_convex_hull": -1, "preprocess_mode": "auto",
                   "preprocess_resolution": 50, "resolution": 2000, "mcts_nodes": 20,
                   "mcts_iterations": 150, "mcts_max_depth": 3, "merge": True, "seed": 0}
+COACD_OPTIONS = frozenset(COACD_DEFAULTS) | {"pca", "decimate", "max_ch_vertex", "extrude", "extrude_margin",
+                                             "apx_mode", "real_metric"}
 _CACHE_FORMAT = 1
 _MANIFEST = "pieces.json"
 
@@ -634,12 +686,9 @@ def convex_pieces(mesh: trimesh.Trimesh, source_file: str | os.PathLike,
     default in ``.sgi_cache/`` beside ``source_file`` if writable, else in
     ``$XDG_CACHE_HOME/sgi_drake`` (or ``~/.cache/sgi_drake``). A cache entry is written in a
     temporary folder and renamed into place, so an interrupted run leaves none half-written."""
-    import coacd
-
-    known = set(inspect.signature(coacd.run_coacd).parameters) - {"mesh"}
-    unknown = set(coacd_options) - known
+    unknown = set(coacd_options) - COACD_OPTIONS
     if unknown:
-        raise TypeError(f"unknown CoACD options {sorted(unknown)}; known: {sorted(known)}")
+        raise TypeError(f"unknown CoACD options {sorted(unknown)}; known: {sorted(COACD_OPTIONS)}")
     parameters = {**COACD_DEFAULTS, **coacd_options}
     key = _mesh_hash(mesh, parameters)
     if cache_dir is not None:
@@ -681,7 +730,11 @@ def _decompose(mesh: trimesh.Trimesh, parameters: dict, source_file) -> list[tri
     hull = mesh.convex_hull
     if abs(hull.volume - abs(mesh.volume)) <= 1e-3 * hull.volume:
         return [hull]
-    import coacd
+    try:
+        import coacd
+    except ImportError as err:
+        raise MeshError(f"{source_file}: the mesh is not convex, and decomposing it into convex pieces "
+                        f"needs the coacd package ({err})") from None
 
     coacd.set_log_level("error")  # CoACD logs to stdout otherwise
     vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32)
