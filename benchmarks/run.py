@@ -23,8 +23,11 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 # Issue #11's targets (ratios from one run, side by side), and #3's for the sensitivities.
 TARGETS = {"gfo_cold_speedup_vs_cvxpy": 8.0, "gfo_warm_median_us": 30.0, "cli_batch_speedup_vs_cvxpy": 4.0,
-           "sensitivity_speedup_vs_fd": 10.0, "sensitivity_rel_error": 1e-5, "sgi_iteration_median_ms": 1.0}
-AT_MOST = ("gfo_warm_median_us", "sensitivity_rel_error", "sgi_iteration_median_ms")
+           "sensitivity_speedup_vs_fd": 10.0, "sensitivity_rel_error": 1e-5, "sgi_iteration_median_ms": 1.0,
+           # #14: any object
+           "mesh_query_median_us": 50.0, "sgi_mesh_over_analytic": 2.0, "init_median_s": 60.0}
+AT_MOST = ("gfo_warm_median_us", "sensitivity_rel_error", "sgi_iteration_median_ms", "mesh_query_median_us",
+           "sgi_mesh_over_analytic", "init_median_s")
 
 
 def _stats(times_s) -> dict:
@@ -283,6 +286,73 @@ def bench_sgi() -> dict:
     return out
 
 
+# --- 3b. Objects: mesh queries, SGI on a mesh, init ----------------------------------------------
+def _local_cylinder_scenarios(folder: Path):
+    """The paper's cylinder grasp with local charts on the analytic cylinder and on a 20 736-
+    triangle tessellation of it (the same contact points)."""
+    import yaml
+
+    from sgi_drake.objects.analytic import Cylinder
+    from sgi_drake.objects.mesh import write_obj
+    from sgi_drake.objects.mesh_shapes import tessellated_cylinder
+    from sgi_drake.scenario import load_scenario
+
+    write_obj(tessellated_cylinder(0.03, 0.15, triangles=20_000), folder / "cylinder.obj")
+    data = yaml.safe_load((ROOT / "diagrams" / "cylinder.yaml").read_text())
+    c = Cylinder(0.03, 0.15)
+    data["contact_points"] = {f: c.frame(*uv)[0].tolist() for f, uv in data.pop("contacts").items()}
+    data["sgi"]["epsilon_contact"] = [0.00012, 0.0004]
+    (folder / "analytic.yaml").write_text(yaml.safe_dump(data))
+    data["object"] = {"shape": "mesh", "file": "cylinder.obj", "mass": 0.2, "friction": 0.8}
+    (folder / "mesh.yaml").write_text(yaml.safe_dump(data))
+    return load_scenario(folder / "analytic.yaml"), load_scenario(folder / "mesh.yaml")
+
+
+def bench_objects(queries: int, with_init: bool) -> dict:
+    import tempfile
+
+    from sgi_drake.objects.mesh import MeshSurface
+    from sgi_drake.objects.mesh_shapes import tessellated_sphere
+    from sgi_drake.sgi import Sgi
+
+    out = {}
+    mesh = tessellated_sphere(0.02, triangles=20_000)
+    surface = MeshSurface(mesh)
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(queries, 3))
+    points = 0.0201 * points / np.linalg.norm(points, axis=1, keepdims=True)
+    surface.local_chart(points[0])  # compile
+    _, times = _timed(surface.local_chart, [(p,) for p in points])
+    out["mesh_query"] = {"triangles": len(mesh.faces), **_stats(times)}
+    with tempfile.TemporaryDirectory() as folder:
+        for name, scenario in zip(("analytic", "mesh"), _local_cylinder_scenarios(Path(folder)), strict=True):
+            scenario.problem()
+            result = Sgi(scenario, "corrected", max_iterations=40).run()
+            times = [r.wall_time_s for r in result.records[1:]]
+            in_ms = {k.replace("_us", "_ms"): v / 1e3 for k, v in _stats(times).items()}
+            out[f"sgi_local/{name}"] = {**in_ms, "iterations": result.iterations, "z0": result.initial.z,
+                                        "z": result.final.z}
+    ratio = out["sgi_local/mesh"]["median_ms"] / out["sgi_local/analytic"]["median_ms"]
+    out["sgi_mesh_over_analytic"] = ratio
+    if with_init:
+        from sgi_drake.grasp_search import NoGraspFound, find_initial_grasp
+        from sgi_drake.scenario import load_object_file
+
+        times = {}
+        for path in sorted((ROOT / "diagrams" / "objects").glob("*.yaml")):
+            spec, block, gravity = load_object_file(path)
+            t0 = time.perf_counter()
+            try:
+                find_initial_grasp(spec, block, 0, gravity, attempts=120, time_limit=600)
+                times[path.stem] = time.perf_counter() - t0
+            except NoGraspFound:
+                times[path.stem] = float("nan")
+        out["init_s"] = times
+        found = [t for t in times.values() if np.isfinite(t)]
+        out["init_median_s"] = float(np.median(found)) if found else float("nan")
+    return out
+
+
 # --- 4. Scaling --------------------------------------------------------------------------------
 def bench_scaling(repeats: int) -> dict:
     from conftest import random_convex_grasp
@@ -428,6 +498,19 @@ def markdown(results: dict) -> str:
     for name, r in results["sgi"].items():
         lines.append(f"| {name} | {r['iterations']} | {r['termination']} | {r['median_ms']:.2f} | "
                      f"{r['p95_ms']:.2f} | {r['run_s']:.2f} | {r['z0']:.4f} → {r['z']:.4f} |")
+    o = results["objects"]
+    lines += ["", "## 3b. Objects", "",
+              f"Local surface query (fitted patch) on a {o['mesh_query']['triangles']}-triangle sphere: "
+              f"{o['mesh_query']['median_us']:.0f} µs median (p95 {o['mesh_query']['p95_us']:.0f}).", "",
+              "| SGI corrected, local charts, paper cylinder grasp | iterations | median ms/it | z0 → z |",
+              "|---|---|---|---|"]
+    for name in ("analytic", "mesh"):
+        r = o[f"sgi_local/{name}"]
+        lines.append(f"| {name} | {r['iterations']} | {r['median_ms']:.2f} | {r['z0']:.4f} → {r['z']:.4f} |")
+    lines += ["", f"Mesh over analytic, per iteration: {o['sgi_mesh_over_analytic']:.2f}×."]
+    if "init_s" in o:
+        lines += ["", "`init` (seed 0): " + ", ".join(f"{k} {v:.0f} s" for k, v in o["init_s"].items())
+                  + f"; median {o['init_median_s']:.0f} s."]
     b = results["cli_batch"]
     lines += ["", f"## 1b. `sgi-drake gfo` on a {b['lines']}-line .jsonl", "",
               f"{b['wall_s']:.2f} s end to end, {b['startup_s']:.2f} s for a one-line run: "
@@ -459,13 +542,15 @@ def main(argv=None) -> int:
                         help="folder for results.md, the plot and results.json (default results/bench)")
     parser.add_argument("--update", action="store_true",
                         help="write the committed benchmarks/results.md, scaling.png and results.json")
-    parser.add_argument("--only", choices=("gfo", "cli_batch", "sensitivity", "sgi", "scaling", "black_box"),
+    parser.add_argument("--only", choices=("gfo", "cli_batch", "sensitivity", "sgi", "objects", "scaling",
+                                           "black_box"),
                         help="run one part and print its numbers (writes no files)")
     args = parser.parse_args(argv)
     n = 30 if args.quick else 200
     parts = {"gfo": lambda: bench_gfo(n), "cli_batch": lambda: bench_cli_batch(300 if args.quick else 3000),
              "sensitivity": lambda: bench_sensitivity(5 if args.quick else 40),
-             "sgi": bench_sgi, "scaling": lambda: bench_scaling(5 if args.quick else 30),
+             "sgi": bench_sgi, "objects": lambda: bench_objects(300 if args.quick else 3000, not args.quick),
+             "scaling": lambda: bench_scaling(5 if args.quick else 30),
              "black_box": lambda: bench_black_box(300 if args.quick else 3000)}
     if args.only:
         print(json.dumps({args.only: parts[args.only]()}, indent=2))
@@ -481,7 +566,11 @@ def main(argv=None) -> int:
         "cli_batch_speedup_vs_cvxpy": results["cli_batch"]["speedup_vs_cvxpy"],
         "sensitivity_speedup_vs_fd": results["sensitivity"]["speedup"],
         "sensitivity_rel_error": results["sensitivity"]["max_rel_error"],
-        "sgi_iteration_median_ms": results["sgi"]["cylinder/corrected"]["median_ms"]}
+        "sgi_iteration_median_ms": results["sgi"]["cylinder/corrected"]["median_ms"],
+        "mesh_query_median_us": results["objects"]["mesh_query"]["median_us"],
+        "sgi_mesh_over_analytic": results["objects"]["sgi_mesh_over_analytic"]}
+    if "init_median_s" in results["objects"]:
+        measured["init_median_s"] = results["objects"]["init_median_s"]
     results["targets"] = {
         k: {"goal": ("≤ " if k in AT_MOST else "≥ ") + f"{TARGETS[k]:g}", "measured": v,
             "met": bool(v <= TARGETS[k] if k in AT_MOST else v >= TARGETS[k])}

@@ -124,7 +124,7 @@ class _Search:
         out = [1000 * (d - kin.radius), pad]
         if not collisions:  # a cheap stand-in: palm points and finger joints stay out of the object
             proxies_H = np.vstack([self.palm_points] + [c[1:4] for c in kin.finger_chains(q)])
-            sd, _ = self.signed_distances((proxies_H - p_HO) @ R_HO)
+            sd = self.obj.surface.rough_distances((proxies_H - p_HO) @ R_HO)
             out.append(1000 * np.maximum(0.0, self.proxy_clearance - sd))
         if collisions:  # one residual per geometry pair (a fixed order), so each is smooth
             pairs = self.checker.pair_distances(q, RigidTransform(RotationMatrix(R_HO), p_HO))

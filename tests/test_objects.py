@@ -50,7 +50,8 @@ def test_local_charts_are_on_the_surface_and_their_autodiff_matches_differences(
         assert abs(shape.phi(p)) < 1e-12
         assert np.allclose(R.T @ R, np.eye(3), atol=1e-12) and np.linalg.det(R) > 0
         assert shape.phi(p + 1e-5 * R[:, 2]) < 0 < shape.phi(p - 1e-5 * R[:, 2])  # n points inward
-        J = ExtractGradient(np.concatenate([a.ravel() for a in chart.frame(*InitializeAutoDiff(uv).flatten())]))
+        frame_ad = chart.frame(*InitializeAutoDiff(uv).flatten())
+        J = ExtractGradient(np.concatenate([a.ravel() for a in frame_ad]))
         h = 1e-6
         fd = np.column_stack([(_frame_vector(chart, uv + h * e) - _frame_vector(chart, uv - h * e)) / (2 * h)
                               for e in np.eye(2)])
@@ -67,7 +68,7 @@ def test_ellipsoid_closest_point_matches_an_optimiser():
     for _ in range(20):
         p = rng.normal(size=3) * 0.06
         x, n = e.closest(p)
-        runs = [minimize(lambda uv: np.sum((e.frame(*uv)[0] - p) ** 2), x0, method="Nelder-Mead",
+        runs = [minimize(lambda uv, p=p: np.sum((e.frame(*uv)[0] - p) ** 2), x0, method="Nelder-Mead",
                          options=dict(xatol=1e-12, fatol=1e-22, maxiter=5000))
                 for x0 in ([0.5, 1.0], [2.0, 2.0], [-2.0, 1.0], [4.0, 0.5])]
         assert np.linalg.norm(x - p) <= np.sqrt(min(r.fun for r in runs)) + 1e-12

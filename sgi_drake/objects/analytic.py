@@ -52,6 +52,11 @@ class _Implicit:
         g = self.phi_gradient(x)
         return x, -g / _norm(g)
 
+    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
+        """Signed distances [m] (> 0 outside) of many points (n, 3), vectorised: exact for the
+        signed-distance shapes, first order (φ/‖∇φ‖) for the ellipsoid."""
+        return np.array([self.phi(p) for p in np.asarray(points_O, dtype=float)])
+
     def local_chart(self, p_O, e1_hint=None) -> ImplicitChart:
         """A (du, dv) chart centred at the surface point nearest ``p_O``; its e1 follows
         ``e1_hint`` (projected on the tangent plane) where given."""
@@ -94,6 +99,11 @@ class Cylinder(_Implicit):
 
     def coordinates_of(self, p_O) -> np.ndarray:
         return np.array([np.arctan2(p_O[1], p_O[0]), p_O[2]])
+
+    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
+        P = np.asarray(points_O, dtype=float)
+        d = np.column_stack([np.hypot(P[:, 0], P[:, 1]) - self.radius, np.abs(P[:, 2]) - self.height / 2])
+        return np.linalg.norm(np.maximum(d, 0.0), axis=1) + np.minimum(d.max(axis=1), 0.0)
 
     def phi(self, p):
         rho = np.sqrt(p[0] * p[0] + p[1] * p[1])
@@ -145,6 +155,9 @@ class Sphere(_Implicit):
 
     def coordinates_of(self, p_O) -> np.ndarray:
         return np.array([np.arctan2(p_O[1], p_O[0]), np.arctan2(np.hypot(p_O[0], p_O[1]), p_O[2])])
+
+    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.asarray(points_O, dtype=float), axis=1) - self.radius
 
     def phi(self, p):
         return _norm(p) - self.radius
@@ -219,6 +232,13 @@ class Ellipsoid(_Implicit):
         n = x / r2
         return x, -n / _norm(n)
 
+    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
+        P = np.asarray(points_O, dtype=float)
+        r = np.array(self.radii)
+        s = np.linalg.norm(P / r, axis=1)
+        gradient = np.linalg.norm(P / r**2, axis=1) / np.maximum(s, 1e-300)
+        return (s - 1.0) / np.maximum(gradient, 1e-300)
+
     def phi(self, p):
         a, b, c = self.radii
         s = np.array([p[0] / a, p[1] / b, p[2] / c])
@@ -243,6 +263,11 @@ class Capsule(_Implicit):
     @property
     def chart_radius(self) -> float:
         return 0.5 * self.radius
+
+    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
+        P = np.asarray(points_O, dtype=float).copy()
+        P[:, 2] -= np.clip(P[:, 2], -self.length / 2, self.length / 2)
+        return np.linalg.norm(P, axis=1) - self.radius
 
     def _axis_offset(self, p):
         half = self.length / 2
@@ -271,6 +296,11 @@ class RoundedBox(_Implicit):
     @property
     def chart_radius(self) -> float:
         return 0.25 * min(self.size)
+
+    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
+        r = self.edge_radius
+        q = np.abs(np.asarray(points_O, dtype=float)) - (np.array(self.size) / 2 - r)
+        return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0) - r
 
     def _q(self, p):
         r = self.edge_radius

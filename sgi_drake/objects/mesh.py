@@ -563,6 +563,14 @@ class MeshSurface:
         self.cos_feature = float(math.cos(feature_angle))
         self.fits = 3
 
+    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
+        """Signed distances [m] (> 0 outside) of many points, roughly: to the tangent plane of
+        each point's nearest vertex (for searches that need thousands of them; ``closest``
+        is the accurate query)."""
+        points = np.asarray(points_O, dtype=float)
+        _, index = self.tree.query(points)
+        return np.einsum("ij,ij->i", points - self.vertices[index], self.normals[index])
+
     def fit(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> tuple[HeightFieldChart, float]:
         """(chart, rms): the local chart around the surface point nearest ``p_O`` [m, frame
         O] and the fit's weighted RMS height residual [m] at the vertices."""

@@ -1,0 +1,130 @@
+"""Mesh objects through the whole pipeline, against the analytic shape they tessellate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from sgi_drake.objects.mesh import write_obj
+from sgi_drake.objects.mesh_shapes import tessellated_cylinder
+from sgi_drake.resources import diagrams_dir
+from sgi_drake.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    """The paper's cylinder grasp twice: on the analytic cylinder (local charts) and on a
+    ≥ 20 000-triangle tessellation of it (a mesh file), the same contact points."""
+    from sgi_drake.objects.analytic import Cylinder
+
+    folder = tmp_path_factory.mktemp("mesh")
+    mesh = tessellated_cylinder(0.03, 0.15, triangles=20_000)
+    assert len(mesh.faces) >= 20_000
+    write_obj(mesh, folder / "cylinder.obj")
+    data = yaml.safe_load((diagrams_dir() / "cylinder.yaml").read_text())
+    c = Cylinder(0.03, 0.15)
+    data["contact_points"] = {f: c.frame(*uv)[0].tolist() for f, uv in data.pop("contacts").items()}
+    data["sgi"]["epsilon_contact"] = [0.00012, 0.0004]
+    analytic = folder / "analytic.yaml"
+    analytic.write_text(yaml.safe_dump(data))
+    data["object"] = {"shape": "mesh", "file": "cylinder.obj", "mass": 0.2, "friction": 0.8}
+    meshed = folder / "mesh.yaml"
+    meshed.write_text(yaml.safe_dump(data))
+    return load_scenario(analytic), load_scenario(meshed)
+
+
+def test_mesh_gives_the_analytic_gfo(pair):
+    from sgi_drake.evaluation import evaluate
+
+    a, m = (evaluate(s) for s in pair)
+    assert m.F == pytest.approx(a.F, rel=1e-3)
+    assert np.abs(m.p_OC - a.p_OC).max() < 1e-5  # the patches' contact points, within 10 µm
+    cos = np.einsum("ij,ij->i", m.R_OC[:, :, 2], a.R_OC[:, :, 2])
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.05
+
+
+def test_mesh_sensitivities_match_differences_within_the_chart(pair):
+    """The fitted patch is a polynomial chart: dz/dp by the KKT and IK derivatives against
+    Richardson-extrapolated central differences of re-solved evaluations in the same charts."""
+    from sgi_drake.sensitivities import sensitivity
+
+    s = pair[1]
+    sens = sensitivity(s)
+    problem = s.problem()
+    p0 = s.initial_parameters
+    q0 = sens.evaluation.q
+
+    def z(p):
+        return problem.evaluate(p, q0).z
+
+    scale = np.abs(sens.dz_dp).max()
+    for i in range(p0.size):
+        e = np.zeros_like(p0)
+        e[i] = 1.0
+        h = 2e-5 if i >= 13 else 2e-6
+        d1 = (z(p0 + h * e) - z(p0 - h * e)) / (2 * h)
+        d2 = (z(p0 + h / 2 * e) - z(p0 - h / 2 * e)) / h
+        assert abs(sens.dz_dp[i] - (4 * d2 - d1) / 3) <= 1e-5 * scale, i
+
+
+def test_sgi_on_the_mesh_ends_near_the_analytic_run(pair):
+    from sgi_drake.sgi import Sgi
+
+    runs = [Sgi(s, "corrected", max_iterations=40).run() for s in pair]
+    (a, m) = runs
+    assert m.final.z < m.initial.z - 0.1
+    assert m.final.z == pytest.approx(a.final.z, rel=0.02)
+    mesh = pair[1].object_model()
+    from scipy.spatial import cKDTree
+
+    # The final contacts lie on the mesh: within 0.5 mm of its surface (here: of its vertices'
+    # cylinder, which the facets approximate to 4 µm).
+    for p in m.final.p_OC:
+        assert abs(np.hypot(p[0], p[1]) - 0.03) < 5e-4
+    assert cKDTree(mesh.triangles[0]).query(m.final.p_OC)[0].max() < 5e-3
+
+
+def _mesh_scenario(folder, obj: dict):
+    data = yaml.safe_load((diagrams_dir() / "cylinder.yaml").read_text())
+    data["contact_points"] = {f: [0.03, 0.0, 0.0] for f in data.pop("contacts")}
+    data["object"] = dict({"shape": "mesh", "mass": 0.2, "friction": 0.8}, **obj)
+    path = folder / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize("case", ["missing", "not a mesh", "open", "flat", "absurd scale",
+                                  "com without inertia"])
+def test_bad_meshes_are_exit_2_naming_the_file(tmp_path, case):
+    import subprocess
+    import sys
+
+    import trimesh
+
+    box = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
+    obj = {"file": "m.obj"}
+    if case == "not a mesh":
+        (tmp_path / "m.obj").write_text("this is not a mesh\n")
+    elif case == "open":
+        write_obj(trimesh.Trimesh(box.vertices, box.faces[:-2]), tmp_path / "m.obj")
+    elif case == "flat":
+        flat = box.copy()
+        flat.vertices[:, 2] = 0.0
+        write_obj(flat, tmp_path / "m.obj")
+    else:
+        write_obj(box, tmp_path / "m.obj")
+    if case == "absurd scale":
+        obj["scale"] = 1e9
+    if case == "com without inertia":
+        obj["com"] = [0.0, 0.0, 0.0]
+    if case == "missing":
+        obj["file"] = "nowhere.obj"
+    proc = subprocess.run([sys.executable, "-m", "sgi_drake.cli", "run", str(_mesh_scenario(tmp_path, obj)),
+                           "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr[-800:]
+    assert "Traceback" not in proc.stderr
+    line = proc.stderr.strip()
+    assert "\n" not in line, line
+    assert ("m.obj" in line or "nowhere.obj" in line or "object.inertia" in line), line
+    assert not (tmp_path / "o").exists()
