@@ -302,7 +302,7 @@ def cmd_init(args) -> int:
     header = (f"# Found by `sgi-drake init {args.object} --seed {args.seed}` (sgi-drake {__version__}):\n"
               f"# attempt {grasp.attempt} of a seeded search ({grasp.wall_time_s:.1f} s): every fingertip\n"
               f"# on the surface on its pad, joints >= 0.1 rad inside their limits, clearance "
-              f"{grasp.clearance * 1e3:.2f} mm, GFO feasible.\n"
+              f"{grasp.clearance * 1e3:.2f} mm, GFO feasible (also at mu/1.25), the hold check holds it.\n"
               f"# At the initial grasp F = {grasp.F:.6g} N, 1/M = {grasp.inv_manipulability:.6g}, "
               f"Q = {grasp.joint_limit_measure:.6g};\n"
               "# the weights make each term of z equal to 1 there (w1 = 1/F0, w2 = M0, w3 = 1/Q0).\n")

@@ -9,8 +9,9 @@ of the pad normal), the links keep SEARCH_CLEARANCE from each other, the palm an
 object, and every joint stays JOINT_MARGIN inside its limits (bounds). A candidate is then
 checked by the real pipeline: the scenario's IK puts each fingertip exactly on its contact,
 the GFO must hold the object, joints ≥ ACCEPT_MARGIN from their limits, the pads within
-PAD_HALF_ANGLE, every link ≥ MIN_CLEARANCE clear, and the GFO feasible also with the hold
-check's friction margin (μ/1.25). Up to ``attempts`` draws are tried.
+PAD_HALF_ANGLE, every link ≥ MIN_CLEARANCE clear, the GFO feasible also with the hold
+check's friction margin (μ/1.25), and (last, as it costs seconds) the simulated hold check
+holds the grasp. Up to ``attempts`` draws are tried.
 """
 
 from __future__ import annotations
@@ -182,8 +183,9 @@ def _scenario_data(obj_spec_data: dict, grasp: InitialGrasp, weights, gravity, n
     }
 
 
-def verify(scenario) -> tuple[str | None, dict]:
-    """Check a scenario's initial grasp as ``init`` promises: (why it fails or None, numbers)."""
+def verify(scenario, hold: bool = True) -> tuple[str | None, dict]:
+    """Check a scenario's initial grasp as ``init`` promises: (why it fails or None, numbers).
+    With ``hold`` the last check is the simulated hold check of the grasp."""
     from .evaluation import GfoInfeasibleError
     from .kinematics import PAD_HALF_ANGLE, IkError
     from .sgi import object_pose_in_hand
@@ -218,6 +220,13 @@ def verify(scenario) -> tuple[str | None, dict]:
     if report.collides(MIN_CLEARANCE):
         return (f"the clearance is {report.min_distance * 1e3:.3g} mm (need {MIN_CLEARANCE * 1e3:g} mm)",
                 numbers)
+    if hold:
+        from .hold import hold_check
+
+        held = hold_check(scenario, ev, grasp="initial")
+        numbers["hold"] = held
+        if not held.held:
+            return "the hold check does not hold it (simulated, 2 s and the 60 s creep projection)", numbers
     return None, numbers
 
 

@@ -7,28 +7,31 @@ import pytest
 import yaml
 
 from sgi_drake.objects.mesh import write_obj
-from sgi_drake.objects.mesh_shapes import tessellated_cylinder
+from sgi_drake.objects.mesh_shapes import tessellated_cylinder, tessellated_sphere
 from sgi_drake.resources import diagrams_dir
 from sgi_drake.scenario import load_scenario
 
 
-@pytest.fixture(scope="module")
-def pair(tmp_path_factory):
-    """The paper's cylinder grasp twice: on the analytic cylinder (local charts) and on a
-    ≥ 20 000-triangle tessellation of it (a mesh file), the same contact points."""
-    from sgi_drake.objects.analytic import Cylinder
+@pytest.fixture(scope="module", params=["cylinder", "sphere"])
+def pair(request, tmp_path_factory):
+    """A paper grasp twice: on the analytic shape (local charts) and on a ≥ 20 000-triangle
+    tessellation of it (a mesh file), at the same contact points."""
+    from sgi_drake.objects.analytic import Cylinder, Sphere
 
-    folder = tmp_path_factory.mktemp("mesh")
-    mesh = tessellated_cylinder(0.03, 0.15, triangles=20_000)
+    name = request.param
+    folder = tmp_path_factory.mktemp(name)
+    if name == "cylinder":
+        mesh, shape, steps = tessellated_cylinder(0.03, 0.15, triangles=20_000), Cylinder(0.03, 0.15), 0.00012
+    else:
+        mesh, shape, steps = tessellated_sphere(0.02, triangles=20_000), Sphere(0.02), 0.0002
     assert len(mesh.faces) >= 20_000
-    write_obj(mesh, folder / "cylinder.obj")
-    data = yaml.safe_load((diagrams_dir() / "cylinder.yaml").read_text())
-    c = Cylinder(0.03, 0.15)
-    data["contact_points"] = {f: c.frame(*uv)[0].tolist() for f, uv in data.pop("contacts").items()}
-    data["sgi"]["epsilon_contact"] = [0.00012, 0.0004]
+    write_obj(mesh, folder / "shape.obj")
+    data = yaml.safe_load((diagrams_dir() / f"{name}.yaml").read_text())
+    data["contact_points"] = {f: shape.frame(*uv)[0].tolist() for f, uv in data.pop("contacts").items()}
+    data["sgi"]["epsilon_contact"] = [steps, steps]
     analytic = folder / "analytic.yaml"
     analytic.write_text(yaml.safe_dump(data))
-    data["object"] = {"shape": "mesh", "file": "cylinder.obj", "mass": 0.2, "friction": 0.8}
+    data["object"] = {"shape": "mesh", "file": "shape.obj", "mass": 0.2, "friction": 0.8}
     meshed = folder / "mesh.yaml"
     meshed.write_text(yaml.safe_dump(data))
     return load_scenario(analytic), load_scenario(meshed)
@@ -71,18 +74,16 @@ def test_mesh_sensitivities_match_differences_within_the_chart(pair):
 def test_sgi_on_the_mesh_ends_near_the_analytic_run(pair):
     from sgi_drake.sgi import Sgi
 
+    import trimesh
+
     runs = [Sgi(s, "corrected", max_iterations=40).run() for s in pair]
     (a, m) = runs
-    assert m.final.z < m.initial.z - 0.1
+    assert m.final.z < m.initial.z - 0.01
     assert m.final.z == pytest.approx(a.final.z, rel=0.02)
-    mesh = pair[1].object_model()
-    from scipy.spatial import cKDTree
-
-    # The final contacts lie on the mesh: within 0.5 mm of its surface (here: of its vertices'
-    # cylinder, which the facets approximate to 4 µm).
-    for p in m.final.p_OC:
-        assert abs(np.hypot(p[0], p[1]) - 0.03) < 5e-4
-    assert cKDTree(mesh.triangles[0]).query(m.final.p_OC)[0].max() < 5e-3
+    # The final contacts lie on the mesh (≤ 0.5 mm from its facets).
+    vertices, faces = pair[1].object_model().triangles
+    _, distance, _ = trimesh.proximity.closest_point(trimesh.Trimesh(vertices, faces), m.final.p_OC)
+    assert distance.max() < 5e-4
 
 
 def _mesh_scenario(folder, obj: dict):

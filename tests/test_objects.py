@@ -208,7 +208,8 @@ def test_bad_object_blocks_name_the_key(tmp_path, edit, message):
     assert message in str(err.value)
 
 
-INIT_SCENARIOS = ["cylinder_r4", "ellipsoid", "rounded_box"]
+# The scenarios `sgi-drake init diagrams/objects/NAME.yaml --out diagrams/NAME.yaml` wrote.
+INIT_SCENARIOS = ["cylinder_r4", "ellipsoid", "rounded_box", "bottle", "rock"]
 
 
 @pytest.mark.parametrize("name", INIT_SCENARIOS)
@@ -234,3 +235,78 @@ def test_init_scenarios_keep_their_promises(name):
     assert w.w1 * ev.F == pytest.approx(1, rel=1e-5)
     assert w.w2 * ev.inv_manipulability == pytest.approx(1, rel=1e-5)
     assert w.w3 * ev.joint_limit_measure == pytest.approx(1, rel=1e-5)
+
+
+def _cli(*args, timeout=300):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "sgi_drake.cli", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_init_exits_3_with_the_reasons_when_it_finds_nothing(tmp_path):
+    """A 40 cm ball: no five-finger pad grasp of this hand exists."""
+    obj = tmp_path / "ball.yaml"
+    obj.write_text("object: {shape: sphere, radius: 0.2, mass: 0.2, friction: 0.8}\n")
+    proc = _cli("init", obj, "--out", tmp_path / "s.yaml", "--attempts", 2, "--quiet")
+    assert proc.returncode == 3, proc.stderr
+    assert "no feasible grasp in 2 attempts (seed 0)" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "s.yaml").exists()
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("name: x\n", "object: missing"),
+    ("object: {shape: cube, mass: 0.2, friction: 0.8}\n", "object.shape: must be one of"),
+    ("object: {shape: mesh, file: none.obj, mass: 0.2, friction: 0.8}\n", "none.obj"),
+    ("object: {shape: sphere, radius: 0.02, mass: 0.2, friction: 0.8}\ngravity: [0, 0, 0]\n", "gravity"),
+])
+def test_init_refuses_bad_object_files(tmp_path, text, fragment):
+    obj = tmp_path / "o.yaml"
+    obj.write_text(text)
+    proc = _cli("init", obj, "--out", tmp_path / "s.yaml", "--quiet")
+    assert proc.returncode == 2, proc.stderr
+    assert fragment in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "s.yaml").exists()
+
+
+def test_a_search_draw_is_deterministic_for_a_seed():
+    from sgi_drake.grasp_search import _Search
+
+    obj = build_object(_spec(dict(shape="ellipsoid", radii=[0.035, 0.03, 0.05])))
+    draws = []
+    for _ in range(2):
+        result, R0 = _Search(obj).attempt(np.random.default_rng(5))
+        draws.append(np.concatenate([result.x, R0.ravel()]))
+    assert np.array_equal(draws[0], draws[1])
+
+
+@pytest.fixture(scope="module")
+def real_runs():
+    from sgi_drake.sgi import Sgi
+
+    return {name: Sgi(load_scenario(diagrams_dir() / f"{name}.yaml"), "corrected").run()
+            for name in INIT_SCENARIOS}
+
+
+@pytest.mark.parametrize("name", INIT_SCENARIOS)
+def test_real_objects_sgi_lowers_z_on_the_surface_and_both_grasps_hold(real_runs, name):
+    """Each object `init` found a grasp for: SGI lowers z, the final contacts lie on the
+    object's surface (≤ 0.5 mm from the mesh's facets, ≤ 1e-9 m from an analytic surface),
+    and the hold check holds the initial and the final grasp."""
+    import trimesh
+
+    from sgi_drake.hold import hold_check
+
+    s = load_scenario(diagrams_dir() / f"{name}.yaml")
+    result = real_runs[name]
+    assert result.final.z < result.initial.z - 0.05, (result.termination, result.final.z)
+    obj = s.object_model()
+    if obj.triangles:
+        _, distance, _ = trimesh.proximity.closest_point(trimesh.Trimesh(*obj.triangles), result.final.p_OC)
+        assert distance.max() <= 5e-4
+    else:
+        assert max(abs(obj.surface.phi(p)) for p in result.final.p_OC) <= 1e-9
+    for ev in (result.initial, result.final):
+        report = hold_check(s, ev)
+        assert report.held, report.to_json()
