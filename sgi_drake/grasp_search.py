@@ -83,6 +83,9 @@ class _Search:
         self.q_upper = upper
         # Collision residuals: one slot per pair that has come too close (least squares
         # needs a fixed length: at most max_pairs slots).
+        # Finite-difference step of the least squares: a mesh's fitted patches change a little,
+        # not smoothly, where the vertices near a point change, so its differences need 1e-4.
+        self.diff_step = 1e-4 if getattr(obj, "triangles", ()) else 1e-6
         self.pair_keys: dict = {}
         self.max_pairs = 64
         # Points of the palm's palmar face (H) and the clearance they and the finger joints
@@ -161,7 +164,7 @@ class _Search:
         result = None
         for collisions, evaluations in ((False, 300), (True, 300)):
             result = least_squares(self.residuals, x, args=(R0, collisions), bounds=bounds, method="trf",
-                                   diff_step=1e-6, x_scale=scale, max_nfev=evaluations)
+                                   diff_step=self.diff_step, x_scale=scale, max_nfev=evaluations)
             x = result.x
             if result.cost > STAGE_ONE_GIVE_UP:  # the fingers cannot get around the object from here
                 break

@@ -127,6 +127,9 @@ def trace_columns(parameter_names: list[str]) -> list[str]:
     cols += [f"step.{n}" for n in parameter_names]
     cols += ["dz_predicted", "dz_realised", "equilibrium_residual", "min_joint_margin",
              "min_collision_distance", "wall_time_s"]
+    # Added in #14 (at the end, so older columns keep their places): the contact points in O,
+    # which local charts' p (re-centred to 0 every iteration) does not show.
+    cols += [f"contact.{f}.{c}" for f in FINGERS for c in "xyz"]
     return cols
 
 
@@ -138,7 +141,7 @@ def trace_csv(result, parameter_names: list[str]) -> str:
         writer.writerow([r.iteration, *r.p, *r.q, *np.ravel(r.forces), *r.lam, *r.mu, r.z, r.F,
                          r.inv_manipulability, r.joint_limit_measure, r.z_true, *r.step,
                          r.dz_predicted, r.dz_realised, r.equilibrium_residual, r.min_joint_margin,
-                         r.min_collision_distance, r.wall_time_s])
+                         r.min_collision_distance, r.wall_time_s, *np.ravel(r.contact_points)])
     return out.getvalue()
 
 
@@ -162,6 +165,16 @@ def _grasp_summary(ev, scenario=None) -> dict:
     return out
 
 
+def _object_summary(spec) -> dict:
+    """The object block as given (its kind's keys), a mesh's file with its sha256."""
+    from .objects.spec import file_digest
+
+    out = {k: getattr(spec, k) for k in sorted(spec.given_keys() | {"shape", "mass", "friction"})}
+    if spec.shape == "mesh":
+        out["file"], out["sha256"] = str(spec.path), file_digest(spec.path)
+    return out
+
+
 def summary(result, verification: dict | None = None, scenario=None) -> dict:
     """summary.json (schema: sgi_drake/schemas/summary.schema.json)."""
     out = {
@@ -182,7 +195,8 @@ def summary(result, verification: dict | None = None, scenario=None) -> dict:
                     "sgi_settings": {"epsilon_contact": list(g.epsilon_contact),
                                      "epsilon_wrist": list(g.epsilon_wrist), "delta": g.delta,
                                      "max_iterations": g.max_iterations, "joint_margin": g.joint_margin,
-                                     "collision_margin": g.collision_margin}})
+                                     "collision_margin": g.collision_margin, "chart": scenario.chart},
+                    "object": _object_summary(scenario.object)})
     if verification is not None:
         out["verification"] = verification
     return out

@@ -72,9 +72,9 @@ def test_mesh_sensitivities_match_differences_within_the_chart(pair):
 
 
 def test_sgi_on_the_mesh_ends_near_the_analytic_run(pair):
-    from sgi_drake.sgi import Sgi
-
     import trimesh
+
+    from sgi_drake.sgi import Sgi
 
     runs = [Sgi(s, "corrected", max_iterations=40).run() for s in pair]
     (a, m) = runs

@@ -22,10 +22,7 @@ BLOCKS = [dict(shape="cylinder", radius=0.03, height=0.15), dict(shape="sphere",
 
 
 def _spec(block: dict) -> ObjectSpec:
-    data = dict(block, mass=0.2, friction=0.8)
-    spec = ObjectSpec(**data)
-    spec._given = frozenset(data)
-    return spec
+    return ObjectSpec(**dict(block, mass=0.2, friction=0.8))  # keys given: those not at their default
 
 
 def _frame_vector(chart, uv):

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +68,14 @@ class ObjectSpec:
     _base: str = field(default="", repr=False, compare=False)  # the folder ``file`` is relative to
     _given: frozenset = field(default=frozenset(), repr=False, compare=False)  # keys the YAML gave
 
+    def given_keys(self) -> frozenset:
+        """The keys the YAML gave, or (an ObjectSpec made in Python) those not at their default."""
+        if self._given:
+            return self._given
+        defaults = ObjectSpec("", 0.0, 0.0)
+        return frozenset(f.name for f in fields(self) if not f.name.startswith("_")
+                         and getattr(self, f.name) != getattr(defaults, f.name)) | {"shape", "mass", "friction"}
+
     @property
     def path(self) -> Path:
         """The mesh file, resolved against the scenario's folder."""
@@ -104,7 +112,7 @@ def check_object(spec: ObjectSpec) -> None:
     if not spec.mass <= 1e3:
         raise ObjectError("object.mass", f"must be at most 1000 kg, got {spec.mass:g}")
     needed, optional = _KEYS[spec.shape]
-    given = set(spec._given) - {"shape", "mass", "friction"}
+    given = set(spec.given_keys()) - {"shape", "mass", "friction"}
     for key in sorted(needed - given):
         raise ObjectError(f"object.{key}", f"missing (a {spec.shape} needs {', '.join(sorted(needed))})")
     for key in sorted(given - needed - optional):
