@@ -73,8 +73,9 @@ class ObjectSpec:
         if self._given:
             return self._given
         defaults = ObjectSpec("", 0.0, 0.0)
-        return frozenset(f.name for f in fields(self) if not f.name.startswith("_")
-                         and getattr(self, f.name) != getattr(defaults, f.name)) | {"shape", "mass", "friction"}
+        changed = {f.name for f in fields(self)
+                   if not f.name.startswith("_") and getattr(self, f.name) != getattr(defaults, f.name)}
+        return frozenset(changed | {"shape", "mass", "friction"})
 
     @property
     def path(self) -> Path:
