@@ -1,7 +1,9 @@
 # The paper's cylinder (Ø 6 cm × 15 cm, 200 g, μ = 0.8), standing upright: gravity is −z of
 # the object frame O, which is the cylinder's axis. A five-finger side grasp.
 #
-# The initial grasp was found by diagrams/find_initial_grasps.py (`... cylinder`): every
+# The initial grasp was found by the object-specific search that preceded `sgi-drake init`
+# (diagrams/find_initial_grasps.py, removed in #14: see the git history; kept, not
+# regenerated, because the paper experiments of #13 are measured on it): every
 # fingertip reaches its contact on its pad with each joint ≥ 0.1 rad from its limits,
 # the links keep ≥ 2.5 mm from each other, the palm and the object (SceneGraph, the
 # rounded proximal links of models/sdf/generate_hand.py), J1 and J2 of every finger are

@@ -1,7 +1,9 @@
 # The paper's sphere (Ø 4 cm, 200 g, μ = 0.8); gravity is −z of the object frame O.
 # A five-finger fingertip grasp.
 #
-# The initial grasp was found by diagrams/find_initial_grasps.py (`... sphere`): every
+# The initial grasp was found by the object-specific search that preceded `sgi-drake init`
+# (diagrams/find_initial_grasps.py, removed in #14: see the git history; kept, not
+# regenerated, because the paper experiments of #13 are measured on it): every
 # fingertip reaches its contact on its pad with each joint ≥ 0.1 rad from its limits,
 # J1 and J2 flexed by ≥ 0.1 rad, every link ≥ 1 mm from every other link, the palm and
 # the object (1.03 mm, index and middle fingertips: the 21 mm wide fingertips leave

@@ -38,7 +38,7 @@ class CollisionChecker:
     """Hand (palm welded at the world = H) and a free object posed at X_HO."""
 
     def __init__(self, obj, query_distance: float = 0.05):
-        """``obj``: the scenario's ``ObjectSpec`` or its ``GraspedObject`` (or the name of a paper object)."""
+        """``obj``: the scenario's ``ObjectSpec`` or its ``GraspedObject``."""
         from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
         from pydrake.systems.framework import DiagramBuilder
 
@@ -47,7 +47,7 @@ class CollisionChecker:
         parser = make_parser(plant)
         add_hand(plant, parser)
         self.object_instance = add_object(plant, obj, parser)
-        object_name = obj if isinstance(obj, str) else getattr(obj, "name", None) or obj.shape
+        object_name = obj.shape if hasattr(obj, "shape") else obj.name
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("hand"))
         plant.Finalize()
         self.plant, self.scene_graph = plant, scene_graph

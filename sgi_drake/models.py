@@ -1,4 +1,4 @@
-"""Load the hand and the grasped objects into a MultibodyPlant, offline.
+"""Load the hand and the grasped object into a MultibodyPlant, offline.
 
 The models ship in ``models/`` (a ROS-style package named ``sgi_drake``), so
 ``package://sgi_drake/sdf/<file>.sdf`` resolves without network access.
@@ -11,10 +11,6 @@ from pathlib import Path
 
 FINGERS = ("thumb", "index", "middle", "ring", "little")
 HAND_MODEL = "package://sgi_drake/sdf/dlr_hit_hand_ii.sdf"
-OBJECT_MODELS = {
-    "cylinder": "package://sgi_drake/sdf/cylinder.sdf",
-    "sphere": "package://sgi_drake/sdf/sphere.sdf",
-}
 # The spherical fingertip surface (see the SDF's header and models/sdf/generate_hand.py).
 FINGERTIP_RADIUS = 0.0105
 
@@ -62,15 +58,11 @@ def add_object(plant, obj, parser=None):
     ``obj`` is a scenario's ``ObjectSpec`` (or its ``GraspedObject``): the body is built
     from it (shape and sizes, mass, inertia, friction, convex pieces of a mesh), so the
     plant, SceneGraph, Meshcat and the hold check see the very object the GFO and the IK
-    see. A name (``cylinder``, ``sphere``) loads the paper's fixed object from
-    ``models/sdf/`` instead (kept for the hand-model tests).
+    see. (``parser`` is accepted for the old signature and unused.)
     """
-    if isinstance(obj, str):
-        if obj not in OBJECT_MODELS:
-            raise ValueError(f"unknown object {obj!r}: expected one of {sorted(OBJECT_MODELS)}")
-        parser = parser or make_parser(plant)
-        (instance,) = parser.AddModels(url=OBJECT_MODELS[obj])
-        return instance
-    from .objects.spec import GraspedObject, build_object
+    from .objects.spec import GraspedObject, ObjectSpec, build_object
 
+    if not isinstance(obj, (ObjectSpec, GraspedObject)):
+        raise ValueError(f"unknown object {obj!r}: an object is built from a scenario's object block "
+                         "(an ObjectSpec); the fixed cylinder.sdf and sphere.sdf are gone (#14)")
     return (obj if isinstance(obj, GraspedObject) else build_object(obj)).add_to(plant)

@@ -154,8 +154,11 @@ def test_fingertip_sphere_is_the_distal_capsule_end_cap(hand):
 def test_objects_mass_and_inertia(name, inertia):
     from pydrake.multibody.plant import MultibodyPlant
 
+    from sgi_drake.resources import diagrams_dir
+    from sgi_drake.scenario import load_scenario
+
     plant = MultibodyPlant(0.0)
-    add_object(plant, name)
+    add_object(plant, load_scenario(diagrams_dir() / f"{name}.yaml").object)
     plant.Finalize()
     body = plant.GetBodyByName(name)
     context = plant.CreateDefaultContext()

@@ -107,7 +107,7 @@ def test_initial_grasp_is_feasible():
         from pydrake.math import RigidTransform, RollPitchYaw
 
         X_OH = RigidTransform(RollPitchYaw(s.wrist_rpy), s.wrist_xyz)
-        report = CollisionChecker(name).check(ev.q, X_OH.inverse())
+        report = CollisionChecker(s.object).check(ev.q, X_OH.inverse())
         assert not report.collides(s.sgi.collision_margin), report
         assert ev.gfo.optimal and ev.F > 0
 
