@@ -307,3 +307,22 @@ def test_real_objects_sgi_lowers_z_on_the_surface_and_both_grasps_hold(real_runs
     for ev in (result.initial, result.final):
         report = hold_check(s, ev)
         assert report.held, report.to_json()
+
+
+def test_curvature_of_every_chart_kind():
+    """The shape operator from the charts' AutoDiffXd: closed forms for the analytic shapes
+    (global and local charts) and a fitted patch of a 20 480-triangle sphere within 2 %."""
+    from sgi_drake.objects.charts import shape_operator
+    from sgi_drake.objects.mesh import MeshSurface
+    from sgi_drake.objects.mesh_shapes import tessellated_sphere
+
+    e = Ellipsoid((0.04, 0.03, 0.05))
+    for chart, uv in ((e, (0.0, np.pi / 2)), (e.local_chart([0.05, 0.0, 0.0]), (0.0, 0.0))):
+        kappa, directions = shape_operator(chart, *uv)
+        np.testing.assert_allclose(kappa, [0.04 / 0.03**2, 0.04 / 0.05**2], rtol=1e-9)
+        np.testing.assert_allclose(np.abs(directions.T), [[0, 1, 0], [0, 0, 1]], atol=1e-9)
+    kappa, _ = shape_operator(Cylinder(0.03, 0.15).local_chart([0.05, 0.01, 0.01]))
+    np.testing.assert_allclose(kappa, [1 / 0.03, 0.0], atol=1e-9)
+    np.testing.assert_allclose(shape_operator(Sphere(0.02), 0.3, 1.0)[0], [50.0, 50.0], rtol=1e-12)
+    kappa, _ = shape_operator(MeshSurface(tessellated_sphere(0.02)).local_chart([0.012, 0.01, 0.013]))
+    np.testing.assert_allclose(kappa, [50.0, 50.0], rtol=0.02)

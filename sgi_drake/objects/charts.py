@@ -78,11 +78,7 @@ class HeightFieldChart:
         return p_OC, frame_from_normal(n, e1)
 
     def coordinate_error(self, u, v) -> str | None:
-        r = float(np.hypot(u, v))
-        if r > self.radius:
-            return (f"(du, dv) is {r * 1e3:.3g} mm from the chart's centre, beyond its "
-                    f"{self.radius * 1e3:.3g} mm patch")
-        return None
+        return _beyond(u, v, self.radius)
 
 
 @dataclass(frozen=True)
@@ -142,15 +138,20 @@ class ImplicitChart:
         return p_OC, frame_from_normal(n, e1)
 
     def coordinate_error(self, u, v) -> str | None:
-        r = float(np.hypot(u, v))
-        if r > self.radius:
-            return (f"(du, dv) is {r * 1e3:.3g} mm from the chart's centre, beyond the "
-                    f"{self.radius * 1e3:.3g} mm a step may move")
+        if beyond := _beyond(u, v, self.radius):
+            return beyond
         try:
             self._height(float(u), float(v))
         except FloatingPointError as err:
             return str(err)
         return None
+
+
+def _beyond(u, v, radius: float) -> str | None:
+    r = float(np.hypot(u, v))
+    if r > radius:
+        return f"(du, dv) is {r * 1e3:.3g} mm from the chart's centre, beyond its {radius * 1e3:.3g} mm"
+    return None
 
 
 def _value(x) -> float:
@@ -161,3 +162,24 @@ def chart_frames(charts, uv) -> tuple[np.ndarray, np.ndarray]:
     """Contact positions (nc, 3) and frames (nc, 3, 3): contact i in ``charts[i]`` at uv[i]."""
     frames = [chart.frame(u, v) for chart, (u, v) in zip(charts, uv, strict=True)]
     return np.array([p for p, _ in frames]), np.array([R for _, R in frames])
+
+
+def shape_operator(chart, u: float = 0.0, v: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The local second-order shape at chart point (u, v): (principal curvatures κ1 ≥ κ2
+    [1/m], principal directions (3, 2) in O as columns). Positive κ bends toward the inward
+    normal (a convex object: a sphere of radius R has κ = 1/R twice, a cylinder 1/R and 0).
+
+    From AutoDiffXd through the chart's own ``frame``: with T = [t1, t2], P = ∂p/∂(u, v) and
+    N = ∂n/∂(u, v), the shape operator in the tangent basis is S = −(TᵀN)(TᵀP)⁻¹ (dn = −S dp).
+    """
+    from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+
+    p_ad, R_ad = chart.frame(*InitializeAutoDiff(np.array([u, v], dtype=float)).flatten())
+    P = ExtractGradient(p_ad)
+    N = ExtractGradient(R_ad[:, 2])
+    R = np.array([[_value(x) for x in row] for row in R_ad])
+    T = R[:, :2]
+    S = -(T.T @ N) @ np.linalg.inv(T.T @ P)
+    S = 0.5 * (S + S.T)  # symmetric in an orthonormal tangent basis (up to rounding)
+    kappa, W = np.linalg.eigh(S)
+    return kappa[::-1], T @ W[:, ::-1]
