@@ -630,8 +630,8 @@ def build_parser() -> argparse.ArgumentParser:
     init.add_argument("--out", metavar="SCENARIO", required=True, help="the scenario YAML to write")
     init.add_argument("--seed", type=int, default=0, help="the search's seed (default 0): same seed, "
                       "same grasp")
-    init.add_argument("--attempts", type=int, default=60, help="draws to try (default 60)")
-    init.add_argument("--time-limit", type=float, default=180.0, help="seconds (default 180)")
+    init.add_argument("--attempts", type=int, default=200, help="draws to try (default 200)")
+    init.add_argument("--time-limit", type=float, default=900.0, help="seconds (default 900)")
     init.add_argument("--name", help="the scenario's name (default: the --out file's stem)")
     init.add_argument("--quiet", action="store_true")
     init.set_defaults(func=cmd_init)
