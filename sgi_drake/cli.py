@@ -280,6 +280,8 @@ def cmd_init(args) -> int:
 
     if args.seed < 0:
         raise InputError(f"--seed: must be >= 0, got {args.seed}")
+    if not 1 <= args.attempts <= 100_000:
+        raise InputError(f"--attempts: must be between 1 and 100000, got {args.attempts}")
     if not (math.isfinite(args.time_limit) and 0 < args.time_limit <= 36000):
         raise InputError(f"--time-limit: must be in (0, 36000] s, got {args.time_limit}")
     out = Path(args.out)

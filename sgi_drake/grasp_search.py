@@ -220,9 +220,11 @@ def verify(scenario, hold: bool = True) -> tuple[str | None, dict]:
         return f"a joint is {margin:.3g} rad from its limit (need {ACCEPT_MARGIN})", numbers
     if pad > PAD_HALF_ANGLE:
         return f"a contact is {np.degrees(pad):.3g}° off its pad's normal", numbers
-    if report.collides(MIN_CLEARANCE):
+    if report.min_distance < MIN_CLEARANCE:
         return (f"the clearance is {report.min_distance * 1e3:.3g} mm (need {MIN_CLEARANCE * 1e3:g} mm)",
                 numbers)
+    if report.collides(MIN_CLEARANCE):
+        return f"a distal link sinks {report.tip_penetration * 1e3:.3g} mm into the object", numbers
     if hold:
         from .hold import hold_check
 
