@@ -343,7 +343,7 @@ def bench_objects(queries: int, with_init: bool) -> dict:
             spec, block, gravity = load_object_file(path)
             t0 = time.perf_counter()
             try:
-                find_initial_grasp(spec, block, 0, gravity, attempts=120, time_limit=600)
+                find_initial_grasp(spec, block, 0, gravity, attempts=200, time_limit=900)
                 times[path.stem] = time.perf_counter() - t0
             except NoGraspFound:
                 times[path.stem] = float("nan")
@@ -542,6 +542,8 @@ def main(argv=None) -> int:
                         help="folder for results.md, the plot and results.json (default results/bench)")
     parser.add_argument("--update", action="store_true",
                         help="write the committed benchmarks/results.md, scaling.png and results.json")
+    parser.add_argument("--init", action="store_true",
+                        help="also time `sgi-drake init` (seed 0) on every diagrams/objects file (~30 min)")
     parser.add_argument("--only", choices=("gfo", "cli_batch", "sensitivity", "sgi", "objects", "scaling",
                                            "black_box"),
                         help="run one part and print its numbers (writes no files)")
@@ -549,7 +551,7 @@ def main(argv=None) -> int:
     n = 30 if args.quick else 200
     parts = {"gfo": lambda: bench_gfo(n), "cli_batch": lambda: bench_cli_batch(300 if args.quick else 3000),
              "sensitivity": lambda: bench_sensitivity(5 if args.quick else 40),
-             "sgi": bench_sgi, "objects": lambda: bench_objects(300 if args.quick else 3000, not args.quick),
+             "sgi": bench_sgi, "objects": lambda: bench_objects(300 if args.quick else 3000, args.init),
              "scaling": lambda: bench_scaling(5 if args.quick else 30),
              "black_box": lambda: bench_black_box(300 if args.quick else 3000)}
     if args.only:
