@@ -16,6 +16,7 @@ holds the grasp. Up to ``attempts`` draws are tried.
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass
 
@@ -68,6 +69,8 @@ def _rotation(rotvec) -> np.ndarray:
 
 
 class _Search:
+    """The search's models (hand kinematics, collision checker) for one object, and one draw."""
+
     def __init__(self, obj):
         from .collision import CollisionChecker
         from .kinematics import HandKinematics
@@ -81,11 +84,11 @@ class _Search:
         flexed = np.tile([False, True, True], 5)
         self.q_lower = np.where(flexed, np.maximum(lower, MIN_FLEXION), lower)
         self.q_upper = upper
-        # Collision residuals: one slot per pair that has come too close (least squares
-        # needs a fixed length: at most max_pairs slots).
         # Finite-difference step of the least squares: a mesh's fitted patches change a little,
         # not smoothly, where the vertices near a point change, so its differences need 1e-4.
         self.diff_step = 1e-4 if getattr(obj, "triangles", ()) else 1e-6
+        # Collision residuals: one slot per pair that has come too close (least squares
+        # needs a fixed length: at most max_pairs slots).
         self.pair_keys: dict = {}
         self.max_pairs = 64
         # Points of the palm's palmar face (H) and the clearance they and the finger joints
@@ -112,8 +115,10 @@ class _Search:
                          for f in kin.distal_frames])
 
     def residuals(self, x, R0, collisions: bool = True) -> np.ndarray:
-        """Fingertip-sphere gaps to the surface (×1000, m → mm), pad-angle excesses [rad] and,
-        with ``collisions``, the clearance shortfall and distal-link penetration (×300)."""
+        """Fingertip-sphere gaps to the surface (×1000, m → mm), pad-angle excesses [rad], and
+        either the proxy points' clearance shortfalls (×1000) or, with ``collisions``, one
+        SceneGraph clearance shortfall per geometry pair (×100; a distal link and the object:
+        its penetration)."""
         from pydrake.math import RigidTransform, RotationMatrix
 
         R_HO = _rotation(x[:3]) @ R0
@@ -285,8 +290,8 @@ def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0
         weights = tuple(float(f"{w:.6g}") for w in weights)
         return grasp, _scenario_data(obj_spec_data, grasp, weights, gravity, name)
     counts: dict[str, int] = {}
-    for reason in reasons:
-        kind = reason.split(": ", 1)[-1].split(" (")[0]
+    for reason in reasons:  # counted by kind: the reason without its numbers
+        kind = re.sub(r"-?\d[\d.e+-]*", "…", reason.split(": ", 1)[-1].split(" (")[0])
         counts[kind] = counts.get(kind, 0) + 1
     tally = "; ".join(f"{n}× {kind}" for kind, n in sorted(counts.items(), key=lambda kv: -kv[1]))
     raise NoGraspFound(f"no feasible grasp in {len(reasons)} attempts (seed {seed}): {tally}")
