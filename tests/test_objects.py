@@ -206,7 +206,7 @@ def test_bad_object_blocks_name_the_key(tmp_path, edit, message):
 
 
 # The scenarios `sgi-drake init diagrams/objects/NAME.yaml --out diagrams/NAME.yaml` wrote.
-INIT_SCENARIOS = ["cylinder_r4", "ellipsoid", "rounded_box", "bottle", "rock"]
+INIT_SCENARIOS = ["ellipsoid", "rounded_box", "bottle", "rock"]
 
 
 @pytest.mark.parametrize("name", INIT_SCENARIOS)

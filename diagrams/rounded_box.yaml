@@ -1,0 +1,33 @@
+# Found by `sgi-drake init diagrams/objects/rounded_box.yaml --seed 0` (sgi-drake 0.1.0):
+# attempt 135 of a seeded search (557.1 s): every fingertip
+# on the surface on its pad, joints >= 0.1 rad inside their limits, clearance 2.00 mm, GFO feasible (also at mu/1.25), the hold check holds it.
+# At the initial grasp F = 3.54972 N, 1/M = 3.51011e+18, Q = 0.660947;
+# the weights make each term of z equal to 1 there (w1 = 1/F0, w2 = M0, w3 = 1/Q0).
+name: rounded_box
+object:
+  shape: box
+  size: [0.06, 0.04, 0.12]
+  edge_radius: 0.005
+  mass: 0.2
+  friction: 0.8
+contact_points:
+  thumb: [-0.022732429386260238, -0.019999999999999997, -0.01105448068024553]
+  index: [-0.02999056139385873, -0.015307078123816719, -0.009414550114597046]
+  middle: [-0.03, 0.008650212731612572, -0.02261714376895083]
+  ring: [-0.026641448553867846, 0.019722885415189018, -0.022153531058519332]
+  little: [0.016709593103745094, 0.019999999999999997, 0.00560991824096689]
+wrist_xyz: [-0.023529450013293946, 0.01302996873272267, 0.1771326688345412]
+wrist_rpy: [3.1373496092405047, 0.30222552747512155, -0.6738640758014884]
+initial_q: [-0.12983327648633133, 0.2272535366526015, 0.2436748414094166, -0.01687091898439031, 0.5387899551303681,
+  0.3525530381273449, -0.04259145711732747, 0.38746464853145135, 0.392292666006267, -0.03659941750707665,
+  0.36257963615898187, 0.2864533735341803, 0.13053608285116067, 0.6607440867779721, 0.29347597430420447]
+weights: {w1: 0.281713, w2: 2.84892e-19, w3: 1.51298}
+gravity: [0.0, 0.0, -9.81]
+sgi:
+  epsilon_contact: [0.0004, 0.0004]
+  epsilon_wrist: [0.0004, 0.0004, 0.0004, 0.004, 0.004, 0.004]
+  delta: 0.0001
+  max_iterations: 400
+  joint_margin: 0.02
+  collision_margin: 0.001
+  chart: local
