@@ -12,6 +12,9 @@ from .models import FINGERS, add_hand, add_object, make_parser
 
 # A fingertip may overlap the object it touches by this much (numerical contact) [m].
 TIP_TOLERANCE = 1e-6
+# A mesh collides as its convex pieces (CoACD), which stand off the fitted patch the
+# fingertips touch by µm: that much overlap is still touching.
+MESH_TIP_TOLERANCE = 2e-5
 
 
 @dataclass
@@ -24,14 +27,15 @@ class CollisionReport:
     min_distance: float
     pair: tuple[str, str]
     tip_penetration: float
+    tip_tolerance: float = TIP_TOLERANCE  # the overlap a touching fingertip may have [m]
 
     @property
     def clearance(self) -> float:
         """``min_distance``, or minus the tip penetration where a fingertip sinks in."""
-        return self.min_distance if self.tip_penetration <= TIP_TOLERANCE else -self.tip_penetration
+        return self.min_distance if self.tip_penetration <= self.tip_tolerance else -self.tip_penetration
 
     def collides(self, margin: float) -> bool:
-        return self.min_distance < margin or self.tip_penetration > TIP_TOLERANCE
+        return self.min_distance < margin or self.tip_penetration > self.tip_tolerance
 
 
 class CollisionChecker:
@@ -56,6 +60,7 @@ class CollisionChecker:
         self.plant_context = plant.GetMyContextFromRoot(self.context)
         self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
         self.object_body = plant.GetBodyByName(object_name)
+        self.tip_tolerance = MESH_TIP_TOLERANCE if object_name == "mesh" else TIP_TOLERANCE
         inspector = scene_graph.model_inspector()
         self._body_of = {}
         for geometry in inspector.GetAllGeometryIds():
@@ -89,7 +94,7 @@ class CollisionChecker:
                 continue  # within one finger: adjacent links overlap at the joints
             if distance < best[0]:
                 best = (distance, (inspector.GetName(id_A), inspector.GetName(id_B)))
-        return CollisionReport(best[0], best[1], tip_penetration)
+        return CollisionReport(best[0], best[1], tip_penetration, self.tip_tolerance)
 
     def pair_distances(self, q: np.ndarray, X_HO) -> dict:
         """{(id_A, id_B): signed distance [m]} of the pairs ``check`` weighs, closer than the
