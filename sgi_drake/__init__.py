@@ -27,6 +27,11 @@ _EXPORTS = {
     "Grasp": "grasp",
     "hold_check": "hold",
     "hold_check_directions": "hold",
+    "ObjectSpec": "objects.spec",
+    "build_object": "objects.spec",
+    "load_object_file": "scenario",
+    "find_initial_grasp": "grasp_search",
+    "run_sgi": "sgi",
 }
 
 __all__ = sorted(_EXPORTS)
