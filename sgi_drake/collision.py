@@ -75,24 +75,35 @@ class CollisionChecker:
         set_finger_positions(self.plant, self.plant_context, q, self._index)
         self.plant.SetFreeBodyPose(self.plant_context, self.object_body, X_HO)
 
-    def check(self, q: np.ndarray, X_HO) -> CollisionReport:
-        """Signed distances at joints q (15,) with the object at X_HO (RigidTransform)."""
+    def _weighed_pairs(self, q: np.ndarray, X_HO):
+        """(query, [(finger or None, id_A, id_B, signed distance)]) at joints q with the object
+        at X_HO: the pairs closer than the query distance that the checks weigh. ``finger``
+        names a touching distal link against the object; pairs within one finger are left
+        out (adjacent links overlap at the joints)."""
         self.set_state(q, X_HO)
         query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        inspector = query.inspector()
-        best = (self.query_distance, ("", ""))
-        tip_penetration = 0.0
         obj = self.object_body.name()
+        out = []
         for id_A, id_B, distance in self._distances(query):
             a, b = self._body_of[id_A], self._body_of[id_B]
             if obj in (a, b):
                 link = b if a == obj else a
-                if link.endswith("_distal"):
-                    tip_penetration = max(tip_penetration, -distance)
-                    continue
-            elif self._finger_of[a] == self._finger_of[b]:
-                continue  # within one finger: adjacent links overlap at the joints
-            if distance < best[0]:
+                tip = self._finger_of[link] if link.endswith("_distal") else None
+                out.append((tip, id_A, id_B, distance))
+            elif self._finger_of[a] != self._finger_of[b]:
+                out.append((None, id_A, id_B, distance))
+        return query, out
+
+    def check(self, q: np.ndarray, X_HO) -> CollisionReport:
+        """Signed distances at joints q (15,) with the object at X_HO (RigidTransform)."""
+        query, pairs = self._weighed_pairs(q, X_HO)
+        inspector = query.inspector()
+        best = (self.query_distance, ("", ""))
+        tip_penetration = 0.0
+        for tip, id_A, id_B, distance in pairs:
+            if tip is not None:
+                tip_penetration = max(tip_penetration, -distance)
+            elif distance < best[0]:
                 best = (distance, (inspector.GetName(id_A), inspector.GetName(id_B)))
         return CollisionReport(best[0], best[1], tip_penetration, self.tip_tolerance)
 
@@ -100,21 +111,10 @@ class CollisionChecker:
         """{(id_A, id_B): signed distance [m]} of the pairs ``check`` weighs, closer than the
         query distance; a touching distal link and the object are keyed ("tip", finger) with
         their least distance (for searches that need one residual per pair)."""
-        self.set_state(q, X_HO)
-        query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        obj = self.object_body.name()
         out = {}
-        for id_A, id_B, distance in self._distances(query):
-            a, b = self._body_of[id_A], self._body_of[id_B]
-            if obj in (a, b):
-                link = b if a == obj else a
-                if link.endswith("_distal"):
-                    key = ("tip", self._finger_of[link])
-                    out[key] = min(out.get(key, np.inf), distance)
-                    continue
-            elif self._finger_of[a] == self._finger_of[b]:
-                continue
-            out[(id_A, id_B)] = distance
+        for tip, id_A, id_B, distance in self._weighed_pairs(q, X_HO)[1]:
+            key = (id_A, id_B) if tip is None else ("tip", tip)
+            out[key] = min(out.get(key, np.inf), distance)
         return out
 
     def hand_surfaces(self, q: np.ndarray, resolution: int = 6) -> list[np.ndarray]:
