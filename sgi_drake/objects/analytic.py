@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .charts import ImplicitChart, basis_from_normal, frame_from_normal
+from .charts import ImplicitChart, basis_from_normal, frame_from_normal, normalized, scalar_value
 
 # Newton's projection onto the surface stops when it moves less than this [m].
 PROJECTION_TOLERANCE = 1e-13
@@ -187,7 +187,7 @@ class Ellipsoid(_Implicit):
         ct, st = np.cos(u), np.sin(u)
         cp, sp = np.cos(v), np.sin(v)
         p_OC = np.array([a * sp * ct, b * sp * st, c * cp])
-        n = -_unit(np.array([b * c * sp * ct, a * c * sp * st, a * b * cp]))
+        n = -normalized(np.array([b * c * sp * ct, a * c * sp * st, a * b * cp]))
         return p_OC, frame_from_normal(n, np.array([-a * st, b * ct, 0.0 * u]))
 
     def coordinate_error(self, u, v) -> str | None:
@@ -320,15 +320,9 @@ class RoundedBox(_Implicit):
             outside = [qk if qk > 0 else 0.0 * qk for qk in q]
             length = np.sqrt(sum(o * o for o in outside))
             return np.array([signs[k] * outside[k] / length for k in range(3)])
-        k = int(np.argmax([float(_value(qk)) for qk in q]))
+        k = int(np.argmax([scalar_value(qk) for qk in q]))
         g = [0.0 * q[0]] * 3
         g[k] = signs[k] + 0.0 * q[k]
         return np.array(g)
 
 
-def _value(x) -> float:
-    return x.value() if hasattr(x, "value") else x
-
-
-def _unit(v):
-    return v / _norm(v)

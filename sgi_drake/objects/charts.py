@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def _normalized(v):
+def normalized(v):
+    """v / ‖v‖ (generic scalar)."""
     return v / np.sqrt(v @ v)
 
 
@@ -35,7 +36,7 @@ def _cross(a, b) -> np.ndarray:
 
 def frame_from_normal(n, e1) -> np.ndarray:
     """[t1, t2, n] as columns: t1 = e1 projected on the plane ⟂ n, normalised; t2 = n × t1."""
-    t1 = _normalized(e1 - (e1 @ n) * n)
+    t1 = normalized(e1 - (e1 @ n) * n)
     return np.array([t1, _cross(n, t1), n]).T
 
 
@@ -74,7 +75,7 @@ class HeightFieldChart:
         h_u = c[1] + 2 * c[3] * u + c[4] * v
         h_v = c[2] + c[4] * u + 2 * c[5] * v
         p_OC = self.origin + u * e1 + v * e2 + h * e3
-        n = _normalized(_cross(e1 + h_u * e3, e2 + h_v * e3))  # = e3 where the patch is flat
+        n = normalized(_cross(e1 + h_u * e3, e2 + h_v * e3))  # = e3 where the patch is flat
         return p_OC, frame_from_normal(n, e1)
 
     def coordinate_error(self, u, v) -> str | None:
@@ -129,12 +130,12 @@ class ImplicitChart:
 
     def frame(self, u, v) -> tuple[np.ndarray, np.ndarray]:
         e1, e2, e3 = self.basis.T
-        h0 = self._height(_value(u), _value(v))
+        h0 = self._height(scalar_value(u), scalar_value(v))
         base = self.origin + u * e1 + v * e2
         p0 = base + h0 * e3
         h = h0 - self.shape.phi(p0) / (self.shape.phi_gradient(p0) @ e3)
         p_OC = base + h * e3
-        n = -_normalized(self.shape.phi_gradient(p_OC))
+        n = -normalized(self.shape.phi_gradient(p_OC))
         return p_OC, frame_from_normal(n, e1)
 
     def coordinate_error(self, u, v) -> str | None:
@@ -154,7 +155,8 @@ def _beyond(u, v, radius: float) -> str | None:
     return None
 
 
-def _value(x) -> float:
+def scalar_value(x) -> float:
+    """The float value of a float or an AutoDiffXd."""
     return float(x.value()) if hasattr(x, "value") else float(x)
 
 
@@ -177,7 +179,7 @@ def shape_operator(chart, u: float = 0.0, v: float = 0.0) -> tuple[np.ndarray, n
     p_ad, R_ad = chart.frame(*InitializeAutoDiff(np.array([u, v], dtype=float)).flatten())
     P = ExtractGradient(p_ad)
     N = ExtractGradient(R_ad[:, 2])
-    R = np.array([[_value(x) for x in row] for row in R_ad])
+    R = np.array([[scalar_value(x) for x in row] for row in R_ad])
     T = R[:, :2]
     S = -(T.T @ N) @ np.linalg.inv(T.T @ P)
     S = 0.5 * (S + S.T)  # symmetric in an orthonormal tangent basis (up to rounding)
