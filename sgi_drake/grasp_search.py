@@ -191,9 +191,10 @@ def _scenario_data(obj_spec_data: dict, grasp: InitialGrasp, weights, gravity, n
     }
 
 
-def verify(scenario, hold: bool = True) -> tuple[str | None, dict]:
+def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]:
     """Check a scenario's initial grasp as ``init`` promises: (why it fails or None, numbers).
-    With ``hold`` the last check is the simulated hold check of the grasp."""
+    With ``hold`` the last check is the simulated hold check of the grasp; ``checker`` is a
+    ``CollisionChecker`` of the scenario's object to reuse (default: a new one)."""
     from .evaluation import GfoInfeasibleError
     from .kinematics import PAD_HALF_ANGLE, IkError
     from .sgi import object_pose_in_hand
@@ -217,7 +218,8 @@ def verify(scenario, hold: bool = True) -> tuple[str | None, dict]:
     pad = float(kin.pad_angles(ev.q, ev.directions).max())
     from .collision import CollisionChecker
 
-    report = CollisionChecker(scenario.object).check(ev.q, object_pose_in_hand(ev.p))
+    checker = checker or CollisionChecker(scenario.object)
+    report = checker.check(ev.q, object_pose_in_hand(ev.p))
     numbers = {"F": ev.F, "inv_manipulability": ev.inv_manipulability, "Q": ev.joint_limit_measure,
                "joint_margin": margin, "pad_angle": pad, "clearance": report.min_distance,
                "tip_penetration": report.tip_penetration, "evaluation": ev}
@@ -246,12 +248,14 @@ def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0
     """Search a grasp of the object ``spec`` (ObjectSpec; ``obj_spec_data`` its YAML block)
     for ``seed``; returns the grasp and the complete scenario (as a dict) that ``run``
     accepts. Raises NoGraspFound when no draw passes the checks within the budget."""
+    from .collision import CollisionChecker
     from .objects.spec import build_object
     from .scenario import Scenario, SgiSettings, Weights
 
     t0 = time.perf_counter()
     obj = build_object(spec)
     search = _Search(obj)
+    verifier = None  # verify()'s collision checker (the default query distance), made on first use
     rng = np.random.default_rng(seed)
     reasons = []
     for k in range(attempts):
@@ -279,7 +283,8 @@ def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0
                             weights=Weights(1.0, 1.0, 1.0), sgi=SgiSettings(**SGI_SETTINGS),
                             contact_points={f: list(p) for f, p in zip(FINGERS, points, strict=True)},
                             initial_q=list(q), gravity=list(gravity))
-        why, numbers = verify(scenario)
+        verifier = verifier or CollisionChecker(obj)  # built once: a plant and SceneGraph
+        why, numbers = verify(scenario, checker=verifier)
         if why:
             reasons.append(f"attempt {k}: {why}")
             continue
