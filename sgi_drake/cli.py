@@ -116,8 +116,7 @@ def _load_scenario(path: str):
 def _parse_p(text: str | None, scenario):
     import numpy as np
 
-    from .scenario import NUM_PARAMETERS
-
+    NUM_PARAMETERS = scenario.num_parameters  # noqa: N806 (2 per contact + 6)
     if text is None:
         return scenario.initial_parameters
     try:
@@ -134,7 +133,7 @@ def _parse_p(text: str | None, scenario):
 
 def cmd_sensitivity(args) -> int:
     from .evaluation import GfoInfeasibleError
-    from .kinematics import IkError
+    from .hands.kinematics import IkError
     from .sensitivities import sensitivity
 
     scenario = _load_scenario(args.scenario)
@@ -275,6 +274,7 @@ def cmd_init(args) -> int:
 
     from . import __version__
     from .grasp_search import NoGraspFound, find_initial_grasp
+    from .hands import HandError, load_hand
     from .report import atomic_write, check_writable_file
     from .scenario import ScenarioError, load_object_file, load_scenario
 
@@ -292,16 +292,31 @@ def cmd_init(args) -> int:
         raise InputError(str(err)) from None
     if spec.shape == "mesh":  # the written scenario's mesh path is relative to it
         block["file"] = os.path.relpath(spec.path.resolve(), out.resolve().parent)
+    fingers = [f.strip() for f in args.fingers.split(",")] if args.fingers else None
+    try:
+        hand = load_hand(args.hand)
+        hand.select(fingers)
+    except HandError as err:
+        option = "--fingers" if str(err).startswith("fingers:") else "--hand"
+        raise InputError(f"{option}: {err}") from None
+    if fingers is not None and len(fingers) < 2:
+        raise InputError("--fingers: a grasp needs at least 2 fingers")
     name = args.name or out.stem
     progress = None if args.quiet else (lambda k, cost: print(f"attempt {k}: residual {cost:.3g}",
                                                                 file=sys.stderr))
     try:
         grasp, data = find_initial_grasp(spec, block, args.seed, gravity, attempts=args.attempts,
-                                         time_limit=args.time_limit, name=name, progress=progress)
+                                         time_limit=args.time_limit, name=name, progress=progress,
+                                         hand=args.hand, fingers=fingers)
     except NoGraspFound as err:
         print(f"sgi-drake init: {args.object}: {err}", file=sys.stderr)
         return EXIT_INFEASIBLE
-    header = (f"# Found by `sgi-drake init {args.object} --seed {args.seed}` (sgi-drake {__version__}):\n"
+    if os.path.isabs(data.get("hand", "")):  # a hand YAML: relative to the written scenario
+        data["hand"] = os.path.relpath(data["hand"], out.resolve().parent)
+    options = ((f" --hand {args.hand}" if args.hand else "")
+               + (f" --fingers {args.fingers}" if fingers else ""))
+    header = (f"# Found by `sgi-drake init {args.object} --seed {args.seed}{options}` "
+              f"(sgi-drake {__version__}):\n"
               f"# attempt {grasp.attempt} of a seeded search ({grasp.wall_time_s:.1f} s): every fingertip\n"
               f"# on the surface on its pad, joints >= 0.1 rad inside their limits, clearance "
               f"{grasp.clearance * 1e3:.2f} mm, GFO feasible (also at mu/1.25), the hold check holds it.\n"
@@ -625,8 +640,8 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("--html", metavar="FILE", help="save the Meshcat recording as HTML")
     hold.set_defaults(func=cmd_hold)
 
-    init = _command(sub, "init", "search a feasible five-finger pad grasp of an object and write a "
-                    "complete scenario (exit 3 when none is found)")
+    init = _command(sub, "init", "search a feasible pad grasp of an object (all the hand's fingers, or "
+                    "--fingers) and write a complete scenario (exit 3 when none is found)")
     init.add_argument("object", metavar="OBJECT", help="YAML with an object: block, or a scenario whose "
                       "object (and gravity) is used")
     init.add_argument("--out", metavar="SCENARIO", required=True, help="the scenario YAML to write")
@@ -635,6 +650,10 @@ def build_parser() -> argparse.ArgumentParser:
     init.add_argument("--attempts", type=int, default=200, help="draws to try (default 200)")
     init.add_argument("--time-limit", type=float, default=900.0, help="seconds (default 900)")
     init.add_argument("--name", help="the scenario's name (default: the --out file's stem)")
+    init.add_argument("--hand", metavar="NAME|FILE", default=None,
+                      help="a packaged hand (dlr_hit_ii, the default) or a hand description YAML")
+    init.add_argument("--fingers", metavar="A,B,C", default=None,
+                      help="the fingers to grasp with, comma-separated (default: all the hand's)")
     init.add_argument("--quiet", action="store_true")
     init.set_defaults(func=cmd_init)
 

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import finger_position_indices, set_finger_positions
-from .models import FINGERS, add_hand, add_object, make_parser
+from .hands.kinematics import finger_position_indices, set_finger_positions
+from .models import add_hand, add_object, make_parser
 
 # A fingertip may overlap the object it touches by this much (numerical contact) [m].
 TIP_TOLERANCE = 1e-6
@@ -41,18 +41,24 @@ class CollisionReport:
 class CollisionChecker:
     """Hand (palm welded at the world = H) and a free object posed at X_HO."""
 
-    def __init__(self, obj, query_distance: float = 0.05):
-        """``obj``: the scenario's ``ObjectSpec`` or its ``GraspedObject``."""
+    def __init__(self, obj, query_distance: float = 0.05, hand=None, fingers=None):
+        """``obj``: the scenario's ``ObjectSpec`` or its ``GraspedObject``; ``hand`` a
+        ``hands.Hand`` (default the DLR/HIT II) and ``fingers`` the names of those in use (the
+        others stay at rest, and their tips count as links, not as touching fingertips)."""
         from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
         from pydrake.systems.framework import DiagramBuilder
 
+        from .hands import load_hand
+
+        self.hand = hand if hand is not None else load_hand()
+        self.fingers = self.hand.select(fingers)
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
         parser = make_parser(plant)
-        add_hand(plant, parser)
+        add_hand(plant, parser, hand=self.hand)
         self.object_instance = add_object(plant, obj, parser)
         object_name = obj.shape if hasattr(obj, "shape") else obj.name
-        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("hand"))
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(self.hand.palm_frame))
         plant.Finalize()
         self.plant, self.scene_graph = plant, scene_graph
         self.diagram = builder.Build()
@@ -66,13 +72,15 @@ class CollisionChecker:
         for geometry in inspector.GetAllGeometryIds():
             body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
             self._body_of[geometry] = body.name()
-        self._finger_of = {name: next((f for f in FINGERS if name.startswith(f + "_")), "palm")
-                           for name in set(self._body_of.values())}
+        self._finger_of = _fingers_of_bodies(plant, self.hand)
+        self._tip_of = {f.tip_link: f.name for f in self.fingers}
         self.query_distance = query_distance
-        self._index = finger_position_indices(plant)
+        self._index = finger_position_indices(plant, self.fingers)
+        unused = [f for f in self.hand.fingers if f not in self.fingers]
+        self._rest = (unused, finger_position_indices(plant, unused))
 
     def set_state(self, q: np.ndarray, X_HO) -> None:
-        set_finger_positions(self.plant, self.plant_context, q, self._index)
+        set_finger_positions(self.plant, self.plant_context, q, self.fingers, self._index, self._rest)
         self.plant.SetFreeBodyPose(self.plant_context, self.object_body, X_HO)
 
     def _weighed_pairs(self, q: np.ndarray, X_HO):
@@ -88,14 +96,14 @@ class CollisionChecker:
             a, b = self._body_of[id_A], self._body_of[id_B]
             if obj in (a, b):
                 link = b if a == obj else a
-                tip = self._finger_of[link] if link.endswith("_distal") else None
+                tip = self._tip_of.get(link)
                 out.append((tip, id_A, id_B, distance))
-            elif self._finger_of[a] != self._finger_of[b]:
+            elif self._finger_of.get(a, "palm") != self._finger_of.get(b, "palm"):
                 out.append((None, id_A, id_B, distance))
         return query, out
 
     def check(self, q: np.ndarray, X_HO) -> CollisionReport:
-        """Signed distances at joints q (15,) with the object at X_HO (RigidTransform)."""
+        """Signed distances at joints q (n,) with the object at X_HO (RigidTransform)."""
         query, pairs = self._weighed_pairs(q, X_HO)
         inspector = query.inspector()
         best = (self.query_distance, ("", ""))
@@ -120,7 +128,7 @@ class CollisionChecker:
     def hand_surfaces(self, q: np.ndarray, resolution: int = 6) -> list[np.ndarray]:
         """The hand's collision geometry at joints q as surface grids (each (3, n, m) in H):
         what the figures draw, the same shapes the clearance is measured on."""
-        set_finger_positions(self.plant, self.plant_context, q, self._index)
+        set_finger_positions(self.plant, self.plant_context, q, self.fingers, self._index, self._rest)
         inspector = self.scene_graph.model_inspector()
         obj = self.object_body.name()
         out = []
@@ -157,6 +165,25 @@ class CollisionChecker:
             if distance < self.query_distance:
                 out.append((id_A, id_B, distance))
         return out
+
+
+def _fingers_of_bodies(plant, hand) -> dict:
+    """{body name: finger name} for every body a finger's joints move, and for the bodies
+    welded to those (walked up the tree to the nearest finger link); others are the palm."""
+    links = {link: f.name for f in hand.fingers for link in f.links}
+    parent = {}
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        parent[joint.child_body().name()] = joint.parent_body().name()
+    out = {}
+    for name in parent:
+        walk, seen = name, set()
+        while walk not in links and walk in parent and walk not in seen:
+            seen.add(walk)
+            walk = parent[walk]
+        if walk in links:
+            out[name] = links[walk]
+    return out
 
 
 def _shape_grid(shape, n: int):

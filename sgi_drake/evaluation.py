@@ -1,7 +1,7 @@
 """The grasp objective z(p) = w1·F(f*) + w2/M(q) + w3·Q(q) (eq. 16) at a parameter vector.
 
-p = [u_1, v_1, …, u_5, v_5, x, y, z, roll, pitch, yaw]: each finger's contact in its
-chart (finger order thumb … little) and the pose X_OH of the hand frame H in the object
+p = [u_1, v_1, …, u_nc, v_nc, x, y, z, roll, pitch, yaw]: each finger's contact in its
+chart (the scenario's fingers in the hand's order) and the pose X_OH of the hand frame H in the object
 frame O. A chart is the object's global (u, v) or a local (du, dv) chart centred on the
 contact (``objects.charts``); an evaluation keeps the charts its p refers to. The object is
 fixed; gravity is constant in O. The geometry functions here are generic over float and
@@ -16,9 +16,12 @@ import numpy as np
 
 from .gfo import GfoResult, GfoSolver
 from .grasp import external_wrench, grasp_matrix
-from .kinematics import FingerJacobians, HandKinematics, manipulability
-from .models import FINGERS
+from .hands.kinematics import FingerJacobians, HandKinematics, manipulability
 from .objects.charts import chart_frames
+
+# |τ| may exceed its limit by this fraction and still count as within it (the torque-
+# limited GFO puts active rows on the limit to ~1e-13).
+TORQUE_TOLERANCE = 1e-9
 
 
 class GfoInfeasibleError(RuntimeError):
@@ -38,39 +41,45 @@ def rpy_matrix(roll, pitch, yaw) -> np.ndarray:
 
 
 def split_parameters(p):
-    """(uv (5, 2), p_OH (3,), rpy (3,)) from p (16,)."""
-    n = 2 * len(FINGERS)
-    return np.reshape(p[:n], (len(FINGERS), 2)), p[n : n + 3], p[n + 3 : n + 6]
+    """(uv (nc, 2), p_OH (3,), rpy (3,)) from p (2·nc + 6,)."""
+    n = len(p) - 6
+    return np.reshape(p[:n], (n // 2, 2)), p[n : n + 3], p[n + 3 : n + 6]
 
 
-def as_charts(charts, count: int = len(FINGERS)) -> tuple:
+def as_charts(charts, count: int) -> tuple:
     """``charts`` as one chart per contact (a single surface is used for every contact)."""
     return tuple(charts) if isinstance(charts, (tuple, list)) else (charts,) * count
 
 
 def fingertip_targets(charts, p, radius: float, frames=None):
-    """Sphere-centre targets t_H (5, 3) and contact directions d_H (5, 3) in H, with contact
-    i at p's coordinates in ``charts[i]`` (or one surface for all).
+    """Sphere-centre targets t_H (nc, 3) and contact directions d_H (nc, 3) in H, with contact
+    i at p's coordinates in ``charts[i]`` (or one surface for all); ``radius`` [m], one for
+    every fingertip or one per contact.
 
     The fingertip sphere touches the surface at x_i when its centre is
     x_i + r·n_out = x_i − r·n_i (n_i the inward normal); d_H = R_HO n_i points from the
     centre to the contact. ``frames`` = (p_OC, R_OC) at p, when already computed.
     """
     uv, p_OH, rpy = split_parameters(p)
-    p_OC, R_OC = chart_frames(as_charts(charts), uv) if frames is None else frames
+    p_OC, R_OC = chart_frames(as_charts(charts, len(uv)), uv) if frames is None else frames
     n_O = R_OC[:, :, 2]
     R_OH = rpy_matrix(*rpy)
-    t_H = (p_OC - radius * n_O - p_OH) @ R_OH  # rows: R_OHᵀ (x − p_OH)
+    t_H = (p_OC - tip_radii(radius, len(uv)) * n_O - p_OH) @ R_OH  # rows: R_OHᵀ (x − p_OH)
     d_H = n_O @ R_OH
     return t_H, d_H
+
+
+def tip_radii(radius, count: int) -> np.ndarray:
+    """(count, 1) fingertip radii from one radius or one per contact."""
+    return np.broadcast_to(np.asarray(radius, dtype=float), (count,))[:, None]
 
 
 @dataclass
 class Evaluation:
     """z and its parts at p (SI units, radians), with what sensitivities reuse.
 
-    ``q`` (15,) joint angles; ``forces_local`` (5, 3) [ft1, ft2, fn] in C_i;
-    ``forces_world`` (5, 3) in O; ``lam`` (6,), ``mu`` (5,) the GFO multipliers.
+    ``q`` (n,) the fingers' independent joint angles; ``forces_local`` (nc, 3) [ft1, ft2, fn]
+    in C_i; ``forces_world`` (nc, 3) in O; ``lam`` (6,), ``mu`` (nc,) the GFO multipliers.
     """
 
     p: np.ndarray
@@ -85,8 +94,25 @@ class Evaluation:
     directions: np.ndarray
     jacobians: FingerJacobians
     charts: tuple = ()
-    p_OC: np.ndarray | None = None  # (5, 3) contact points in O [m]
-    R_OC: np.ndarray | None = None  # (5, 3, 3) contact frames [t1, t2, n]
+    p_OC: np.ndarray | None = None  # (nc, 3) contact points in O [m]
+    R_OC: np.ndarray | None = None  # (nc, 3, 3) contact frames [t1, t2, n]
+    effort: np.ndarray | None = None  # (n,) the joints' effort limits [N·m] (inf: none)
+
+    @property
+    def torques(self) -> np.ndarray:
+        """τ = Jᵀf* (n,) [N·m], the joint torques of the GFO forces (``joint_torques``)."""
+        return joint_torques(self)
+
+    @property
+    def torque_ratio(self) -> float:
+        """max_j |τ_j| / τ_max,j: at most 1 when the GFO forces respect every effort limit."""
+        if self.effort is None:
+            return 0.0
+        return float(np.max(np.abs(self.torques) / self.effort, initial=0.0))
+
+    @property
+    def torques_within_limits(self) -> bool:
+        return self.torque_ratio <= 1.0 + TORQUE_TOLERANCE
 
     @property
     def contact_points(self) -> np.ndarray:
@@ -110,11 +136,23 @@ class Evaluation:
 
 
 def joint_torques(ev: Evaluation, forces_O=None) -> np.ndarray:
-    """τ = Jᵀf (15,) [N·m]: the finger joint torques that press the contact forces
-    ``forces_O`` (5, 3, in O; default ev's GFO forces f*) onto the object at ev's grasp."""
+    """τ = Jᵀf (n,) [N·m]: the finger joint torques that press the contact forces
+    ``forces_O`` (nc, 3, in O; default ev's GFO forces f*) onto the object at ev's grasp."""
     f_O = ev.forces_world if forces_O is None else np.asarray(forces_O, dtype=float)
-    f_H = f_O @ rpy_matrix(*ev.p[13:16])  # rows: R_HO f
-    return np.einsum("fij,fi->fj", ev.jacobians.J_contact, f_H).reshape(-1)
+    f_H = f_O @ rpy_matrix(*ev.p[-3:])  # rows: R_HO f
+    return np.concatenate([J.T @ f for J, f in zip(ev.jacobians.J_contact, f_H, strict=True)])
+
+
+def torque_map(J_contact, R_OH, R_OC) -> np.ndarray:
+    """T (n, 3nc) with τ = T f for contact forces f in their frames C_i (the GFO's
+    variables): block (finger i, contact i) = J_iᵀ R_HO R_OC,i."""
+    n = sum(J.shape[1] for J in J_contact)
+    T = np.zeros((n, 3 * len(J_contact)))
+    start = 0
+    for i, (J, R) in enumerate(zip(J_contact, R_OC, strict=True)):
+        T[start : start + J.shape[1], 3 * i : 3 * i + 3] = J.T @ R_OH.T @ R
+        start += J.shape[1]
+    return T
 
 
 class GraspProblem:
@@ -128,11 +166,20 @@ class GraspProblem:
         self.local_charts = scenario.chart == "local"
         self.initial_charts = self.charts = scenario.initial_charts()
         self.weights = scenario.weights
-        self.friction = np.full(len(FINGERS), scenario.object.friction)
+        self.hand = scenario.hand_model()
+        self.fingers = scenario.finger_names
+        self.num_contacts = len(self.fingers)
+        self.friction = np.full(self.num_contacts, scenario.object.friction)
         self.w_ext = external_wrench(scenario.object.mass, scenario.gravity)
-        self.gfo = GfoSolver(len(FINGERS), self.friction)
-        self.kinematics = HandKinematics()
-        q0 = scenario.initial_q or np.tile([0.0, 0.6, 0.6], 5)
+        self.gfo = GfoSolver(self.num_contacts, self.friction)
+        self.kinematics = HandKinematics(self.hand, self.fingers)
+        self.torque_limits = bool(scenario.torque_limits)
+        if self.torque_limits:
+            from .gfo_torque import TorqueLimitedGfo
+
+            self.torque_gfo = TorqueLimitedGfo(self.num_contacts, self.friction, self.kinematics.num_joints,
+                                               self.gfo)
+        q0 = scenario.initial_q or self.kinematics.ik_start
         self.q_guess = np.array(q0, dtype=float)
 
     def reset_charts(self) -> None:
@@ -140,7 +187,7 @@ class GraspProblem:
         self.charts = self.initial_charts
 
     def frames(self, p) -> tuple[np.ndarray, np.ndarray]:
-        """Contact points (5, 3) and frames (5, 3, 3) in O at p, in the current charts."""
+        """Contact points (nc, 3) and frames (nc, 3, 3) in O at p, in the current charts."""
         uv, _, _ = split_parameters(p)
         return chart_frames(self.charts, uv)
 
@@ -162,7 +209,7 @@ class GraspProblem:
         self.charts = tuple(self.object.surface.local_chart(p, R[:, 0]) for p, R in zip(ev.p_OC, ev.R_OC,
                                                                                              strict=True))
         p = ev.p.copy()
-        p[: 2 * len(FINGERS)] = 0.0
+        p[: 2 * self.num_contacts] = 0.0
         return self.evaluate(p, ev.q, warm=ev.gfo)
 
     def solve_ik(self, p, q_guess=None, frames=None) -> tuple[np.ndarray, np.ndarray]:
@@ -177,16 +224,26 @@ class GraspProblem:
         optimum) lets the GFO try Newton before Clarabel."""
         p = np.asarray(p, dtype=float)
         frames = self.frames(p)
-        gfo, G = self.solve_gfo(p, warm, frames)
-        q, directions = self.solve_ik(p, q_guess, frames)
+        if self.torque_limits:  # the joint torques need the joints: IK first
+            q, directions = self.solve_ik(p, q_guess, frames)
+            jac = self.kinematics.jacobians(q, directions)
+            G = grasp_matrix(*frames)
+            T = torque_map(jac.J_contact, rpy_matrix(*p[-3:]), frames[1])
+            gfo = self.torque_gfo.solve(G, self.w_ext, T, self.kinematics.effort, warm)
+            if not gfo.optimal:
+                raise GfoInfeasibleError(f"GFO {gfo.status}: {gfo.reason}")
+        else:
+            gfo, G = self.solve_gfo(p, warm, frames)
+            q, directions = self.solve_ik(p, q_guess, frames)
+            jac = self.kinematics.jacobians(q, directions)
         self.q_guess = q
-        jac = self.kinematics.jacobians(q, directions)
         M = manipulability(jac.J_contact)
         Q = self.kinematics.joint_limit_measure(q)
         w = self.weights
         inv_M = 1.0 / M if M > 0 else float("inf")
         z = w.w1 * gfo.F + w.w2 * inv_M + w.w3 * Q
-        return Evaluation(p, q, z, gfo.F, M, inv_M, Q, gfo, G, directions, jac, self.charts, *frames)
+        return Evaluation(p, q, z, gfo.F, M, inv_M, Q, gfo, G, directions, jac, self.charts, *frames,
+                          self.kinematics.effort)
 
 
 def evaluate(scenario, p=None, q_guess=None) -> Evaluation:

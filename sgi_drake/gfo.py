@@ -61,7 +61,9 @@ class GfoBindings:
     ``forces``: (nc, 3) decision variables [ft1, ft2, fn] in the contact frames;
     ``force_norm``: the epigraph variable t ≥ √Σ fn²; ``equilibrium``: the binding of
     G f = −w_ext; ``friction_cones``: one Lorentz cone on [μ fn, ft1, ft2] per contact;
-    ``force_norm_cone``: the cone [t, fn_1, …]; ``cost``: the linear cost t.
+    ``force_norm_cone``: the cone [t, fn_1, …]; ``cost``: the linear cost t;
+    ``torque_limits``: the binding of −τ_max ≤ T f ≤ τ_max (joint torques, linear in f), or
+    None when the program has no torque limits.
     """
 
     forces: np.ndarray
@@ -70,17 +72,27 @@ class GfoBindings:
     friction_cones: list
     force_norm_cone: object
     cost: object
+    torque_limits: object = None
 
-    def update(self, G: np.ndarray, w_ext: np.ndarray) -> None:
-        """Move the contacts: replace G and w_ext in the equilibrium constraint."""
+    def update(self, G: np.ndarray, w_ext: np.ndarray, torque_map=None, torque_limits=None) -> None:
+        """Move the contacts: replace G and w_ext in the equilibrium constraint (and, for a
+        program with torque limits, the torque map T and the limits τ_max)."""
         self.equilibrium.evaluator().UpdateCoefficients(G, -w_ext)
+        if torque_map is not None:
+            tau_max = np.asarray(torque_limits, dtype=float)
+            self.torque_limits.evaluator().UpdateCoefficients(np.asarray(torque_map, dtype=float),
+                                                              -tau_max, tau_max)
 
 
-def add_grasp_force_optimization(prog, G: np.ndarray, w_ext: np.ndarray, friction) -> GfoBindings:
+def add_grasp_force_optimization(prog, G: np.ndarray, w_ext: np.ndarray, friction,
+                                 torque_map=None, torque_limits=None) -> GfoBindings:
     """Add hard-finger GFO (min √Σfn², equilibrium, friction cones) to ``prog``.
 
     ``G`` (6, 3nc) and ``w_ext`` (6,) as in ``grasp.grasp_matrix`` /
-    ``grasp.external_wrench``; ``friction`` one coefficient or one per contact.
+    ``grasp.external_wrench``; ``friction`` one coefficient or one per contact. With
+    ``torque_map`` T (k, 3nc), the joint torques τ = T f of the forces (``evaluation.
+    torque_map``: Jᵀ R_HO R_OC per contact), and ``torque_limits`` τ_max (k,) [N·m], adds
+    |τ_j| ≤ τ_max,j: linear in f, so the program stays an SOCP.
     """
     nc = G.shape[1] // 3
     friction = np.broadcast_to(np.asarray(friction, dtype=float), (nc,))
@@ -96,7 +108,11 @@ def add_grasp_force_optimization(prog, G: np.ndarray, w_ext: np.ndarray, frictio
     A_norm = np.eye(nc + 1)
     norm_cone = prog.AddLorentzConeConstraint(A_norm, np.zeros(nc + 1), np.hstack([[t], forces[:, 2]]))
     cost = prog.AddLinearCost([1.0], 0.0, [t])
-    return GfoBindings(forces, t, equilibrium, cones, norm_cone, cost)
+    limits = None
+    if torque_map is not None:
+        tau_max = np.asarray(torque_limits, dtype=float)
+        limits = prog.AddLinearConstraint(np.asarray(torque_map, dtype=float), -tau_max, tau_max, flat)
+    return GfoBindings(forces, t, equilibrium, cones, norm_cone, cost, limits)
 
 
 @dataclass
@@ -126,6 +142,11 @@ class GfoResult:
     solver: str = ""
     polish_iterations: int = 0
     certificate: Certificate | None = None
+    # With joint torque limits (``gfo_torque``): the signed multipliers ξ (k,) of the torque
+    # rows (ξ_j > 0 where τ_j = +τ_max,j, < 0 where τ_j = −τ_max,j, 0 where inactive) and the
+    # indices of the active rows.
+    torque_multipliers: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    torque_active: tuple = ()
 
     @property
     def optimal(self) -> bool:
@@ -158,6 +179,8 @@ class GfoResult:
             "kkt_residual": self.kkt_residual,
             "kkt_regular": self.kkt_regular,
             "certificate": self.certificate.to_json(),
+            **({"torque_multipliers": self.torque_multipliers.tolist(),
+                "torque_active": list(self.torque_active)} if self.torque_multipliers.size else {}),
         }
 
 

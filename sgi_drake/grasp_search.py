@@ -3,7 +3,7 @@
 The object is known only through local surface queries (``surface.closest``) and its
 SceneGraph geometry (the collision check). For a seed, the search draws a finger posture
 and an object orientation in the hand, then bounded least squares (scipy, 'trf') moves the
-object pose X_HO and the 15 joints so that every fingertip sphere touches the surface
+object pose X_HO and the fingers' joints so that every fingertip sphere touches the surface
 (signed distance of its centre = r), the contact lies on the pad (within SEARCH_PAD_ANGLE
 of the pad normal), the links keep SEARCH_CLEARANCE from each other, the palm and the
 object, and every joint stays JOINT_MARGIN inside its limits (bounds). A candidate is then
@@ -21,8 +21,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-
-from .models import FINGERS
 
 JOINT_MARGIN = 0.13  # rad: the search's bounds
 ACCEPT_MARGIN = 0.10  # rad: what a found grasp keeps from every joint limit
@@ -46,7 +44,7 @@ class NoGraspFound(RuntimeError):
 
 @dataclass
 class InitialGrasp:
-    """A found grasp: contact points (5, 3) in O, X_OH as (p_OH, rpy), joints q (15,),
+    """A found grasp: contact points (nc, 3) in O, X_OH as (p_OH, rpy), joints q (n,),
     the z parts at unit weights, the clearance [m], the seed and the attempt it took."""
 
     contact_points: np.ndarray
@@ -71,17 +69,18 @@ def _rotation(rotvec) -> np.ndarray:
 class _Search:
     """The search's models (hand kinematics, collision checker) for one object, and one draw."""
 
-    def __init__(self, obj):
+    def __init__(self, obj, hand=None, fingers=None):
         from .collision import CollisionChecker
-        from .kinematics import HandKinematics
+        from .hands.kinematics import HandKinematics
 
         self.obj = obj
-        self.kin = HandKinematics()
-        self.checker = CollisionChecker(obj, query_distance=0.02)
+        self.kin = HandKinematics(hand, fingers)
         kin = self.kin
+        self.checker = CollisionChecker(obj, query_distance=0.02, hand=kin.hand, fingers=fingers)
         lower = kin.lower + JOINT_MARGIN
         upper = kin.upper - JOINT_MARGIN
-        flexed = np.tile([False, True, True], 5)
+        # Every joint but a finger's first (its abduction) stays flexed.
+        flexed = np.concatenate([[False] + [True] * (f.num_joints - 1) for f in kin.fingers])
         self.q_lower = np.where(flexed, np.maximum(lower, MIN_FLEXION), lower)
         self.q_upper = upper
         # Finite-difference step of the least squares: a mesh's fitted patches change a little,
@@ -91,12 +90,13 @@ class _Search:
         # needs a fixed length: at most max_pairs slots).
         self.pair_keys: dict = {}
         self.max_pairs = 64
-        # Points of the palm's palmar face (H) and the clearance they and the finger joints
-        # (link radius 11.5 mm) keep while the collision check is off.
-        y, z = np.meshgrid(np.linspace(-0.05, 0.045, 4), np.linspace(0.005, 0.09, 4))
-        self.palm_points = np.column_stack([np.full(y.size, 0.033), y.ravel(), z.ravel()])
-        self.proxy_clearance = np.concatenate([np.full(16, SEARCH_CLEARANCE),
-                                               np.full(15, 0.0115 + SEARCH_CLEARANCE)])
+        # Points of the palm's outline (H, a 4 × 4 grid 5 mm inside it) and the clearance they
+        # and the finger joints (links taken as thick as the fingertip + 1 mm) keep while the
+        # collision check is off.
+        self.palm_points = _palm_grid(kin.palm_outline())
+        self.proxy_clearance = np.concatenate(
+            [np.full(len(self.palm_points), SEARCH_CLEARANCE)]
+            + [np.full(len(f.links) - 1, f.radius + 0.001 + SEARCH_CLEARANCE) for f in kin.fingers])
 
     def signed_distances(self, centers_O) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance [m] of each point to the surface (> 0 outside) and the closest points."""
@@ -107,12 +107,11 @@ class _Search:
         return out, points
 
     def pad_normals(self, q) -> np.ndarray:
-        from .kinematics import PAD_NORMAL
-
+        """(nc, 3) each finger's pad normal in H at q."""
         kin = self.kin
         kin.set(q)
-        return np.array([f.CalcPose(kin.context, kin.hand_frame).rotation().matrix() @ PAD_NORMAL
-                         for f in kin.distal_frames])
+        return np.array([frame.CalcPose(kin.context, kin.hand_frame).rotation().matrix() @ f.pad_normal
+                         for frame, f in zip(kin.distal_frames, kin.fingers, strict=True)])
 
     def residuals(self, x, R0, collisions: bool = True) -> np.ndarray:
         """Fingertip-sphere gaps to the surface (×1000, m → mm), pad-angle excesses [rad], and
@@ -132,7 +131,7 @@ class _Search:
         pad = np.maximum(0.0, np.arccos(np.clip(cos, -1, 1)) - SEARCH_PAD_ANGLE)
         out = [1000 * (d - kin.radius), pad]
         if not collisions:  # a cheap stand-in: palm points and finger joints stay out of the object
-            proxies_H = np.vstack([self.palm_points] + [c[1:4] for c in kin.finger_chains(q)])
+            proxies_H = np.vstack([self.palm_points] + [c[1:-1] for c in kin.finger_chains(q)])
             sd = self.obj.surface.rough_distances((proxies_H - p_HO) @ R_HO)
             out.append(1000 * np.maximum(0.0, self.proxy_clearance - sd))
         if collisions:  # one residual per geometry pair (a fixed order), so each is smooth
@@ -156,16 +155,17 @@ class _Search:
         from scipy.spatial.transform import Rotation
 
         kin = self.kin
-        q0 = self.q_lower + rng.uniform(0.2, 0.6, size=15) * (self.q_upper - self.q_lower)
+        n = kin.num_joints
+        q0 = self.q_lower + rng.uniform(0.2, 0.6, size=n) * (self.q_upper - self.q_lower)
         R0 = Rotation.random(random_state=rng).as_matrix()
         normals = self.pad_normals(q0)
-        pads = kin.centers(q0) + kin.radius * normals
+        pads = kin.centers(q0) + kin.radius[:, None] * normals
         # The object's centre starts where the pads point to, about half its size in.
         p_HO = pads.mean(axis=0) + normals.mean(axis=0) * 0.5 * self.obj.extent
         x = np.concatenate([np.zeros(3), p_HO, q0])
         bounds = (np.concatenate([-np.full(3, 2 * np.pi), p_HO - 0.3, self.q_lower]),
                   np.concatenate([np.full(3, 2 * np.pi), p_HO + 0.3, self.q_upper]))
-        scale = np.concatenate([[1.0] * 3, [0.02] * 3, [0.3] * 15])
+        scale = np.concatenate([[1.0] * 3, [0.02] * 3, [0.3] * n])
         result = None
         for collisions, evaluations in ((False, 300), (True, 300)):
             result = least_squares(self.residuals, x, args=(R0, collisions), bounds=bounds, method="trf",
@@ -176,12 +176,33 @@ class _Search:
         return result, R0
 
 
-def _scenario_data(obj_spec_data: dict, grasp: InitialGrasp, weights, gravity, name: str) -> dict:
+def _palm_grid(outline) -> np.ndarray:
+    """A 4 × 4 grid of points 5 mm inside the palm outline's bounding rectangle (in its
+    plane: the outline's two widest directions), or none without an outline."""
+    if outline is None or len(outline) < 3:
+        return np.zeros((0, 3))
+    lo, hi = outline.min(axis=0), outline.max(axis=0)
+    span = hi - lo
+    flat = int(np.argmin(span))
+    a, b = [k for k in range(3) if k != flat]
+    u, v = np.meshgrid(np.linspace(lo[a] + 0.005, hi[a] - 0.005, 4),
+                       np.linspace(lo[b] + 0.005, hi[b] - 0.005, 4))
+    points = np.empty((u.size, 3))
+    points[:, flat], points[:, a], points[:, b] = (lo[flat] + hi[flat]) / 2, u.ravel(), v.ravel()
+    return points
+
+
+def _scenario_data(obj_spec_data: dict, grasp: InitialGrasp, weights, gravity, name: str,
+                   fingers, hand: str | None = None, subset: bool = False) -> dict:
+    extra = {"hand": hand} if hand else {}
+    if subset:
+        extra["fingers"] = list(fingers)
     return {
         "name": name,
+        **extra,
         "object": obj_spec_data,
         "contact_points": {f: [float(v) for v in p]
-                           for f, p in zip(FINGERS, grasp.contact_points, strict=True)},
+                           for f, p in zip(fingers, grasp.contact_points, strict=True)},
         "wrist_xyz": [float(v) for v in grasp.p_OH],
         "wrist_rpy": [float(v) for v in grasp.rpy],
         "initial_q": [float(v) for v in grasp.q],
@@ -196,7 +217,7 @@ def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]
     With ``hold`` the last check is the simulated hold check of the grasp; ``checker`` is a
     ``CollisionChecker`` of the scenario's object to reuse (default: a new one)."""
     from .evaluation import GfoInfeasibleError
-    from .kinematics import PAD_HALF_ANGLE, IkError
+    from .hands.kinematics import IkError
     from .sgi import object_pose_in_hand
 
     problem = scenario.problem()
@@ -209,23 +230,24 @@ def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]
     from .gfo import GfoSolver
     from .hold import FRICTION_MARGIN
 
-    held = GfoSolver(len(FINGERS), problem.friction / FRICTION_MARGIN).solve(ev.G, problem.w_ext)
+    held = GfoSolver(problem.num_contacts, problem.friction / FRICTION_MARGIN).solve(ev.G, problem.w_ext)
     if not held.optimal:
         return (f"the GFO needs more friction than μ/{FRICTION_MARGIN:g}, the hold check's margin",
                 {"F": ev.F})
     kin = problem.kinematics
     margin = float(kin.limit_margin(ev.q).min())
-    pad = float(kin.pad_angles(ev.q, ev.directions).max())
+    pad_excess = kin.pad_angles(ev.q, ev.directions) - kin.pad_half_angles
+    pad = float((pad_excess + kin.pad_half_angles)[np.argmax(pad_excess)])
     from .collision import CollisionChecker
 
-    checker = checker or CollisionChecker(scenario.object)
+    checker = checker or CollisionChecker(scenario.object, hand=problem.hand, fingers=problem.fingers)
     report = checker.check(ev.q, object_pose_in_hand(ev.p))
     numbers = {"F": ev.F, "inv_manipulability": ev.inv_manipulability, "Q": ev.joint_limit_measure,
                "joint_margin": margin, "pad_angle": pad, "clearance": report.min_distance,
                "tip_penetration": report.tip_penetration, "evaluation": ev}
     if margin < ACCEPT_MARGIN:
         return f"a joint is {margin:.3g} rad from its limit (need {ACCEPT_MARGIN})", numbers
-    if pad > PAD_HALF_ANGLE:
+    if pad_excess.max() > 0:
         return f"a contact is {np.degrees(pad):.3g}° off its pad's normal", numbers
     if report.min_distance < MIN_CLEARANCE:
         return (f"the clearance is {report.min_distance * 1e3:.3g} mm (need {MIN_CLEARANCE * 1e3:g} mm)",
@@ -244,17 +266,25 @@ def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]
 
 def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0.0, -9.81),
                        attempts: int = 40, time_limit: float = 120.0, name: str = "grasp",
-                       progress=None) -> tuple[InitialGrasp, dict]:
+                       progress=None, hand: str | None = None, fingers=None) -> tuple[InitialGrasp, dict]:
     """Search a grasp of the object ``spec`` (ObjectSpec; ``obj_spec_data`` its YAML block)
-    for ``seed``; returns the grasp and the complete scenario (as a dict) that ``run``
-    accepts. Raises NoGraspFound when no draw passes the checks within the budget."""
+    for ``seed`` with ``hand`` (a packaged hand's name or a hand YAML path; default the
+    DLR/HIT II) and ``fingers`` (names; default all); returns the grasp and the complete
+    scenario (as a dict) that ``run`` accepts. Raises NoGraspFound when no draw passes the
+    checks within the budget."""
     from .collision import CollisionChecker
+    from .hands import load_hand
     from .objects.spec import build_object
     from .scenario import Scenario, SgiSettings, Weights
 
     t0 = time.perf_counter()
     obj = build_object(spec)
-    search = _Search(obj)
+    hand_model = load_hand(hand)
+    search = _Search(obj, hand_model, fingers)
+    names = [f.name for f in search.kin.fingers]
+    nc = len(names)
+    hand_ref = None if hand is None else (hand if hand_model.source.endswith(f"{hand}.hand.yaml")
+                                          else hand_model.source)
     verifier = None  # verify()'s collision checker (the default query distance), made on first use
     rng = np.random.default_rng(seed)
     reasons = []
@@ -270,8 +300,8 @@ def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0
         _, points = search.signed_distances(centers_O)
         if progress:
             progress(k, float(result.cost))
-        gap = float(np.abs(result.fun[:5]).max()) / 1000  # m
-        if gap > 1e-4 or result.fun[5:10].max() > 0.05:
+        gap = float(np.abs(result.fun[:nc]).max()) / 1000  # m
+        if gap > 1e-4 or result.fun[nc : 2 * nc].max() > 0.05:
             reasons.append(f"attempt {k}: the fingertips did not all reach the surface on their pads "
                            f"(largest gap {gap * 1e3:.3g} mm)")
             continue
@@ -281,9 +311,10 @@ def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0
         rpy = RollPitchYaw(RotationMatrix(R_OH)).vector()
         scenario = Scenario(name=name, object=spec, wrist_xyz=list(p_OH), wrist_rpy=list(rpy),
                             weights=Weights(1.0, 1.0, 1.0), sgi=SgiSettings(**SGI_SETTINGS),
-                            contact_points={f: list(p) for f, p in zip(FINGERS, points, strict=True)},
-                            initial_q=list(q), gravity=list(gravity))
-        verifier = verifier or CollisionChecker(obj)  # built once: a plant and SceneGraph
+                            contact_points={f: list(p) for f, p in zip(names, points, strict=True)},
+                            initial_q=list(q), gravity=list(gravity), hand=hand_model.source,
+                            fingers=list(fingers or []))
+        verifier = verifier or CollisionChecker(obj, hand=hand_model, fingers=fingers)  # built once
         why, numbers = verify(scenario, checker=verifier)
         if why:
             reasons.append(f"attempt {k}: {why}")
@@ -293,7 +324,8 @@ def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0
                              numbers["clearance"], seed, k, time.perf_counter() - t0)
         weights = (1 / ev.F, 1 / ev.inv_manipulability, 1 / ev.joint_limit_measure)
         weights = tuple(float(f"{w:.6g}") for w in weights)
-        return grasp, _scenario_data(obj_spec_data, grasp, weights, gravity, name)
+        return grasp, _scenario_data(obj_spec_data, grasp, weights, gravity, name, names, hand_ref,
+                                     bool(fingers))
     counts: dict[str, int] = {}
     for reason in reasons:  # counted by kind: the reason without its numbers
         kind = re.sub(r"-?\d[\d.e+-]*", "…", reason.split(": ", 1)[-1].split(" (")[0])

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .models import FINGERS, FINGERTIP_RADIUS, add_hand, add_object, make_parser
+from .models import add_hand, add_object, make_parser
 
 TIME_STEP = 2.5e-4  # s: SAP's friction creep grows with the step (module notes)
 STIFFNESS = 1e5  # N/m, per geometry
@@ -165,15 +165,16 @@ class HoldReport:
     horizon_s: float = 0.0
     gravity: list = field(default_factory=list)
     history: list = field(default_factory=list, repr=False)  # (t [s], drift [m], rotation [deg]), 10 ms apart
+    tip_radius_m: float = 0.0  # the fingertip spheres' (largest) radius, for contact_model
 
     def to_json(self) -> dict:
-        out = {k: v for k, v in self.__dict__.items() if k != "history"}
+        out = {k: v for k, v in self.__dict__.items() if k not in ("history", "tip_radius_m")}
         out["history"] = {"t_s": [h[0] for h in self.history], "drift_m": [h[1] for h in self.history],
                           "rotation_deg": [h[2] for h in self.history]}
         out["contact_model"] = (f"point contact, SAP, h = {self.time_step_s:g} s, stiffness "
                                 f"{STIFFNESS:g} N/m per geometry, relaxation time {RELAXATION_TIME:g} s, "
                                 "fingertip spheres "
-                                f"r = {FINGERTIP_RADIUS:g} m")
+                                f"r = {self.tip_radius_m:g} m")
         return out
 
 
@@ -200,8 +201,8 @@ def make_hold_controller_class():
         """The hold check's schedule (module notes) for one grasp.
 
         Input port ``object_state`` (13: the object's quaternion, p_WO, ω_WO, v_WO).
-        Output ports ``finger_desired_state`` (30: q, v of the 15 independent finger
-        joints, thumb j0 … little j2), ``finger_torques`` (15 [N·m]: s(t)·Jᵀf_cmd + weight
+        Output ports ``finger_desired_state`` (2n: q, v of the n independent finger joints
+        in use, 30 for the DLR/HIT II), ``finger_torques`` (n [N·m]: s(t)·Jᵀf_cmd + weight
         compensation) and ``object_support`` (the fixture's wrench at the object's COM, a
         list of one ExternallyAppliedSpatialForce, in W).
         """
@@ -220,9 +221,11 @@ def make_hold_controller_class():
             time_only = {self.time_ticket()}
             self._object_state_port = self.DeclareVectorInputPort("object_state", 13)
             self._desired_port = self.DeclareVectorOutputPort(
-                "finger_desired_state", BasicVector(30), self._calc_desired, prerequisites_of_calc=time_only)
+                "finger_desired_state", BasicVector(2 * self._q_touch.size), self._calc_desired,
+                prerequisites_of_calc=time_only)
             self._torque_port = self.DeclareVectorOutputPort(
-                "finger_torques", BasicVector(15), self._calc_torques, prerequisites_of_calc=time_only)
+                "finger_torques", BasicVector(self._q_touch.size), self._calc_torques,
+                prerequisites_of_calc=time_only)
             self._support_port = self.DeclareAbstractOutputPort(
                 "object_support", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
                 self._calc_support,
@@ -275,9 +278,9 @@ def _rotation_vector(quaternion_wxyz: np.ndarray) -> np.ndarray:
     return np.zeros(3) if s == 0 else (2.0 * math.atan2(s, w) / s) * v
 
 
-def _set_contact_properties(plant, scene_graph, hand, friction: float) -> None:
-    """One set of contact parameters on every geometry; the distal capsules give way to
-    fingertip spheres (see the module notes)."""
+def _set_contact_properties(plant, scene_graph, hand, friction: float, fingers) -> None:
+    """One set of contact parameters on every geometry; the tip links of ``fingers`` (those in
+    use) give way to their fingertip spheres (see the module notes)."""
     from pydrake.geometry import ProximityProperties, Role, RoleAssign, Sphere
     from pydrake.math import RigidTransform
     from pydrake.multibody.plant import CoulombFriction
@@ -295,7 +298,7 @@ def _set_contact_properties(plant, scene_graph, hand, friction: float) -> None:
 
     inspector = scene_graph.model_inspector()
     source = plant.get_source_id()
-    distal = {plant.GetBodyByName(f"{f}_distal", hand).index() for f in FINGERS}
+    distal = {plant.GetBodyByName(f.tip_link, hand).index() for f in fingers}
     for b in range(plant.num_bodies()):
         body = plant.get_body(BodyIndex(b))
         for geometry in plant.GetCollisionGeometriesForBody(body):
@@ -304,36 +307,19 @@ def _set_contact_properties(plant, scene_graph, hand, friction: float) -> None:
             else:
                 props = properties(inspector.GetProximityProperties(geometry))
                 scene_graph.AssignRole(source, geometry, props, RoleAssign.kReplace)
-    for f in FINGERS:
-        body = plant.GetBodyByName(f"{f}_distal", hand)
-        X_BC = plant.GetFrameByName(f"{f}_fingertip_center", hand).GetFixedPoseInBodyFrame()
-        plant.RegisterCollisionGeometry(body, RigidTransform(X_BC.translation()), Sphere(FINGERTIP_RADIUS),
-                                        f"{f}_fingertip", properties())
+    for f in fingers:
+        body = plant.GetBodyByName(f.tip_link, hand)
+        X_BC = plant.GetFrameByName(f.tip_frame, hand).GetFixedPoseInBodyFrame()
+        plant.RegisterCollisionGeometry(body, RigidTransform(X_BC.translation()), Sphere(f.radius),
+                                        f"{f.name}_fingertip", properties())
 
 
-def _finger_joints(plant, hand) -> tuple[np.ndarray, np.ndarray]:
-    """The permutation (15, 15) from the 15 independent finger joints (thumb j0 … little
-    j2) into the hand's actuation vector, and the velocity indices (5, 4) of each finger's
-    plant joints J0..J3."""
-    order = {}
-    for index in plant.GetJointActuatorIndices():
-        actuator = plant.get_joint_actuator(index)
-        if actuator.model_instance() == hand:
-            order[actuator.joint().name()] = len(order)
-    columns = [order[f"{f}_j{k}"] for f in FINGERS for k in range(3)]
-    permutation = np.zeros((15, 15))
-    permutation[columns, np.arange(15)] = 1.0
-    velocities = np.array([[plant.GetJointByName(f"{f}_j{k}", hand).velocity_start() for k in range(4)]
-                           for f in FINGERS])
-    return permutation, velocities
-
-
-def _object_forces(plant, plant_context, hand, body) -> tuple[np.ndarray, np.ndarray]:
-    """(5, 3) forces of the fingertips on the object and (3,) the sum of the hand's other
-    contact forces on it, in W [N]."""
+def _object_forces(plant, plant_context, hand, body, fingers) -> tuple[np.ndarray, np.ndarray]:
+    """(nc, 3) forces of the fingertips in use on the object and (3,) the sum of the hand's
+    other contact forces on it, in W [N]."""
     results = plant.get_contact_results_output_port().Eval(plant_context)
-    distal = {plant.GetBodyByName(f"{f}_distal", hand).index(): i for i, f in enumerate(FINGERS)}
-    tips, other = np.zeros((5, 3)), np.zeros(3)
+    distal = {plant.GetBodyByName(f.tip_link, hand).index(): i for i, f in enumerate(fingers)}
+    tips, other = np.zeros((len(fingers), 3)), np.zeros(3)
     for k in range(results.num_point_pair_contacts()):
         info = results.point_pair_contact_info(k)
         a, b = info.bodyA_index(), info.bodyB_index()
@@ -371,7 +357,8 @@ def commanded_forces(scenario, evaluation, friction_margin: float = FRICTION_MAR
 
     mu = scenario.object.friction / friction_margin
     gravity = scenario.gravity if gravity is None else gravity
-    result = GfoSolver(len(FINGERS), mu).solve(evaluation.G, external_wrench(scenario.object.mass, gravity))
+    w_ext = external_wrench(scenario.object.mass, gravity)
+    result = GfoSolver(evaluation.G.shape[1] // 3, mu).solve(evaluation.G, w_ext)
     if not result.optimal:
         raise GfoInfeasibleError(f"no grasp forces hold the object at these contacts with friction "
                                  f"μ/{friction_margin:g} = {mu:.4g}: {result.status} ({result.reason})")
@@ -390,7 +377,9 @@ class HoldRig:
     visualizer: object
     q_open: np.ndarray
     tau_grasp: np.ndarray
-    p_WT_touch: np.ndarray  # (5, 3) fingertip centres at q_touch, in W = O
+    p_WT_touch: np.ndarray  # (nc, 3) fingertip centres at q_touch, in W = O
+    fingers: tuple = ()  # the ``Finger``s in use
+    rest: tuple = ((), ())  # (unused fingers, their position indices in the plant)
 
 
 def _open_configuration(kin, t_H, d_H, q_touch) -> np.ndarray:
@@ -398,27 +387,27 @@ def _open_configuration(kin, t_H, d_H, q_touch) -> np.ndarray:
     where the finger cannot reach that far back inside its joint limits; at worst its
     q_touch). A start beyond a limit would be snapped back by SAP's limit constraint, a kick
     that grows as the time step shrinks (0.5 mm of hand-over motion at 0.25 ms, measured)."""
-    from .kinematics import IkError
+    from .hands.kinematics import IkError
 
-    q_open = np.array(q_touch, float).reshape(5, 3)
-    chosen = np.zeros(5, dtype=bool)
-    lower, upper = kin.lower.reshape(5, 3), kin.upper.reshape(5, 3)
+    q_open = np.array(q_touch, float)
+    chosen = np.zeros(len(kin.slices), dtype=bool)
     for distance in (OPEN_DISTANCE, OPEN_DISTANCE / 2, OPEN_DISTANCE / 4):
         try:
-            q = kin.solve_ik(t_H - distance * d_H, q_touch).reshape(5, 3)
+            q = kin.solve_ik(t_H - distance * d_H, q_touch)
         except IkError:
             continue
-        inside = np.all((q >= lower) & (q <= upper), axis=1) & ~chosen
-        q_open[inside] = q[inside]
-        chosen |= inside
+        for f, s in enumerate(kin.slices):
+            if not chosen[f] and np.all((q[s] >= kin.lower[s]) & (q[s] <= kin.upper[s])):
+                q_open[s] = q[s]
+                chosen[f] = True
         if chosen.all():
             break
-    return q_open.reshape(-1)
+    return q_open
 
 
 def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: float,
                        meshcat=None, time_step: float = TIME_STEP, gravity=None) -> HoldRig:
-    """The hold check's Diagram for the grasp ``evaluation`` commanding ``forces_W`` (5, 3),
+    """The hold check's Diagram for the grasp ``evaluation`` commanding ``forces_W`` (nc, 3),
     with the simulated object's ``friction`` and ``mass`` (see the module notes), the plant's
     step ``time_step`` [s] and ``gravity`` (3, in W = O; default the scenario's)."""
     from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
@@ -426,10 +415,10 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.multibody.tree import PdControllerGains
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import MatrixGain
+    from pydrake.systems.primitives import AffineSystem, MatrixGain
 
     from .evaluation import fingertip_targets, joint_torques, rpy_matrix
-    from .kinematics import COUPLING, HandKinematics, finger_position_indices, set_finger_positions
+    from .hands.kinematics import actuation, finger_position_indices, set_finger_positions
     from .systems import add_visualizer
 
     ev = evaluation
@@ -441,13 +430,14 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     gravity = np.asarray(scenario.gravity if gravity is None else gravity, float)
     plant.mutable_gravity_field().set_gravity_vector(gravity)
     parser = make_parser(plant)
-    hand = add_hand(plant, parser)
+    kin = scenario.problem().kinematics
+    hand = add_hand(plant, parser, hand=kin.hand)
     obj = add_object(plant, spec, parser)
     body = plant.GetBodyByName(spec.shape, obj)
-    R_WH = rpy_matrix(*ev.p[13:16])
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("hand", hand),
-                     RigidTransform(RotationMatrix(R_WH), ev.p[10:13]))
-    _set_contact_properties(plant, scene_graph, hand, friction)
+    R_WH = rpy_matrix(*ev.p[-3:])
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(kin.hand.palm_frame, hand),
+                     RigidTransform(RotationMatrix(R_WH), ev.p[-6:-3]))
+    _set_contact_properties(plant, scene_graph, hand, friction, kin.fingers)
     # (GetJointActuatorIndices(instance) is empty before Finalize: set them all.)
     for index in plant.GetJointActuatorIndices():
         plant.get_joint_actuator(index).set_controller_gains(PdControllerGains(p=FINGER_GAINS[0],
@@ -456,22 +446,27 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     hand_geometries = GeometrySet([g for b in plant.GetBodyIndices(hand)
                                    for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))])
     scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(hand_geometries))
-    permutation, velocities = _finger_joints(plant, hand)
+    act = actuation(plant, hand, kin.hand, kin.fingers)
 
-    kin = HandKinematics()
     t_H, d_H = fingertip_targets(ev.charts, ev.p, kin.radius, (ev.p_OC, ev.R_OC))
     q_open = _open_configuration(kin, t_H, d_H, ev.q)
     tau_grasp = joint_torques(ev, forces_W)
     context = plant.CreateDefaultContext()
-    set_finger_positions(plant, context, ev.q, finger_position_indices(plant, hand))
+    unused = [f for f in kin.hand.fingers if f not in kin.fingers]
+    rest = (unused, finger_position_indices(plant, unused, hand))
+    set_finger_positions(plant, context, ev.q, kin.fingers,
+                         finger_position_indices(plant, kin.fingers, hand), rest)
     # Independent-joint torques holding the fingers' weight: Cᵀ τ_plant (J2 drives J3).
-    tau_gravity = -(plant.CalcGravityGeneralizedForces(context)[velocities] @ COUPLING).reshape(-1)
+    tau_gravity = -act.gravity_torques(kin.fingers, plant.CalcGravityGeneralizedForces(context))
     inertia = body.default_rotational_inertia().CalcPrincipalMomentsOfInertia().max() * mass / spec.mass
     controller = builder.AddSystem(make_hold_controller_class()(
         q_open, ev.q, tau_grasp, tau_gravity, body, mass, gravity, inertia))
     controller.set_name("hold")
-    to_actuators = builder.AddSystem(MatrixGain(permutation))
-    to_desired = builder.AddSystem(MatrixGain(np.kron(np.eye(2), permutation)))
+    to_actuators = builder.AddSystem(MatrixGain(act.torques))
+    to_desired = builder.AddSystem(AffineSystem(
+        A=np.zeros((0, 0)), B=np.zeros((0, 2 * ev.q.size)), f0=np.zeros(0),
+        C=np.zeros((2 * act.offsets.size, 0)), D=np.kron(np.eye(2), act.positions),
+        y0=np.concatenate([act.offsets, np.zeros(act.offsets.size)])))
     builder.Connect(controller.get_finger_torques_output_port(), to_actuators.get_input_port())
     builder.Connect(to_actuators.get_output_port(), plant.get_actuation_input_port(hand))
     builder.Connect(controller.get_finger_desired_state_output_port(), to_desired.get_input_port())
@@ -482,7 +477,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     diagram = builder.Build()
     diagram.set_name("hold_check")
     return HoldRig(diagram, plant, hand, body, controller, visualizer, q_open, tau_grasp,
-                   t_H @ R_WH.T + ev.p[10:13])
+                   t_H @ R_WH.T + ev.p[-6:-3], kin.fingers, rest)
 
 
 def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float = 2.0,
@@ -502,7 +497,7 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     from pydrake.math import RigidTransform
     from pydrake.systems.analysis import Simulator
 
-    from .kinematics import finger_position_indices, set_finger_positions
+    from .hands.kinematics import finger_position_indices, set_finger_positions
     from .systems import save_recording, start_recording
 
     check_arguments(grasp, duration, friction, mass, friction_margin, time_step)
@@ -519,7 +514,8 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     simulator = Simulator(rig.diagram)
     context = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(context)
-    set_finger_positions(plant, plant_context, rig.q_open, finger_position_indices(plant, rig.hand))
+    set_finger_positions(plant, plant_context, rig.q_open, rig.fingers,
+                         finger_position_indices(plant, rig.fingers, rig.hand), rig.rest)
     plant.SetFreeBodyPose(plant_context, body, RigidTransform())
     if mass != spec.mass:
         body.SetMass(plant_context, mass)  # (unit inertia kept: the inertia scales with it)
@@ -538,7 +534,7 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     for k in range(1, int(round(t_hold / SAMPLE_PERIOD)) + 1):
         simulator.AdvanceTo(k * SAMPLE_PERIOD)
         handoff = max(handoff, object_pose()[1])
-    centers = [plant.GetFrameByName(f"{f}_fingertip_center", rig.hand) for f in FINGERS]
+    centers = [plant.GetFrameByName(f.tip_frame, rig.hand) for f in rig.fingers]
     samples = max(1, int(round(duration / SAMPLE_PERIOD)))
     settled_from = int(math.floor((1 - SETTLED_FRACTION) * samples))
     history, forces, others, efforts, slip, left_at, dropped_at = [], [], [], [], 0.0, None, None
@@ -553,7 +549,7 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
         slip = max(slip, float(np.linalg.norm(p_OT - rig.p_WT_touch, axis=1).max()))
         if left_at is None and (drift > HOLD_TRANSLATION_M or angle > HOLD_ROTATION_DEG):
             left_at = t
-        tips, other = _object_forces(plant, plant_context, rig.hand, body)
+        tips, other = _object_forces(plant, plant_context, rig.hand, body, rig.fingers)
         tau = plant.get_net_actuation_output_port(rig.hand).Eval(plant_context)
         last = (tips, float(np.linalg.norm(other)), float(np.sum(tau**2)))
         if k >= settled_from:
@@ -593,7 +589,8 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
         mass=mass, design_mass=spec.mass, time_step_s=float(time_step), wall_time_s=wall,
         in_bounds=in_bounds, creep_rate_m_per_s=creep, creep_rate_deg_per_s=creep_angle,
         projected_drift_m=projected[0], projected_rotation_deg=projected[1], horizon_s=HORIZON_S,
-        gravity=gravity.tolist(), history=history)
+        gravity=gravity.tolist(), history=history,
+        tip_radius_m=float(np.max([f.radius for f in rig.fingers])))
 
 
 def creep_rates(history) -> tuple[float, float]:

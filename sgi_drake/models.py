@@ -9,11 +9,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-FINGERS = ("thumb", "index", "middle", "ring", "little")
-HAND_MODEL = "package://sgi_drake/sdf/dlr_hit_hand_ii.sdf"
-# The spherical fingertip surface (see the SDF's header and models/sdf/generate_hand.py).
-FINGERTIP_RADIUS = 0.0105
-
 
 def models_dir() -> Path:
     """The folder holding ``package.xml`` of the ``sgi_drake`` model package."""
@@ -38,15 +33,19 @@ def make_parser(plant):
     return parser
 
 
-def add_hand(plant, parser=None, name: str | None = None):
-    """Add the DLR/HIT Hand II to ``plant``; returns its model instance.
+def add_hand(plant, parser=None, name: str | None = None, hand=None):
+    """Add ``hand`` (a ``hands.Hand``; default the DLR/HIT Hand II) to ``plant``; returns its
+    model instance.
 
-    The palm is left free: weld the frame ``hand`` (or give it a wrist) as needed.
+    The palm is left free: weld its ``palm_frame`` (or give it a wrist) as needed.
     """
+    from .hands import load_hand
+
+    hand = hand if hand is not None else load_hand()
     parser = parser or make_parser(plant)
     if name:
         parser.SetAutoRenaming(True)
-    (instance,) = parser.AddModels(url=HAND_MODEL)
+    (instance,) = parser.AddModels(hand.model)
     if name:
         plant.RenameModelInstance(instance, name)
     return instance
@@ -66,3 +65,14 @@ def add_object(plant, obj, parser=None):
         raise ValueError(f"unknown object {obj!r}: an object is built from a scenario's object block "
                          "(an ObjectSpec); the fixed cylinder.sdf and sphere.sdf are gone (#14)")
     return (obj if isinstance(obj, GraspedObject) else build_object(obj)).add_to(plant)
+
+
+def __getattr__(name: str):
+    """The pre-#15 constants, kept for old callers: the default hand's finger names
+    (``FINGERS``) and fingertip radius (``FINGERTIP_RADIUS``), read from its description."""
+    if name in ("FINGERS", "FINGERTIP_RADIUS"):
+        from .hands import load_hand
+
+        hand = load_hand()
+        return hand.finger_names if name == "FINGERS" else hand.fingers[0].radius
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

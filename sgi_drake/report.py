@@ -13,8 +13,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .models import FINGERS
-
 
 def atomic_write(path: Path, data: bytes | str) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder."""
@@ -118,25 +116,30 @@ def _umask() -> int:
     return umask
 
 
-def trace_columns(parameter_names: list[str]) -> list[str]:
+def trace_columns(parameter_names: list[str], joint_names: list[str] | None = None) -> list[str]:
+    """trace.csv's header. The fingers are those of ``parameter_names`` (``<finger>.<u>``,
+    two per contact, then the wrist's six); ``joint_names`` (``<finger>.j<k>``) default to 3
+    independent joints a finger, the DLR/HIT II's."""
+    fingers = [n.split(".")[0] for n in parameter_names[:-6:2]]
+    joint_names = joint_names or [f"{f}.j{k}" for f in fingers for k in range(3)]
     cols = ["iteration"] + [f"p.{n}" for n in parameter_names]
-    cols += [f"q.{f}.j{k}" for f in FINGERS for k in range(3)]
-    cols += [f"f.{f}.{c}" for f in FINGERS for c in ("ft1", "ft2", "fn")]
-    cols += [f"lambda.{k}" for k in range(6)] + [f"mu.{f}" for f in FINGERS]
+    cols += [f"q.{n}" for n in joint_names]
+    cols += [f"f.{f}.{c}" for f in fingers for c in ("ft1", "ft2", "fn")]
+    cols += [f"lambda.{k}" for k in range(6)] + [f"mu.{f}" for f in fingers]
     cols += ["z", "F", "inv_manipulability", "joint_limit_measure", "z_true"]
     cols += [f"step.{n}" for n in parameter_names]
     cols += ["dz_predicted", "dz_realised", "equilibrium_residual", "min_joint_margin",
              "min_collision_distance", "wall_time_s"]
     # Added in #14 (at the end, so older columns keep their places): the contact points in O,
     # which local charts' p (re-centred to 0 every iteration) does not show.
-    cols += [f"contact.{f}.{c}" for f in FINGERS for c in "xyz"]
+    cols += [f"contact.{f}.{c}" for f in fingers for c in "xyz"]
     return cols
 
 
-def trace_csv(result, parameter_names: list[str]) -> str:
+def trace_csv(result, parameter_names: list[str], joint_names: list[str] | None = None) -> str:
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(trace_columns(parameter_names))
+    writer.writerow(trace_columns(parameter_names, joint_names))
     for r in result.records:
         writer.writerow([r.iteration, *r.p, *r.q, *np.ravel(r.forces), *r.lam, *r.mu, r.z, r.F,
                          r.inv_manipulability, r.joint_limit_measure, r.z_true, *r.step,
@@ -278,7 +281,7 @@ def hand_figure(scenario, result) -> bytes:
     from .evaluation import rpy_matrix, split_parameters
 
     kin = scenario.problem().kinematics
-    checker = CollisionChecker(scenario.object)
+    checker = CollisionChecker(scenario.object, hand=kin.hand, fingers=scenario.finger_names)
     fig = plt.figure(figsize=(6, 6))
     ax = fig.add_subplot(projection="3d")
     _draw_object(ax, scenario)
@@ -296,7 +299,7 @@ def hand_figure(scenario, result) -> bytes:
             pts = chain @ R_OH.T + p_OH
             ax.plot(*pts.T, color=color, lw=1.5, marker="o", ms=2)
     paths = np.array([r.contact_points for r in result.records])
-    for f in range(len(FINGERS)):
+    for f in range(paths.shape[1]):
         ax.plot(*paths[:, f].T, color="red", lw=2)
     ax.set_title(f"{result.scenario}: initial (green), final (blue), contact paths (red)")
     ax.set_box_aspect((1, 1, 1))
@@ -328,7 +331,7 @@ def write_outputs(out_dir: Path, scenario, result, verification: dict | None = N
         "costs": out_dir / "costs.png",
         "hand": out_dir / "hand.png",
     }
-    atomic_write(files["trace"], trace_csv(result, names))
+    atomic_write(files["trace"], trace_csv(result, names, scenario.problem().kinematics.joint_names))
     atomic_write(files["costs"], cost_figure(result, scenario.weights))
     atomic_write(files["hand"], hand_figure(scenario, result))
     atomic_write(files["summary"], json.dumps(summary(result, verification, scenario), indent=2) + "\n")

@@ -14,10 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .models import FINGERS
+from .hands import HandError, load_hand
 from .objects.spec import ObjectError, ObjectSpec, build_object, check_object
 
-NUM_PARAMETERS = 2 * len(FINGERS) + 6
+# The default hand's parameter count (5 contacts × 2 + the wrist's 6); a scenario's own is
+# ``Scenario.num_parameters``.
+NUM_PARAMETERS = 16
 WRIST_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
@@ -87,8 +89,32 @@ class Scenario:
     contact_points: dict[str, list[float]] = field(default_factory=dict)
     initial_q: list[float] = field(default_factory=list)
     gravity: list[float] = field(default_factory=lambda: [0.0, 0.0, -9.81])
+    hand: str = ""  # a packaged hand's name or a hand YAML (relative to the scenario); default dlr_hit_ii
+    fingers: list[str] = field(default_factory=list)  # the fingers in use (default: all the hand's)
+    # true: the GFO keeps every joint torque Jᵀf within the hand's effort limits (#15)
+    torque_limits: bool = False
     source: str = ""
+    _base: str = field(default="", repr=False, compare=False)
     _problem: object = field(default=None, repr=False, compare=False)
+
+    def hand_model(self):
+        """The checked ``hands.Hand`` this scenario names (cached by file content)."""
+        return load_hand(self.hand or None, self._base or None)
+
+    @property
+    def finger_names(self) -> tuple:
+        """The fingers in use, in the hand's order: contact i belongs to finger i."""
+        return tuple(f.name for f in self.hand_model().select(self.fingers))
+
+    @property
+    def num_parameters(self) -> int:
+        """2 per contact + 6 for the wrist pose X_OH."""
+        return 2 * len(self.finger_names) + 6
+
+    @property
+    def num_joints(self) -> int:
+        """The independent joints of the fingers in use (the length of q)."""
+        return sum(f.num_joints for f in self.hand_model().select(self.fingers))
 
     def object_model(self):
         """The ``GraspedObject`` built from the ``object:`` block (cached by content)."""
@@ -108,15 +134,16 @@ class Scenario:
         return chart
 
     def initial_charts(self) -> tuple:
-        """One chart per finger (FINGERS order) at the initial grasp: the global chart for
-        every contact, or local charts centred on the initial contacts."""
+        """One chart per finger in use (``finger_names`` order) at the initial grasp: the global
+        chart for every contact, or local charts centred on the initial contacts."""
+        fingers = self.finger_names
         if self.chart == "global":
-            return (self.surface,) * len(FINGERS)
+            return (self.surface,) * len(fingers)
         obj = self.object_model()
         if self.contact_points:
-            return tuple(obj.surface.local_chart(np.array(self.contact_points[f], float)) for f in FINGERS)
+            return tuple(obj.surface.local_chart(np.array(self.contact_points[f], float)) for f in fingers)
         charts = []
-        for f in FINGERS:  # local charts at given (u, v): centred there, e1 along the global t1
+        for f in fingers:  # local charts at given (u, v): centred there, e1 along the global t1
             p_OC, R_OC = obj.global_chart.frame(*self.contacts[f])
             charts.append(obj.surface.local_chart(p_OC, R_OC[:, 0]))
         return tuple(charts)
@@ -124,9 +151,9 @@ class Scenario:
     @property
     def initial_parameters(self) -> np.ndarray:
         if self.chart == "global":
-            uv = [self._global_coordinates(f) for f in FINGERS]
+            uv = [self._global_coordinates(f) for f in self.finger_names]
         else:
-            uv = np.zeros((len(FINGERS), 2))
+            uv = np.zeros((len(self.finger_names), 2))
         return np.concatenate([np.ravel(uv), self.wrist_xyz, self.wrist_rpy]).astype(float)
 
     def _global_coordinates(self, finger: str) -> list[float]:
@@ -138,13 +165,13 @@ class Scenario:
 
     @property
     def epsilon(self) -> np.ndarray:
-        """ε (16,): the SGI step per parameter."""
-        return np.concatenate([np.tile(self.sgi.epsilon_contact, len(FINGERS)),
+        """ε (num_parameters,): the SGI step per parameter."""
+        return np.concatenate([np.tile(self.sgi.epsilon_contact, len(self.finger_names)),
                                self.sgi.epsilon_wrist]).astype(float)
 
     def parameter_names(self) -> list[str]:
         u, v = self.surface.coordinate_names if self.chart == "global" else ("du", "dv")
-        return [f"{f}.{c}" for f in FINGERS for c in (u, v)] + list(WRIST_NAMES)
+        return [f"{f}.{c}" for f in self.finger_names for c in (u, v)] + list(WRIST_NAMES)
 
     def problem(self):
         """The cached numerical model (GFO program, kinematics) of this scenario."""
@@ -178,6 +205,10 @@ def _check_type(value, kind, where: str):
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(f"{where}: expected an integer, got {shown(value)}")
         return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{where}: expected true or false, got {shown(value)}")
+        return value
     if kind is str:
         if not isinstance(value, str):
             raise ScenarioError(f"{where}: expected a string, got {shown(value)}")
@@ -195,8 +226,9 @@ def _build(cls, data, where: str):
         raise ScenarioError(f"{prefix}{shown(unknown[0], 40)[1:-1]}: unknown key "
                             f"(expected one of {', '.join(hints)})")
     values = {}
-    types = {"list[float]": list[float], "dict[str, list[float]]": dict[str, list[float]],
-             "float": float, "int": int, "str": str, "ObjectSpec": ObjectSpec,
+    types = {"list[float]": list[float], "list[str]": list[str],
+             "dict[str, list[float]]": dict[str, list[float]],
+             "float": float, "int": int, "str": str, "bool": bool, "ObjectSpec": ObjectSpec,
              "Weights": Weights, "SgiSettings": SgiSettings}
     for name, f in hints.items():
         if name not in data:
@@ -223,12 +255,17 @@ def _validate(s: Scenario) -> None:
         check_object(s.object)
     except ObjectError as err:
         raise ScenarioError(str(err)) from None
+    try:
+        fingers = s.finger_names
+    except HandError as err:
+        raise ScenarioError(str(err)) from None
+    _require(s.fingers == [] or len(s.fingers) >= 2, "fingers", "a grasp needs at least 2 fingers")
     _require(bool(s.contacts) != bool(s.contact_points), "contacts",
              "give exactly one of contacts ((u, v) per finger) and contact_points ([x, y, z] in O)")
     key = "contacts" if s.contacts else "contact_points"
     given = s.contacts or s.contact_points
-    _require(set(given) == set(FINGERS), key,
-             f"needs exactly the fingers {', '.join(FINGERS)}, got {', '.join(given)}")
+    _require(set(given) == set(fingers), key,
+             f"needs exactly the fingers {', '.join(fingers)}, got {', '.join(given)}")
     _require(s.sgi.chart in ("",) + CHARTS, "sgi.chart", f"must be global or local, got {shown(s.sgi.chart)}")
     try:
         obj = s.object_model()
@@ -239,7 +276,7 @@ def _validate(s: Scenario) -> None:
                  f"a {s.object.shape} has no global (u, v) chart: use sgi.chart: local")
     _require(bool(s.contact_points) or obj.global_chart is not None, "contacts",
              f"a {s.object.shape} has no (u, v) coordinates: give contact_points ([x, y, z] in O)")
-    for finger in FINGERS:
+    for finger in fingers:
         where = f"{key}.{finger}"
         if s.contacts:
             uv = s.contacts[finger]
@@ -260,7 +297,8 @@ def _validate(s: Scenario) -> None:
     _require(len(s.wrist_xyz) == 3, "wrist_xyz", "expected 3 numbers [m]")
     _require(len(s.wrist_rpy) == 3, "wrist_rpy", "expected 3 numbers [rad]")
     _require(len(s.gravity) == 3 and any(s.gravity), "gravity", "expected 3 numbers, not all zero")
-    _require(s.initial_q == [] or len(s.initial_q) == 15, "initial_q", "expected 15 joint angles or none")
+    _require(s.initial_q == [] or len(s.initial_q) == s.num_joints, "initial_q",
+             f"expected {s.num_joints} joint angles (the fingers' independent joints) or none")
     for key in ("w1", "w2", "w3"):
         _require(getattr(s.weights, key) >= 0, f"weights.{key}", "must be >= 0")
     g = s.sgi
@@ -346,6 +384,7 @@ def load_scenario(path: str | Path) -> Scenario:
     data = _read_yaml(path)
     try:
         scenario = _build(Scenario, data, "")
+        scenario._base = str(path.parent)  # a hand YAML is relative to the scenario
         scenario.object._base = str(path.parent)  # a mesh file is relative to the scenario
         _validate(scenario)
     except ScenarioError as err:

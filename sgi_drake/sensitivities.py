@@ -9,8 +9,9 @@ the contact coordinates enter the GFO, through G, and r is linear in G: ∂r/∂
 assembled from ∂G, whose geometry (the surface frames' ∂p_OC, ∂R_OC) comes from
 AutoDiffXd through the surfaces' own functions. M and Q are differentiated through the
 inverse kinematics by the implicit function theorem: dq = J_c⁻¹ dt, t the fingertip-sphere
-targets, with the wrist rotation's ∂R_OH also from AutoDiffXd. (The tests check all of
-this against AutoDiffXd through the whole residual and against finite differences.)
+targets (a redundant finger: through its IK problem's optimality conditions), with the
+wrist rotation's ∂R_OH also from AutoDiffXd. (The tests check all of this against
+AutoDiffXd through the whole residual and against finite differences.)
 """
 
 from __future__ import annotations
@@ -19,9 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .evaluation import Evaluation, as_charts, rpy_matrix, split_parameters
+from .evaluation import Evaluation, as_charts, rpy_matrix, split_parameters, tip_radii
 from .grasp import cross
-from .kinematics import contact_jacobian_derivative
+from .hands.kinematics import contact_jacobian_derivative, ik_derivative, log_manipulability_derivative
 from .kkt import LU, ZERO_FORCE, kkt_matrix
 from .objects.charts import chart_frames
 
@@ -31,7 +32,8 @@ ILL_CONDITIONED = 1e12
 
 @dataclass
 class Sensitivity:
-    """Derivatives with respect to p (16,) at ``evaluation`` (each array's last axis is p).
+    """Derivatives with respect to p (2·nc + 6,) at ``evaluation`` (each array's last axis is p;
+    the sizes below are the five-contact, 15-joint DLR/HIT grasp's).
 
     ``df_dp`` (15, 16) of the forces [ft1, ft2, fn] in the contact frames;
     ``dlam_dp`` (6, 16); ``dmu_dp`` (5, 16); ``dF_dp``, ``dinv_manipulability_dp``,
@@ -132,7 +134,7 @@ def grasp_matrix_derivatives(frames: Frames) -> np.ndarray:
 
 
 def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None, frames: Frames | None = None):
-    """(df/duv (15, 10), dλ/duv (6, 10), dμ/duv (5, 10), κ, least squares?) of the GFO,
+    """(df/duv (3nc, 2nc), dλ/duv (6, 2nc), dμ/duv (nc, 2nc), κ, least squares?) of the GFO,
     linearised at the state (f (3nc,), λ, μ) with ``active_set`` held; ``G``, the grasp
     matrix at p, and ``frames`` are computed when not given.
 
@@ -170,13 +172,13 @@ def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None, frames: Frames |
 
 
 def target_derivatives(problem, p, frames: Frames | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """∂t_H/∂p and ∂d_H/∂p (5, 3, 16) of ``fingertip_targets``: t_H = R_OHᵀ x,
+    """∂t_H/∂p and ∂d_H/∂p (nc, 3, 2nc + 6) of ``fingertip_targets``: t_H = R_OHᵀ x,
     x = p_OC − r·n − p_OH, and d_H = R_OHᵀ n, chained from the frames' derivatives."""
     uv, p_OH, rpy = split_parameters(np.asarray(p, dtype=float))
     nc = len(uv)
     frames = frame_derivatives(problem.charts, uv) if frames is None else frames
     p_OC, R_OC, dp, dR = frames.p_OC, frames.R_OC, frames.dp, frames.dR
-    radius = problem.kinematics.radius
+    radius = tip_radii(problem.kinematics.radius, nc)
     R_OH = rpy_matrix(*rpy)
     n_O, dn = R_OC[:, :, 2], dR[:, :, :, 2]
     x = p_OC - radius * n_O - p_OH
@@ -194,17 +196,98 @@ def target_derivatives(problem, p, frames: Frames | None = None) -> tuple[np.nda
 
 
 def kinematic_sensitivity(problem, ev: Evaluation, frames: Frames | None = None):
-    """(dq/dp (15, 16), d(1/M)/dp (16,), dQ/dp (16,)) through the IK."""
+    """(dq/dp (n, m), d(1/M)/dp (m,), dQ/dp (m,)) through the IK (q = T(p), redundant
+    fingers by their stated problem's optimality conditions)."""
+    return _kinematic_sensitivity(problem, ev, frames)[:3]
+
+
+def _kinematic_sensitivity(problem, ev: Evaluation, frames: Frames | None = None):
+    """``kinematic_sensitivity`` and dJ_f (3, n_f, m) per finger of the contact Jacobians."""
     kin = problem.kinematics
-    n = ev.p.size
     dt, dd = target_derivatives(problem, ev.p, frames)
     jac = ev.jacobians
-    dq = np.linalg.solve(jac.J_center, dt).reshape(15, n)
-    dJ = contact_jacobian_derivative(jac, kin.radius, ev.directions, dq, dd)
-    dlogM = np.einsum("fij,fjim->m", np.linalg.inv(jac.J_contact), dJ)
+    dq = ik_derivative(jac, dt, ev.q, kin.ik_start, kin.slices)
+    dJ = contact_jacobian_derivative(jac, kin.radius, ev.directions, dq, dd, kin.slices)
+    dlogM = log_manipulability_derivative(jac.J_contact, dJ)
     dinvM = -ev.inv_manipulability * dlogM
     dQ = kin.joint_limit_gradient(ev.q) @ dq
-    return dq, dinvM, dQ
+    return dq, dinvM, dQ, dJ
+
+
+def torque_map_derivatives(ev: Evaluation, frames: Frames, dJ) -> np.ndarray:
+    """∂T/∂p (n, 3nc, m) of ``evaluation.torque_map``: block (i, i) = J_iᵀ R_OHᵀ R_OC,i, so
+    ∂ = ∂J_iᵀ R_OHᵀ R_i + J_iᵀ ∂R_OHᵀ R_i + J_iᵀ R_OHᵀ ∂R_i (∂R_i on contact i's (u, v) only,
+    ∂R_OH on the wrist's rpy only)."""
+    p = ev.p
+    m = p.size
+    nc = len(dJ)
+    R_OH = rpy_matrix(*p[-3:])
+    dR_OH = rotation_derivatives(p[-3:])  # (3 [rpy], 3, 3)
+    J = ev.jacobians.J_contact
+    n = sum(j.shape[1] for j in J)
+    dT = np.zeros((n, 3 * nc, m))
+    start = 0
+    for i in range(nc):
+        R = frames.R_OC[i]
+        rows = slice(start, start + J[i].shape[1])
+        block = np.einsum("akm,ba,bc->kcm", dJ[i], R_OH, R)  # ∂Jᵀ R_OHᵀ R: (n_i, 3, m)
+        for k in range(3):
+            block[:, :, m - 3 + k] += J[i].T @ dR_OH[k].T @ R
+        for k in range(2):
+            block[:, :, 2 * i + k] += J[i].T @ R_OH.T @ frames.dR[i, k]
+        dT[rows, 3 * i : 3 * i + 3] = block
+        start += J[i].shape[1]
+    return dT
+
+
+def torque_gfo_sensitivity(problem, ev: Evaluation, frames: Frames, dJ):
+    """(df/dp (3nc, m), dλ/dp (6, m), dμ/dp (nc, m), κ, least squares?) of the torque-limited
+    GFO at ev's optimum, its active set and active torque rows held (``gfo_torque``).
+
+    The residual depends on p through G (contacts) and through T = Jᵀ R_HO R_OC (contacts,
+    wrist, and the joints q(p)): ∂r = [∂Gᵀλ + ∂T_aᵀξ_a (loaded rows); ∂G f; 0; ∂T_a f]."""
+    from .evaluation import torque_map
+    from .gfo_torque import extended_matrix
+
+    gfo = ev.gfo
+    active_set = gfo.active_set
+    nc = len(active_set.states)
+    m = ev.p.size
+    f = gfo.forces_local.reshape(-1)
+    lam, mu = gfo.lam, gfo.mu
+    rows = list(gfo.torque_active)
+    xi_a = gfo.torque_multipliers[rows]
+    T = torque_map(ev.jacobians.J_contact, rpy_matrix(*ev.p[-3:]), frames.R_OC)
+    dT = torque_map_derivatives(ev, frames, dJ)
+    T_a, dT_a = T[rows], dT[rows]
+    dG = np.zeros((nc, 6, 3, m))  # ∂G_i/∂p: contact i's (u, v) columns only
+    dG_uv = grasp_matrix_derivatives(frames)  # (nc, 2, 6, 3)
+    for i in range(nc):
+        dG[i, :, :, 2 * i : 2 * i + 2] = np.moveaxis(dG_uv[i], 0, -1)
+    d_stationarity = np.einsum("irkm,r->ikm", dG, lam).reshape(3 * nc, m)
+    d_stationarity += np.einsum("akm,a->km", dT_a, xi_a)
+    d_equilibrium = np.einsum("irkm,ik->rm", dG, f.reshape(nc, 3))
+    K = extended_matrix(f, lam, mu, ev.G, problem.friction, active_set, T_a)
+    dr = np.vstack([d_stationarity[active_set.force_indices], d_equilibrium,
+                    np.zeros((active_set.active_indices.size, m)), np.einsum("akm,k->am", dT_a, f)])
+    lu = LU(K)
+    condition = lu.condition()
+    least_squares = condition > ILL_CONDITIONED
+    dx = -(np.linalg.lstsq(K, dr, rcond=1e-14)[0] if least_squares else lu.solve(dr))
+    n_f = active_set.force_indices.size
+    n_a = active_set.active_indices.size
+    df = np.zeros((3 * nc, m))
+    df[active_set.force_indices] = dx[:n_f]
+    dlam = dx[n_f : n_f + 6]
+    dmu = np.zeros((nc, m))
+    dmu[active_set.active_indices] = dx[n_f + 6 : n_f + 6 + n_a]
+    dxi = dx[n_f + 6 + n_a :]
+    for i, state in enumerate(active_set.states):  # μ_i = (G_iᵀλ + T_iᵀξ)_n / μ at an apex
+        if state == ZERO_FORCE:
+            c = 3 * i + 2
+            dmu[i] = (ev.G[:, c] @ dlam + np.einsum("rm,r->m", dG[i, :, 2], lam)
+                      + T_a[:, c] @ dxi + dT_a[:, c].T @ xi_a) / problem.friction[i]
+    return df, dlam, dmu, condition, least_squares
 
 
 def sensitivity_at(problem, ev: Evaluation, state=None, active_set=None) -> Sensitivity:
@@ -215,21 +298,25 @@ def sensitivity_at(problem, ev: Evaluation, state=None, active_set=None) -> Sens
     """
     n = ev.p.size
     gfo = ev.gfo
-    if state is None:
+    own_state = state is None
+    if own_state:
         state = (gfo.forces_local.reshape(-1), gfo.lam, gfo.mu)
     f, lam, mu = state
     active_set = gfo.active_set if active_set is None else active_set
     frames = frame_derivatives(ev.charts or problem.charts, split_parameters(ev.p)[0])
-    df_uv, dlam_uv, dmu_uv, condition, least_squares = gfo_sensitivity(
-        problem, ev.p, f, lam, mu, active_set, ev.G, frames)
-    m = df_uv.shape[1]
-    pad = np.zeros((1, n - m))
-    df = np.hstack([df_uv, np.repeat(pad, df_uv.shape[0], axis=0)])
-    dlam = np.hstack([dlam_uv, np.repeat(pad, 6, axis=0)])
-    dmu = np.hstack([dmu_uv, np.repeat(pad, dmu_uv.shape[0], axis=0)])
+    dq, dinvM, dQ, dJ = _kinematic_sensitivity(problem, ev, frames)
+    if gfo.torque_active and own_state:  # torque rows bind: the GFO depends on all of p
+        df, dlam, dmu, condition, least_squares = torque_gfo_sensitivity(problem, ev, frames, dJ)
+    else:
+        df_uv, dlam_uv, dmu_uv, condition, least_squares = gfo_sensitivity(
+            problem, ev.p, f, lam, mu, active_set, ev.G, frames)
+        m = df_uv.shape[1]
+        pad = np.zeros((1, n - m))
+        df = np.hstack([df_uv, np.repeat(pad, df_uv.shape[0], axis=0)])
+        dlam = np.hstack([dlam_uv, np.repeat(pad, 6, axis=0)])
+        dmu = np.hstack([dmu_uv, np.repeat(pad, dmu_uv.shape[0], axis=0)])
     fn = np.reshape(f, (-1, 3))[:, 2]
     dF = (fn / np.linalg.norm(fn)) @ df[2::3]
-    dq, dinvM, dQ = kinematic_sensitivity(problem, ev, frames)
     w = problem.weights
     dz = w.w1 * dF + w.w2 * dinvM + w.w3 * dQ
     warnings = []

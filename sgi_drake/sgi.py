@@ -22,7 +22,7 @@ import numpy as np
 
 from .collision import CollisionChecker
 from .evaluation import Evaluation, GfoInfeasibleError, rpy_matrix, split_parameters
-from .kinematics import IkError
+from .hands.kinematics import IkError
 from .sensitivities import sensitivity_at
 
 MODES = ("paper", "corrected")
@@ -128,7 +128,8 @@ class Sgi:
         self.problem = scenario.problem()
         self.max_iterations = max_iterations or scenario.sgi.max_iterations
         self.progress = progress
-        self.checker = CollisionChecker(scenario.object, query_distance=QUERY_DISTANCE)
+        self.checker = CollisionChecker(scenario.object, query_distance=QUERY_DISTANCE,
+                                        hand=self.problem.hand, fingers=self.problem.fingers)
         self.epsilon = scenario.epsilon
         self.delta = scenario.sgi.delta
         self.joint_margin = scenario.sgi.joint_margin
@@ -144,7 +145,7 @@ class Sgi:
         (0.3 m bounds the hand's reach from the wrist, 0.12 m a finger's), so the clearance
         falls by at most 2d. The SceneGraph query runs when the bound comes within 2 mm of
         the margin."""
-        d = (np.linalg.norm(dp[10:13]) + 0.3 * np.abs(dp[13:16]).sum()
+        d = (np.linalg.norm(dp[-6:-3]) + 0.3 * np.abs(dp[-3:]).sum()
              + 0.12 * np.abs(ev_new.q - ev.q).sum())
         bound = self.records[-1].min_collision_distance - 2 * d
         if bound > self.collision_margin + 0.002:
@@ -272,10 +273,10 @@ class Sgi:
         _, p_OH, _ = split_parameters(ev.p)
         frames = s.frames
         metres = np.empty(ev.p.size)
-        metres[:10] = np.linalg.norm(frames.dp, axis=-1).reshape(-1)  # ‖∂p_OC/∂(u, v)‖
+        metres[:-6] = np.linalg.norm(frames.dp, axis=-1).reshape(-1)  # ‖∂p_OC/∂(u, v)‖
         reach = float(np.linalg.norm(frames.p_OC - p_OH, axis=1).max())
-        metres[10:13] = 1.0
-        metres[13:16] = reach
+        metres[-6:-3] = 1.0
+        metres[-3:] = reach
         epsilon = PAPER_STEP_M / np.maximum(metres, 1e-9)
         kin = self.problem.kinematics
         dq = np.abs(s.dq_dp @ (epsilon * np.sign(s.dz_dp)))

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import finger_position_indices, set_finger_positions
-from .models import FINGERS, add_hand, add_object, make_parser
+from .hands.kinematics import actuation, finger_position_indices, set_finger_positions
+from .models import add_hand, add_object, make_parser
 
 WRIST_JOINTS = ("wrist_x", "wrist_y", "wrist_z", "wrist_yaw", "wrist_pitch", "wrist_roll")
 
@@ -31,7 +31,7 @@ class SgiStatus:
 
 def wrist_positions(p: np.ndarray) -> np.ndarray:
     """Wrist joint positions [x, y, z, yaw, pitch, roll] from p's X_OH part."""
-    x, y, z, roll, pitch, yaw = np.asarray(p, float)[10:16]
+    x, y, z, roll, pitch, yaw = np.asarray(p, float)[-6:]
     return np.array([x, y, z, yaw, pitch, roll])
 
 
@@ -48,10 +48,11 @@ def make_sgi_controller_class():
         """One SGI iteration per ``period`` seconds (corrected mode by default).
 
         Output ports: ``wrist_pose`` (RigidTransform X_WH), ``wrist_positions`` (6),
-        ``finger_positions`` (15 independent joint angles [rad]), ``finger_torques``
-        (15, the GFO feedforward Jᵀf [N·m]), ``contact_forces`` (15, f* per finger in W
-        [N]) and ``status`` (SgiStatus). Input port ``hand_state`` (the plant's hand state)
-        is declared for feedback but not read: SGI plans on its own model of the grasp.
+        ``finger_positions`` (n: the fingers' independent joint angles [rad]; 15 for the
+        DLR/HIT II), ``finger_torques`` (n, the GFO feedforward Jᵀf [N·m]), ``contact_forces``
+        (3·nc, f* per finger in W [N]) and ``status`` (SgiStatus). Input port ``hand_state``
+        (the plant's hand state) is declared for feedback but not read: SGI plans on its own
+        model of the grasp.
         """
 
         def __init__(self, scenario, mode: str = "corrected", period: float = 0.05,
@@ -61,6 +62,8 @@ def make_sgi_controller_class():
             self._sgi = Sgi(scenario, mode, max_iterations)
             self._sgi.start()
             self._period = period
+            n = self._sgi.problem.kinematics.num_joints
+            nc = self._sgi.problem.num_contacts
             self._iterate_index = self.DeclareAbstractState(Value[object](self._sgi.iterate()))
             self._hand_state_port = self.DeclareVectorInputPort("hand_state", hand_state_size)
             self.DeclarePeriodicUnrestrictedUpdateEvent(period, period, self._update)
@@ -71,12 +74,12 @@ def make_sgi_controller_class():
             self._wrist_positions_port = self.DeclareVectorOutputPort(
                 "wrist_positions", BasicVector(6), self._calc_wrist_positions, prerequisites_of_calc=state)
             self._finger_positions_port = self.DeclareVectorOutputPort(
-                "finger_positions", BasicVector(15), self._calc_finger_positions,
+                "finger_positions", BasicVector(n), self._calc_finger_positions,
                 prerequisites_of_calc=state)
             self._finger_torques_port = self.DeclareVectorOutputPort(
-                "finger_torques", BasicVector(15), self._calc_finger_torques, prerequisites_of_calc=state)
+                "finger_torques", BasicVector(n), self._calc_finger_torques, prerequisites_of_calc=state)
             self._contact_forces_port = self.DeclareVectorOutputPort(
-                "contact_forces", BasicVector(15), self._calc_contact_forces, prerequisites_of_calc=state)
+                "contact_forces", BasicVector(3 * nc), self._calc_contact_forces, prerequisites_of_calc=state)
             self._status_port = self.DeclareAbstractOutputPort(
                 "status", lambda: Value(SgiStatus()), self._calc_status, prerequisites_of_calc=state)
             self._RollPitchYaw, self._RigidTransform = RollPitchYaw, RigidTransform
@@ -96,7 +99,7 @@ def make_sgi_controller_class():
 
         def _calc_wrist_pose(self, context, output):
             p = self.iterate(context).current.p
-            output.set_value(self._RigidTransform(self._RollPitchYaw(p[13:16]), p[10:13]))
+            output.set_value(self._RigidTransform(self._RollPitchYaw(p[-3:]), p[-6:-3]))
 
         def _calc_wrist_positions(self, context, output):
             output.SetFromVector(wrist_positions(self.iterate(context).current.p))
@@ -160,7 +163,7 @@ class SgiHand:
     controller: object
 
 
-def _add_wrist(plant, hand_instance):
+def _add_wrist(plant, hand_instance, palm_frame: str):
     """A 6-DoF actuated wrist from the world to the hand frame: x, y, z, yaw, pitch, roll."""
     from pydrake.math import RigidTransform
     from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint, SpatialInertia
@@ -176,7 +179,7 @@ def _add_wrist(plant, hand_instance):
         joint = plant.AddJoint(joint_type(name, parent, child.body_frame(), axis))
         plant.AddJointActuator(name, joint)
         parent = child.body_frame()
-    plant.WeldFrames(parent, plant.GetFrameByName("hand", hand_instance), RigidTransform())
+    plant.WeldFrames(parent, plant.GetFrameByName(palm_frame, hand_instance), RigidTransform())
     return wrist
 
 
@@ -190,16 +193,17 @@ def add_sgi_hand(builder, scenario, mode: str = "corrected", period: float = 0.0
     """
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.multibody.tree import PdControllerGains
-    from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
+    from pydrake.systems.primitives import AffineSystem, ConstantVectorSource, MatrixGain, Multiplexer
 
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap"), builder)
     parser = make_parser(plant)
     parser.SetAutoRenaming(True)
-    hand = add_hand(plant, parser)
+    hand_model = scenario.hand_model()
+    hand = add_hand(plant, parser, hand=hand_model)
     obj = add_object(plant, scenario.object, parser)
     plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(scenario.object.shape, obj).body_frame())
-    wrist = _add_wrist(plant, hand)
+    wrist = _add_wrist(plant, hand, hand_model.palm_frame)
     for index in plant.GetJointActuatorIndices():
         actuator = plant.get_joint_actuator(index)
         name = actuator.joint().name()
@@ -215,18 +219,26 @@ def add_sgi_hand(builder, scenario, mode: str = "corrected", period: float = 0.0
         scenario, mode, period, max_iterations, plant.get_state_output_port(hand).size()))
     controller.set_name("sgi")
     builder.Connect(plant.get_state_output_port(hand), controller.get_hand_state_input_port())
-    # Desired states [q; v] (actuator order = joint order: j0, j1, j2 of each finger).
-    hand_desired = builder.AddSystem(Multiplexer([15, 15]))
-    zeros15 = builder.AddSystem(ConstantVectorSource(np.zeros(15)))
-    builder.Connect(controller.get_finger_positions_output_port(), hand_desired.get_input_port(0))
-    builder.Connect(zeros15.get_output_port(), hand_desired.get_input_port(1))
+    # Desired states [q_act; 0] of the hand's actuators from the independent joints q (the
+    # hand description's couplings; unused fingers at rest) and the Jᵀf torques onto them.
+    act = actuation(plant, hand, hand_model, hand_model.select(scenario.fingers))
+    n_act, n = act.positions.shape
+    hand_desired = builder.AddSystem(AffineSystem(
+        A=np.zeros((0, 0)), B=np.zeros((0, n)), f0=np.zeros(0), C=np.zeros((2 * n_act, 0)),
+        D=np.vstack([act.positions, np.zeros((n_act, n))]),
+        y0=np.concatenate([act.offsets, np.zeros(n_act)])))
+    hand_desired.set_name("finger_set_points")
+    builder.Connect(controller.get_finger_positions_output_port(), hand_desired.get_input_port())
     builder.Connect(hand_desired.get_output_port(), plant.get_desired_state_input_port(hand))
+    to_actuators = builder.AddSystem(MatrixGain(act.torques))
+    to_actuators.set_name("finger_torques_to_actuators")
     wrist_desired = builder.AddSystem(Multiplexer([6, 6]))
     zeros6 = builder.AddSystem(ConstantVectorSource(np.zeros(6)))
     builder.Connect(controller.get_wrist_positions_output_port(), wrist_desired.get_input_port(0))
     builder.Connect(zeros6.get_output_port(), wrist_desired.get_input_port(1))
     builder.Connect(wrist_desired.get_output_port(), plant.get_desired_state_input_port(wrist))
-    builder.Connect(controller.get_finger_torques_output_port(), plant.get_actuation_input_port(hand))
+    builder.Connect(controller.get_finger_torques_output_port(), to_actuators.get_input_port())
+    builder.Connect(to_actuators.get_output_port(), plant.get_actuation_input_port(hand))
     builder.Connect(builder.AddSystem(ConstantVectorSource(np.zeros(6))).get_output_port(),
                     plant.get_actuation_input_port(wrist))
     return SgiHand(plant, scene_graph, hand, wrist, obj, controller)
@@ -244,7 +256,11 @@ def set_initial_state(sgi_hand: SgiHand, context) -> None:
             joint.set_translation(plant_context, value)
         else:
             joint.set_angle(plant_context, value)
-    set_finger_positions(plant, plant_context, ev.q, finger_position_indices(plant, sgi_hand.hand))
+    kin = controller.problem.kinematics
+    unused = [f for f in kin.hand.fingers if f not in kin.fingers]
+    set_finger_positions(plant, plant_context, ev.q, kin.fingers,
+                         finger_position_indices(plant, kin.fingers, sgi_hand.hand),
+                         (unused, finger_position_indices(plant, unused, sgi_hand.hand)))
 
 
 def sgi_monitor(sgi_hand: SgiHand):
@@ -263,7 +279,7 @@ def sgi_monitor(sgi_hand: SgiHand):
 
 
 def tracking_errors(sgi_hand: SgiHand, context) -> tuple[np.ndarray, float]:
-    """(fingertip-centre errors (5,) [m], wrist position error [m]) of the simulated hand
+    """(fingertip-centre errors (nc,) [m], wrist position error [m]) of the simulated hand
     against the controller's current command, in W."""
     from .evaluation import fingertip_targets, rpy_matrix
 
@@ -272,14 +288,14 @@ def tracking_errors(sgi_hand: SgiHand, context) -> tuple[np.ndarray, float]:
     controller = sgi_hand.controller
     current = controller.iterate(controller.GetMyContextFromRoot(context)).current
     p = current.p
-    R_WH = rpy_matrix(*p[13:16])
+    R_WH = rpy_matrix(*p[-3:])
     kin = controller.problem.kinematics
     t_H, _ = fingertip_targets(current.charts, p, kin.radius, (current.p_OC, current.R_OC))
-    targets_W = t_H @ R_WH.T + p[10:13]
-    actual = np.array([plant.GetFrameByName(f"{f}_fingertip_center", sgi_hand.hand)
-                       .CalcPoseInWorld(plant_context).translation() for f in FINGERS])
-    X_WH = plant.GetFrameByName("hand", sgi_hand.hand).CalcPoseInWorld(plant_context)
-    return np.linalg.norm(actual - targets_W, axis=1), float(np.linalg.norm(X_WH.translation() - p[10:13]))
+    targets_W = t_H @ R_WH.T + p[-6:-3]
+    actual = np.array([plant.GetFrameByName(f.tip_frame, sgi_hand.hand)
+                       .CalcPoseInWorld(plant_context).translation() for f in kin.fingers])
+    X_WH = plant.GetFrameByName(kin.hand.palm_frame, sgi_hand.hand).CalcPoseInWorld(plant_context)
+    return np.linalg.norm(actual - targets_W, axis=1), float(np.linalg.norm(X_WH.translation() - p[-6:-3]))
 
 
 @dataclass
@@ -396,17 +412,17 @@ def _draw_sgi_overlay(meshcat, problem, it) -> None:
     from .evaluation import rpy_matrix
 
     paths = np.array([r.contact_points for r in it.records])
-    for f, finger in enumerate(FINGERS):
+    for f, finger in enumerate(problem.fingers):
         meshcat.SetLine(f"sgi/paths/{finger}", paths[:, f].T.copy(), 4.0, Rgba(1, 0, 0, 1))
     final = it.current
-    for f, finger in enumerate(FINGERS):
+    for f, finger in enumerate(problem.fingers):
         tip = final.p_OC[f]
         tail = tip - 0.02 * final.forces_world[f]  # 2 cm per newton, pointing into the object
         meshcat.SetLine(f"sgi/forces/{finger}", np.column_stack([tail, tip]), 6.0, Rgba(1, 0.5, 0, 1))
     kin = problem.kinematics
     hands = (("initial", it.initial, Rgba(0, 0.7, 0, 1)), ("final", final, Rgba(0, 0.3, 1, 1)))
     for name, ev, color in hands:
-        R_OH = rpy_matrix(*ev.p[13:16])
-        for finger, chain in zip(FINGERS, kin.finger_chains(ev.q), strict=True):
-            pts = chain @ R_OH.T + ev.p[10:13]
+        R_OH = rpy_matrix(*ev.p[-3:])
+        for finger, chain in zip(problem.fingers, kin.finger_chains(ev.q), strict=True):
+            pts = chain @ R_OH.T + ev.p[-6:-3]
             meshcat.SetLine(f"sgi/{name}/{finger}", pts.T.copy(), 3.0, color)

@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sgi_drake.models import FINGERS, FINGERTIP_RADIUS, add_hand, add_object
+from sgi_drake.models import add_hand, add_object
+
+# The spec's fingers and fingertip sphere (spec §1, §6).
+FINGERS = ("thumb", "index", "middle", "ring", "little")
+FINGERTIP_RADIUS = 0.0105
 
 # Spec §3: tip frame positions at q = 0 in the hand frame [mm].
 SPEC_TIPS_MM = {
@@ -48,6 +52,17 @@ def test_fifteen_independent_dof_with_coupled_dip(hand):
     coupled = {name: (m.get("joint"), m.get("multiplier"), m.get("offset"))
                for name, m in mimics.items() if m is not None}
     assert coupled == {f"{f}_j3": (f"{f}_j2", "1", "0") for f in FINGERS}
+    # The hand description states the same couplings, fingers and fingertip sphere.
+    from sgi_drake.hands import load_hand
+
+    hand = load_hand("dlr_hit_ii")
+    assert hand.finger_names == FINGERS
+    for finger in hand.fingers:
+        described = {j: (finger.independent[int(np.argmax(row))], row.max(), c)
+                     for j, row, c in zip(finger.joints, finger.coupling, finger.offset, strict=True)
+                     if j not in finger.independent}
+        assert described == {f"{finger.name}_j3": (f"{finger.name}_j2", 1.0, 0.0)}
+        assert finger.radius == FINGERTIP_RADIUS
 
 
 def test_inverse_kinematics_keeps_dip_equal_to_pip(hand):

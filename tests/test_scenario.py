@@ -92,7 +92,6 @@ def test_unknown_top_level_key(tmp_path):
 def test_initial_grasp_is_feasible():
     from sgi_drake.collision import CollisionChecker
     from sgi_drake.evaluation import evaluate, fingertip_targets
-    from sgi_drake.kinematics import PAD_HALF_ANGLE
 
     for name in ("cylinder", "sphere"):
         s = load_scenario(DIAGRAMS / f"{name}.yaml")
@@ -103,7 +102,7 @@ def test_initial_grasp_is_feasible():
         np.testing.assert_allclose(kin.centers(ev.q), targets, atol=1e-9)
         assert kin.limit_margin(ev.q).min() >= s.sgi.joint_margin
         # … on the fingertip pad, without collisions, and the GFO holds the object.
-        assert np.all(kin.pad_angles(ev.q, directions) <= PAD_HALF_ANGLE)
+        assert np.all(kin.pad_angles(ev.q, directions) <= kin.pad_half_angles)
         from pydrake.math import RigidTransform, RollPitchYaw
 
         X_OH = RigidTransform(RollPitchYaw(s.wrist_rpy), s.wrist_xyz)

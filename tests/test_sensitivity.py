@@ -34,8 +34,9 @@ def central_differences(problem, p, q, h):
     """Central differences of every quantity the sensitivity gives, by full re-solves."""
     keys = ("F", "z", "inv_manipulability", "joint_limit_measure")
     out = {k: np.zeros(p.size) for k in keys}
-    out.update(f=np.zeros((15, p.size)), lam=np.zeros((6, p.size)), mu=np.zeros((5, p.size)),
-               q=np.zeros((15, p.size)))
+    nc, n = problem.num_contacts, problem.kinematics.num_joints
+    out.update(f=np.zeros((3 * nc, p.size)), lam=np.zeros((6, p.size)), mu=np.zeros((nc, p.size)),
+               q=np.zeros((n, p.size)))
     states = None
     for j in range(p.size):
         e = np.zeros(p.size)
