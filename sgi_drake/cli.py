@@ -335,6 +335,13 @@ def cmd_init(args) -> int:
     return EXIT_OK
 
 
+def _check_mode(scenario, mode: str) -> None:
+    from .sgi import PAPER_TORQUE_LIMITS
+
+    if mode == "paper" and scenario.torque_limits:
+        raise InputError(f"--mode paper: {scenario.source}: {PAPER_TORQUE_LIMITS}")
+
+
 def cmd_run(args) -> int:
     from pathlib import Path
 
@@ -343,6 +350,7 @@ def cmd_run(args) -> int:
     if args.out is not None and not args.out.strip():
         raise InputError("--out: an empty path (leave --out out for results/<name>)")
     out = Path(args.out) if args.out is not None else Path("results") / scenario.name
+    _check_mode(scenario, args.mode)
     result, files = run_one(scenario, args.mode, out, args.quiet, args.max_iterations)
     _print_result(result, files)
     return EXIT_OK
@@ -415,6 +423,7 @@ def cmd_simulate(args) -> int:
         meshcat = StartMeshcat()
     from .systems import simulate
 
+    _check_mode(scenario, args.mode)
     report = simulate(scenario, args.mode, args.period, args.max_iterations, args.time_cap,
                       meshcat=meshcat, html_path=args.html)
     tips = max(report.fingertip_errors, default=float("nan"))

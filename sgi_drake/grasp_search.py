@@ -245,6 +245,9 @@ def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]
     numbers = {"F": ev.F, "inv_manipulability": ev.inv_manipulability, "Q": ev.joint_limit_measure,
                "joint_margin": margin, "pad_angle": pad, "clearance": report.min_distance,
                "tip_penetration": report.tip_penetration, "evaluation": ev}
+    if not ev.torques_within_limits:
+        return (f"the GFO forces need {ev.torque_ratio:.3g}× a joint's effort limit (τ = Jᵀf beyond the "
+                "actuators)", numbers)
     if margin < ACCEPT_MARGIN:
         return f"a joint is {margin:.3g} rad from its limit (need {ACCEPT_MARGIN})", numbers
     if pad_excess.max() > 0:

@@ -166,6 +166,7 @@ class HoldReport:
     gravity: list = field(default_factory=list)
     history: list = field(default_factory=list, repr=False)  # (t [s], drift [m], rotation [deg]), 10 ms apart
     tip_radius_m: float = 0.0  # the fingertip spheres' (largest) radius, for contact_model
+    commanded_torque_ratio: float = 0.0  # max_j |(Jᵀ f_cmd)_j| / τ_max,j (> 1: beyond the actuators)
 
     def to_json(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k not in ("history", "tip_radius_m")}
@@ -349,16 +350,24 @@ def grasp_evaluation(scenario, grasp: str):
 
 def commanded_forces(scenario, evaluation, friction_margin: float = FRICTION_MARGIN, gravity=None):
     """The GFO optimum at the grasp's contacts with friction μ/``friction_margin`` for
-    ``gravity`` (in O; default the scenario's), a GfoResult; raises GfoInfeasibleError when
-    no forces hold the object with that margin."""
-    from .evaluation import GfoInfeasibleError
+    ``gravity`` (in O; default the scenario's), a GfoResult (within the effort limits when the
+    scenario has ``torque_limits``); raises GfoInfeasibleError when no forces hold the object
+    with that margin."""
+    from .evaluation import GfoInfeasibleError, rpy_matrix, torque_map
     from .gfo import GfoSolver
     from .grasp import external_wrench
 
     mu = scenario.object.friction / friction_margin
     gravity = scenario.gravity if gravity is None else gravity
     w_ext = external_wrench(scenario.object.mass, gravity)
-    result = GfoSolver(evaluation.G.shape[1] // 3, mu).solve(evaluation.G, w_ext)
+    nc = evaluation.G.shape[1] // 3
+    if scenario.torque_limits:
+        from .gfo_torque import TorqueLimitedGfo
+
+        T = torque_map(evaluation.jacobians.J_contact, rpy_matrix(*evaluation.p[-3:]), evaluation.R_OC)
+        result = TorqueLimitedGfo(nc, mu, T.shape[0]).solve(evaluation.G, w_ext, T, evaluation.effort)
+    else:
+        result = GfoSolver(nc, mu).solve(evaluation.G, w_ext)
     if not result.optimal:
         raise GfoInfeasibleError(f"no grasp forces hold the object at these contacts with friction "
                                  f"μ/{friction_margin:g} = {mu:.4g}: {result.status} ({result.reason})")
@@ -590,7 +599,9 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
         in_bounds=in_bounds, creep_rate_m_per_s=creep, creep_rate_deg_per_s=creep_angle,
         projected_drift_m=projected[0], projected_rotation_deg=projected[1], horizon_s=HORIZON_S,
         gravity=gravity.tolist(), history=history,
-        tip_radius_m=float(np.max([f.radius for f in rig.fingers])))
+        tip_radius_m=float(np.max([f.radius for f in rig.fingers])),
+        commanded_torque_ratio=(float(np.max(np.abs(rig.tau_grasp) / ev.effort, initial=0.0))
+                                if ev.effort is not None else 0.0))
 
 
 def creep_rates(history) -> tuple[float, float]:

@@ -165,6 +165,11 @@ def _grasp_summary(ev, scenario=None) -> dict:
         out.update({"contact_points": p_OC.tolist(), "contact_normals": R_OC[:, :, 2].tolist(),
                     "forces_world": ev.forces_world.tolist(), "X_OH": X_OH.tolist(),
                     "joint_torques": joint_torques(ev).tolist()})
+        if ev.effort is not None:
+            out.update({"effort_limits": [float(e) if np.isfinite(e) else None for e in ev.effort],
+                        "max_torque_ratio": ev.torque_ratio,
+                        "torques_within_limits": ev.torques_within_limits,
+                        "torque_active": [int(j) for j in ev.gfo.torque_active]})
     return out
 
 
@@ -199,7 +204,10 @@ def summary(result, verification: dict | None = None, scenario=None) -> dict:
                                      "epsilon_wrist": list(g.epsilon_wrist), "delta": g.delta,
                                      "max_iterations": g.max_iterations, "joint_margin": g.joint_margin,
                                      "collision_margin": g.collision_margin, "chart": scenario.chart},
-                    "object": _object_summary(scenario.object)})
+                    "object": _object_summary(scenario.object),
+                    "hand": {"name": scenario.hand_model().name, "file": scenario.hand_model().source,
+                             "fingers": list(scenario.finger_names)},
+                    "torque_limits": bool(scenario.torque_limits)})
     if verification is not None:
         out["verification"] = verification
     return out

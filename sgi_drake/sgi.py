@@ -42,6 +42,10 @@ PAPER_JOINT_FRACTION = 0.01
 PAPER_STALL_ITERATIONS = 20
 
 
+PAPER_TORQUE_LIMITS = ("paper mode propagates the GFO state of the paper's problem, which has no torque "
+                       "limits: run a scenario with torque_limits: true in corrected mode")
+
+
 @dataclass
 class IterationRecord:
     """One SGI iteration (SI units, radians). ``z``, ``F``, the forces and multipliers are
@@ -123,6 +127,8 @@ class Sgi:
                  progress=None):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if mode == "paper" and scenario.torque_limits:
+            raise ValueError(PAPER_TORQUE_LIMITS)
         self.scenario = scenario
         self.mode = mode
         self.problem = scenario.problem()

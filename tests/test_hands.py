@@ -199,3 +199,24 @@ def test_redundant_sensitivities_match_finite_differences(redundant):
     assert_close(s.dinv_manipulability_dp, fd["inv_manipulability"], "d(1/M)/dp")
     assert_close(s.djoint_limit_measure_dp, fd["joint_limit_measure"], "dQ/dp")
     assert_close(s.dz_dp, fd["z"], "dz/dp")
+
+
+def test_a_three_finger_dlr_grasp_of_the_sphere_runs_and_holds():
+    """diagrams/sphere_three.yaml (`sgi-drake init diagrams/sphere.yaml --fingers
+    thumb,index,middle`): SGI lowers z, and the hold check holds the initial and final grasps
+    with the ring and little fingers at rest, clear of everything."""
+    from sgi_drake.hold import hold_check
+    from sgi_drake.sgi import Sgi, object_pose_in_hand
+
+    scenario = load_scenario(DIAGRAMS / "sphere_three.yaml")
+    assert scenario.finger_names == ("thumb", "index", "middle") and scenario.num_parameters == 12
+    sgi = Sgi(scenario, "corrected", max_iterations=100)
+    result = sgi.run()
+    assert result.final.z < result.initial.z - 0.1
+    assert result.final.q.size == 9 and result.final.p_OC.shape == (3, 3)
+    report = sgi.checker.check(result.final.q, object_pose_in_hand(result.final.p))
+    assert report.min_distance >= scenario.sgi.collision_margin  # ring and little included
+    for grasp, ev in (("initial", result.initial), ("final", result.final)):
+        held = hold_check(scenario, ev, grasp=grasp)
+        assert held.held, (grasp, held)
+        assert np.asarray(held.contact_forces).shape == (3, 3)
