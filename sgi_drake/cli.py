@@ -582,11 +582,12 @@ def build_parser() -> argparse.ArgumentParser:
     sens = _command(
         sub, "sensitivity", "z(p), its three terms and all derivatives at a grasp of a scenario",
         "Evaluate z = w1·F + w2/M + w3·Q at p (default: the scenario's initial "
-        "grasp) and its derivatives with respect to all 16 parameters (contacts' surface "
-        "coordinates in finger order thumb…little, then the wrist pose X_OH as x, y, z [m], "
-        "roll, pitch, yaw [rad]).")
+        "grasp) and its derivatives with respect to all its parameters (contacts' surface "
+        "coordinates in the scenario's finger order, then the wrist pose X_OH as x, y, z [m], "
+        "roll, pitch, yaw [rad]: 16 for the DLR/HIT II's five fingers).")
     sens.add_argument("scenario", metavar="SCENARIO", help="scenario YAML, e.g. diagrams/cylinder.yaml")
-    sens.add_argument("--p", metavar="V1,V2,...", help="the 16 parameters, comma separated")
+    sens.add_argument("--p", metavar="V1,V2,...",
+                      help="the scenario's parameters (2 per contact + 6), comma separated")
     sens.add_argument("--json", action="store_true", help="print JSON instead of a table")
     sens.set_defaults(func=cmd_sensitivity)
 

@@ -1,4 +1,4 @@
-"""A grasp to start from: search a feasible five-finger pad grasp of any object.
+"""A grasp to start from: search a feasible pad grasp of any object, with every finger in use.
 
 The object is known only through local surface queries (``surface.closest``) and its
 SceneGraph geometry (the collision check). For a seed, the search draws a finger posture
@@ -24,7 +24,7 @@ import numpy as np
 
 JOINT_MARGIN = 0.13  # rad: the search's bounds
 ACCEPT_MARGIN = 0.10  # rad: what a found grasp keeps from every joint limit
-MIN_FLEXION = 0.15  # rad: J1 and J2 of every finger stay flexed (a straight finger is singular)
+MIN_FLEXION = 0.15  # rad: flexion joints stay flexed (a straight finger is singular)
 SEARCH_CLEARANCE = 0.002  # m: the search's target between links, palm and object
 MIN_CLEARANCE = 0.001  # m: what a found grasp keeps
 SEARCH_PAD_ANGLE = np.radians(40.0)
@@ -79,8 +79,9 @@ class _Search:
         self.checker = CollisionChecker(obj, query_distance=0.02, hand=kin.hand, fingers=fingers)
         lower = kin.lower + JOINT_MARGIN
         upper = kin.upper - JOINT_MARGIN
-        # Every joint but a finger's first (its abduction) stays flexed.
-        flexed = np.concatenate([[False] + [True] * (f.num_joints - 1) for f in kin.fingers])
+        # Flexion joints (those whose range starts at 0, straight) stay flexed, but a finger's
+        # first joint (its abduction or opposition).
+        flexed = np.concatenate([[False] + [bool(lo == 0.0) for lo in f.lower[1:]] for f in kin.fingers])
         self.q_lower = np.where(flexed, np.maximum(lower, MIN_FLEXION), lower)
         self.q_upper = upper
         # Finite-difference step of the least squares: a mesh's fitted patches change a little,

@@ -126,7 +126,7 @@ class HoldReport:
     the hold's second half; ``projected_drift_m`` / ``projected_rotation_deg`` where that
     creep takes them at ``horizon_s`` (60 s); ``held`` = in bounds and still in bounds at the
     horizon, a verdict that does not depend on how long the hold was simulated.
-    ``joint_effort``: Σ τ² of the 15 finger actuators [N²·m²] (Jᵀf, PD and weight
+    ``joint_effort``: Σ τ² of the hand's actuators [N²·m²] (Jᵀf, PD and weight
     compensation), mean over the settled window; ``feedforward_effort``: Σ (Jᵀf_cmd)².
     ``contact_forces``: simulated, mean over the settled window; ``gfo_forces``: f_cmd.
     ``max_slip_m``: the largest motion of a fingertip centre relative to the object (O).

@@ -268,7 +268,7 @@ class Sgi:
         return -self.epsilon * np.sign(dz_dp)
 
     def paper_epsilon(self, ev: Evaluation, s) -> np.ndarray:
-        """Paper mode's ε (16,) at ``ev``: "an appropriate and sufficiently small parameter
+        """Paper mode's ε (one per parameter) at ``ev``: "an appropriate and sufficiently small parameter
         perturbation" (the paper, after its ref. [25]), made concrete as equal distances.
         A contact coordinate moves its contact point by PAPER_STEP_M (ε_u = step/‖∂p_OC/∂u‖,
         the surface's own metric), the wrist translates by PAPER_STEP_M and turns by
