@@ -1,5 +1,6 @@
 # `make demo` and `make test` each work on a fresh clone: they create .venv when missing.
-# `make demo` installs what the package needs to run; `make test` adds the test extra.
+# `make demo` installs what the package needs to run; `make test` adds the test extra and the
+# shadow extra (the Shadow hand's model, which its tests use).
 # Afterwards `source .venv/bin/activate` puts `sgi-drake` on your shell's PATH.
 PYTHON ?= python3
 VENV := .venv
@@ -18,7 +19,7 @@ $(RUNTIME): pyproject.toml | $(BIN)/python
 	touch $(RUNTIME)
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,shadow]'
 	touch $(STAMP) $(RUNTIME)
 
 demo: $(RUNTIME)

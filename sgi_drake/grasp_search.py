@@ -213,6 +213,23 @@ def _scenario_data(obj_spec_data: dict, grasp: InitialGrasp, weights, gravity, n
     }
 
 
+EDGE_PROBE = 1e-4  # m: a contact's chart must reach this far in every direction
+
+
+def _on_an_edge(charts, fingers) -> str | None:
+    """Why a contact sits on an edge of the surface (a cylinder's rim, say), where its chart
+    cannot move it on, or None: SGI moves every contact in its chart."""
+    from .objects.charts import ChartError
+
+    for finger, chart in zip(fingers, charts, strict=True):
+        for du, dv in ((EDGE_PROBE, 0.0), (-EDGE_PROBE, 0.0), (0.0, EDGE_PROBE), (0.0, -EDGE_PROBE)):
+            try:
+                chart.frame(du, dv)
+            except ChartError:
+                return f"the {finger} contact sits on an edge of the surface (its chart cannot move it on)"
+    return None
+
+
 def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]:
     """Check a scenario's initial grasp as ``init`` promises: (why it fails or None, numbers).
     With ``hold`` the last check is the simulated hold check of the grasp; ``checker`` is a
@@ -246,6 +263,9 @@ def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]
     numbers = {"F": ev.F, "inv_manipulability": ev.inv_manipulability, "Q": ev.joint_limit_measure,
                "joint_margin": margin, "pad_angle": pad, "clearance": report.min_distance,
                "tip_penetration": report.tip_penetration, "evaluation": ev}
+    edge = _on_an_edge(problem.charts, problem.fingers)
+    if edge:
+        return edge, numbers
     if not ev.torques_within_limits:
         return (f"the GFO forces need {ev.torque_ratio:.3g}× a joint's effort limit (τ = Jᵀf beyond the "
                 "actuators)", numbers)

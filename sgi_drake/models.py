@@ -9,6 +9,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
 
 def models_dir() -> Path:
     """The folder holding ``package.xml`` of the ``sgi_drake`` model package."""
@@ -37,15 +39,32 @@ def add_hand(plant, parser=None, name: str | None = None, hand=None):
     """Add ``hand`` (a ``hands.Hand``; default the DLR/HIT Hand II) to ``plant``; returns its
     model instance.
 
-    The palm is left free: weld its ``palm_frame`` (or give it a wrist) as needed.
+    The palm is left free: weld its ``palm_frame`` (or give it a wrist) as needed. The
+    description's extra frames are added; in a discrete plant its couplings become coupler
+    constraints, unless the model file made them already (an SDF's drake:mimic).
     """
     from .hands import load_hand
+    from .hands.description import add_frames
 
     hand = hand if hand is not None else load_hand()
     parser = parser or make_parser(plant)
     if name:
         parser.SetAutoRenaming(True)
+    constraints = plant.num_constraints()
     (instance,) = parser.AddModels(hand.model)
+    add_frames(plant, instance, hand.frames)
+    couplings = [(finger, row) for finger in hand.fingers for row, joint in enumerate(finger.joints)
+                 if joint not in finger.independent]
+    made = plant.num_constraints() - constraints
+    if plant.time_step() > 0 and made == 0:
+        for finger, row in couplings:  # q_row = r·q_k + c, k the independent joint it follows
+            k = int(np.flatnonzero(finger.coupling[row])[0])
+            plant.AddCouplerConstraint(plant.GetJointByName(finger.joints[row], instance),
+                                       plant.GetJointByName(finger.independent[k], instance),
+                                       float(finger.coupling[row, k]), float(finger.offset[row]))
+    elif plant.time_step() > 0 and made != len(couplings):
+        raise ValueError(f"{hand.model}: the model couples {made} joints, its description "
+                         f"{len(couplings)}: describe the same couplings as the model")
     if name:
         plant.RenameModelInstance(instance, name)
     return instance

@@ -23,10 +23,14 @@ import numpy as np
 from .collision import CollisionChecker
 from .evaluation import Evaluation, GfoInfeasibleError, rpy_matrix, split_parameters
 from .hands.kinematics import IkError
+from .objects.charts import ChartError
 from .sensitivities import sensitivity_at
 
 MODES = ("paper", "corrected")
-TERMINATIONS = ("converged", "joint_limit", "collision", "ik_failure", "solver_failure", "max_iterations")
+# surface_edge (#15): a contact's next step leaves its chart, where the surface stops being a
+# height field over the tangent plane (an edge such as a cylinder's rim).
+TERMINATIONS = ("converged", "joint_limit", "collision", "ik_failure", "solver_failure", "max_iterations",
+                "surface_edge")
 # corrected mode: halvings of the step before giving up, and the Armijo constant.
 MAX_HALVINGS = 6
 # corrected mode: how often a blocked direction may hold more of its parameters.
@@ -314,6 +318,8 @@ class Sgi:
             q_new, _ = self.problem.solve_ik(p_new, ev.q)
         except IkError as err:
             return "ik_failure", str(err)
+        except ChartError as err:
+            return "surface_edge", str(err)
         if self.margin(q_new) < 0.0:  # Alg. 1: while q ∈ Q (the limits themselves)
             return "joint_limit", "the next step would take a joint beyond its limit"
         clearance = self.clearance(p_new, q_new)
@@ -407,6 +413,8 @@ class Sgi:
                 ev_new = self.problem.evaluate(p_new, ev.q + s.dq_dp @ dp, warm=warm)
             except IkError as err:
                 reasons.append(("ik_failure", str(err)))
+            except ChartError as err:
+                reasons.append(("surface_edge", str(err)))
             except GfoInfeasibleError as err:
                 reasons.append(("solver_failure", str(err)))
             else:

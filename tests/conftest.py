@@ -67,3 +67,35 @@ def cvxpy_gfo(G: np.ndarray, w_ext: np.ndarray, friction: np.ndarray):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261212)
+
+
+def assert_browser_shows_a_scene(page, tmp_path):
+    """Open the recorded HTML ``page`` offline in headless Chromium and check that the
+    screenshot shows a scene (not a blank page); returns the screenshot's path."""
+    import os
+    import shutil
+
+    import matplotlib.image
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        if os.environ.get("CI"):
+            pytest.fail(".ci/run should have installed chromium")
+        pytest.skip("chromium is not installed (apt-get install chromium)")
+    shot = tmp_path / "shot.png"
+    # Chromium ≥ 137 needs --enable-unsafe-swiftshader for WebGL without a GPU.
+    subprocess.run([browser, "--headless", "--no-sandbox", "--use-angle=swiftshader",
+                    "--enable-unsafe-swiftshader",
+                    "--host-resolver-rules=MAP * ~NOTFOUND", "--disable-background-networking",
+                    "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,600",
+                    "--virtual-time-budget=15000", f"--screenshot={shot}", page.as_uri()],
+                   capture_output=True, timeout=180, check=False)
+    assert shot.exists(), "no screenshot"
+    image = matplotlib.image.imread(shot)[..., :3]
+    # A blank page is one colour; the scene has the grey background plus the hand, the object
+    # and the lines in other colours.
+    colours = np.unique((image * 255).astype(int).reshape(-1, 3), axis=0)
+    background = np.median(image.reshape(-1, 3), axis=0)
+    differs = np.abs(image - background).sum(axis=2) > 0.1
+    assert len(colours) > 50 and differs.mean() > 0.02, (len(colours), differs.mean())
+    return shot

@@ -5,12 +5,11 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import assert_browser_shows_a_scene, run_cli
 
 from sgi_drake.scenario import load_scenario
 
@@ -78,35 +77,8 @@ def test_recording_is_self_contained(tmp_path, cylinder):
     assert "sgi/paths/thumb" in html or "paths" in html
 
 
-def _chromium():
-    return shutil.which("chromium") or shutil.which("chromium-browser")
-
-
 def test_headless_chromium_shows_the_scene_offline(tmp_path, cylinder):
-    browser = _chromium()
-    if browser is None:
-        if os.environ.get("CI"):
-            pytest.fail(".ci/run should have installed chromium")
-        pytest.skip("chromium is not installed (apt-get install chromium)")
-    import matplotlib.image
-
-    page = _html(tmp_path, cylinder)
-    shot = tmp_path / "shot.png"
-    # Chromium ≥ 137 needs --enable-unsafe-swiftshader for WebGL without a GPU.
-    subprocess.run([browser, "--headless", "--no-sandbox", "--use-angle=swiftshader",
-                    "--enable-unsafe-swiftshader",
-                    "--host-resolver-rules=MAP * ~NOTFOUND", "--disable-background-networking",
-                    "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,600",
-                    "--virtual-time-budget=15000", f"--screenshot={shot}", page.as_uri()],
-                   capture_output=True, timeout=180, check=False)
-    assert shot.exists(), "no screenshot"
-    image = matplotlib.image.imread(shot)[..., :3]
-    # A blank page is one colour; the scene has the grey background plus the hand, the object
-    # and the lines in other colours.
-    colours = np.unique((image * 255).astype(int).reshape(-1, 3), axis=0)
-    background = np.median(image.reshape(-1, 3), axis=0)
-    differs = np.abs(image - background).sum(axis=2) > 0.1
-    assert len(colours) > 50 and differs.mean() > 0.02, (len(colours), differs.mean())
+    shot = assert_browser_shows_a_scene(_html(tmp_path, cylinder), tmp_path)
     shutil.copy(shot, Path(os.environ.get("SGI_SCREENSHOT", tmp_path / "kept.png")))
 
 

@@ -12,7 +12,11 @@ folder, by their ``name`` (``dlr_hit_ii``).
 Schema (keys marked * are required)::
 
     name*: str                  # the hand's name (a packaged hand is found by it)
-    model*: path                # relative to the YAML file
+    model*: path                # relative to the YAML file (or to the provider's folder)
+    provider: str               # a model made by the package from an installed extra
+                                # ("shadow": hands/shadow.py converts gymnasium-robotics' hand)
+    frames: {name: {body: str, xyz: [x, y, z]}}      # extra frames fixed in a body (a model
+                                # format whose sites Drake drops), added before Finalize
     palm_frame*: str            # the hand frame H (the scenario's wrist pose is X_OH)
     fingertip: {radius, pad_normal, pad_half_angle_deg}   # defaults for every finger
     fingers*:                   # in this order; a scenario may use a subset
@@ -87,6 +91,7 @@ class Hand:
     fingers: tuple
     palm_outline: np.ndarray | None
     source: str
+    frames: tuple = ()  # (name, body, xyz): frames the description adds to the model
 
     @property
     def finger_names(self) -> tuple:
@@ -183,7 +188,8 @@ def _string(value, key: str) -> str:
     return value
 
 
-_TOP = ("name", "model", "palm_frame", "fingertip", "fingers", "palm_outline")
+_TOP = ("name", "model", "provider", "frames", "palm_frame", "fingertip", "fingers", "palm_outline")
+PROVIDERS = {"shadow": "sgi_drake.hands.shadow"}
 _TIP = ("radius", "pad_normal", "pad_half_angle_deg")
 _FINGER = ("joints", "tip_frame", "tip_link", "couplings", "effort_limits", "ik_start", "rest") + _TIP
 
@@ -200,8 +206,24 @@ def _keys(data, allowed, required, where: str) -> None:
 def _check(data, path: Path) -> Hand:
     _keys(data, _TOP, ("name", "model", "palm_frame", "fingers"), "")
     name = _string(data["name"], "name")
-    model = path.parent / _string(data["model"], "model")
+    if "provider" in data:
+        provider = _string(data["provider"], "provider")
+        _need(provider in PROVIDERS, "provider",
+              f"unknown provider {provider!r} (known: {', '.join(PROVIDERS)})")
+        import importlib
+
+        folder = importlib.import_module(PROVIDERS[provider]).model_file().parent
+        model = folder / _string(data["model"], "model")
+    else:
+        model = path.parent / _string(data["model"], "model")
     _need(model.is_file(), "model", f"no such model file {model}")
+    frames = data.get("frames", {}) or {}
+    _need(isinstance(frames, dict), "frames", "expected {name: {body, xyz}}")
+    extra = []
+    for frame, spec in frames.items():
+        _keys(spec, ("body", "xyz"), ("body", "xyz"), f"frames.{frame}")
+        extra.append((str(frame), _string(spec["body"], f"frames.{frame}.body"),
+                      tuple(_numbers(spec["xyz"], f"frames.{frame}.xyz", 3))))
     _need(model.suffix.lower() in (".sdf", ".urdf", ".xml"), "model",
           f"{model.name}: expected an SDF (.sdf), URDF (.urdf) or MJCF (.xml) file")
     defaults = data.get("fingertip", {})
@@ -213,7 +235,7 @@ def _check(data, path: Path) -> Hand:
         _need(isinstance(outline, list), "palm_outline", "expected a list of [x, y, z]")
         outline = np.array([_numbers(p, f"palm_outline[{i}]", 3) for i, p in enumerate(outline)])
         outline = np.vstack([outline, outline[:1]])  # closed
-    plant = _model_plant(str(model))
+    plant = _model_plant(str(model), tuple(extra))
     _need(plant.HasFrameNamed(_string(data["palm_frame"], "palm_frame")), "palm_frame",
           f"no frame {data['palm_frame']!r} in {model.name}")
     built = tuple(_finger(plant, str(f), spec, defaults, f"fingers.{f}") for f, spec in fingers.items())
@@ -223,11 +245,11 @@ def _check(data, path: Path) -> Hand:
             _need(joint not in owner, f"fingers.{finger.name}.joints",
                   f"joint {joint!r} is also a joint of {owner.get(joint)}")
             owner[joint] = finger.name
-    return Hand(name, str(model.resolve()), data["palm_frame"], built, outline, str(path))
+    return Hand(name, str(model.resolve()), data["palm_frame"], built, outline, str(path), tuple(extra))
 
 
 @functools.lru_cache(maxsize=8)
-def _model_plant(model: str):
+def _model_plant(model: str, frames: tuple = ()):
     """The model alone in a MultibodyPlant (finalized), to check names and read limits."""
     from pydrake.multibody.plant import MultibodyPlant
 
@@ -235,11 +257,25 @@ def _model_plant(model: str):
 
     plant = MultibodyPlant(time_step=0.0)
     try:
-        make_parser(plant).AddModels(model)
+        (instance,) = make_parser(plant).AddModels(model)
     except RuntimeError as err:
         raise HandError(f"model: Drake cannot parse {Path(model).name}: {str(err)[:300]}") from None
+    for name, body, _ in frames:
+        _need(plant.HasBodyNamed(body, instance), f"frames.{name}.body", f"no body {body!r} in the model")
+        _need(not plant.HasFrameNamed(name, instance), f"frames.{name}", "the model has a frame of this name")
+    add_frames(plant, instance, frames)
     plant.Finalize()
     return plant
+
+
+def add_frames(plant, instance, frames) -> None:
+    """Add the description's extra frames ((name, body, xyz), …) to ``instance``."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.tree import FixedOffsetFrame
+
+    for name, body, xyz in frames:
+        plant.AddFrame(FixedOffsetFrame(name, plant.GetBodyByName(body, instance).body_frame(),
+                                        RigidTransform(np.array(xyz))))
 
 
 def _finger(plant, name: str, spec, defaults, where: str) -> Finger:
@@ -251,8 +287,8 @@ def _finger(plant, name: str, spec, defaults, where: str) -> Finger:
         key = f"{where}.joints[{i}]"
         _need(plant.HasJointNamed(_string(joint, key)), key, f"no joint {joint!r} in the model")
         j = plant.GetJointByName(joint)
-        _need(j.num_positions() == 1 and j.num_velocities() == 1, key,
-              f"{joint} is a {j.type_name()} joint: expected a 1-DoF (revolute or prismatic) joint")
+        _need(j.type_name() == "revolute", key,
+              f"{joint} is a {j.type_name()} joint: a finger's joints must be revolute")
         found.append(j)
     _need(len(set(joints)) == len(joints), f"{where}.joints", "names a joint twice")
     tip_frame = _string(spec["tip_frame"], f"{where}.tip_frame")

@@ -51,6 +51,11 @@ def basis_from_normal(n: np.ndarray, e1_hint: np.ndarray | None = None) -> np.nd
     raise ValueError("no tangent direction")  # unreachable: the axis least aligned with n works
 
 
+class ChartError(FloatingPointError):
+    """A point a chart cannot reach: the surface stops being a height field over it there
+    (an edge, such as a cylinder's rim)."""
+
+
 @dataclass(frozen=True)
 class HeightFieldChart:
     """p(u, v) = o + u e1 + v e2 + h(u, v) e3 with the quadric
@@ -118,7 +123,7 @@ class ImplicitChart:
                 return h
         lo, hi = -2 * self.radius, 2 * self.radius  # φ > 0 outside (h < 0), < 0 inside
         if not (phi(base + lo * e3) > 0 > phi(base + hi * e3)):
-            raise FloatingPointError(f"the surface is not a height field over this chart at (du, dv) "
+            raise ChartError(f"the surface is not a height field over this chart at (du, dv) "
                                      f"= ({u:.6g}, {v:.6g}) m")
         while hi - lo > self.tolerance:
             mid = 0.5 * (lo + hi)

@@ -1,0 +1,30 @@
+# Found by `sgi-drake init diagrams/objects/bottle.yaml --seed 0 --hand shadow` (sgi-drake 0.1.0):
+# attempt 41 of a seeded search (114.5 s): every fingertip
+# on the surface on its pad, joints >= 0.1 rad inside their limits, clearance 1.03 mm, GFO feasible (also at mu/1.25), the hold check holds it.
+# At the initial grasp F = 1.64722 N, 1/M = 1.02011e+19, Q = 0.368395;
+# the weights make each term of z equal to 1 there (w1 = 1/F0, w2 = M0, w3 = 1/Q0).
+name: shadow_bottle
+hand: shadow
+object: {shape: mesh, file: ../models/meshes/bottle.obj, scale: 1.0, mass: 0.25, friction: 0.8}
+contact_points:
+  thumb: [0.029526701004561, 0.01016821166045067, -0.05746680029022692]
+  index: [-0.02103384421745719, 0.02411623030982906, -0.035780156868035526]
+  middle: [-0.02801848870533005, 0.015458946941526183, -0.01635732655264443]
+  ring: [-0.0316709790658597, -0.004578359218079734, -0.010094124424479474]
+  little: [-0.030647686828137795, -0.00920527887781929, 0.0078752304325165]
+wrist_xyz: [0.035818714009465305, -0.1116518000652582, -0.07789733682944276]
+wrist_rpy: [-1.501336844134939, 0.6755275693219303, 0.9148551834158765]
+initial_q: [-0.20110853292983388, 0.712464640442588, 0.08036363513642138, -0.03115576961241947, -1.0492850794948687,
+  -0.030088960256051477, 0.5464405230665711, 0.593902508044665, -0.0499951592804484, 0.7113447357460985,
+  0.4681495662377547, -0.036939876029808666, 0.538923540231811, 0.7645651674167783, 0.10323146448375663,
+  0.025487363826032925, 0.6540337703162747, 0.5300216007542465]
+weights: {w1: 0.607082, w2: 9.80288e-20, w3: 2.71448}
+gravity: [0.0, 0.0, -9.81]
+sgi:
+  epsilon_contact: [0.0004, 0.0004]
+  epsilon_wrist: [0.0004, 0.0004, 0.0004, 0.004, 0.004, 0.004]
+  delta: 0.0001
+  max_iterations: 400
+  joint_margin: 0.02
+  collision_margin: 0.001
+  chart: local
