@@ -1,6 +1,7 @@
 # `make demo` and `make test` each work on a fresh clone: they create .venv when missing.
-# `make demo` installs what the package needs to run; `make test` adds the test extra and the
-# shadow extra (the Shadow hand's model, which its tests use).
+# `make demo` installs what the package needs to run; `make test` adds the test extra, the
+# shadow extra (the Shadow hand's model) and the ray extra (the batch's cluster engine), which
+# their tests use.
 # Afterwards `source .venv/bin/activate` puts `sgi-drake` on your shell's PATH.
 PYTHON ?= python3
 VENV := .venv
@@ -19,7 +20,7 @@ $(RUNTIME): pyproject.toml | $(BIN)/python
 	touch $(RUNTIME)
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test,shadow]'
+	$(BIN)/python -m pip install --quiet -e '.[test,shadow,ray]'
 	touch $(STAMP) $(RUNTIME)
 
 demo: $(RUNTIME)

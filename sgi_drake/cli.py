@@ -22,7 +22,8 @@ EPILOG = """exit codes:
   3  gfo: the single grasp given is infeasible (no force closure for its load);
      init: no feasible grasp was found (the message counts why the draws failed)
      (for `hold`, no forces holding the object at the --friction-margin given is exit 2)
-  4  gfo: the solver failed on the single grasp given
+  4  gfo: the solver failed on the single grasp given;
+     batch: jobs were left without a row because their worker died (--resume runs them)
   5  run/demo: another run is writing the same --out folder now (nothing was done)
   130  interrupted (Ctrl-C or SIGTERM); no half-written output file or folder is left
 """
@@ -340,6 +341,36 @@ def _check_mode(scenario, mode: str) -> None:
 
     if mode == "paper" and scenario.torque_limits:
         raise InputError(f"--mode paper: {scenario.source}: {PAPER_TORQUE_LIMITS}")
+
+
+def cmd_batch(args) -> int:
+    import math
+
+    from .batch import BatchError, ManifestError, run_batch
+    from .batch.engines import WorkersLost
+
+    if args.workers is not None and not 1 <= args.workers <= 4096:
+        raise InputError(f"--workers: must be between 1 and 4096, got {args.workers}")
+    if args.job_timeout is not None and not (math.isfinite(args.job_timeout) and args.job_timeout > 0):
+        raise InputError(f"--job-timeout: must be a positive number of seconds, got {args.job_timeout}")
+    if args.ray is not None:
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise InputError("--ray: Ray is not installed (pip install sgi-drake[ray])")
+    try:
+        stats = run_batch(args.manifest, args.out, args.workers, args.ray, args.resume, args.job_timeout,
+                          progress=None if not args.quiet else False)
+    except (ManifestError, BatchError) as err:
+        raise InputError(str(err)) from None
+    except WorkersLost as err:
+        print(f"sgi-drake batch: {err}", file=sys.stderr)
+        return EXIT_SOLVER_FAILED
+    rate = stats["ran"] / stats["wall_time_s"] if stats["wall_time_s"] > 0 else 0.0
+    print(f"{args.out}: {stats['rows']}/{stats['jobs']} jobs have rows ({stats['ran']} ran now, "
+          f"{stats['ok_this_run']} ok, {stats['held_this_run']} held; {stats['wall_time_s']:.1f} s, "
+          f"{rate:.3g} jobs/s on {stats['workers']} worker(s), {stats['engine']}); see {args.out}/summary.md")
+    return EXIT_OK
 
 
 def cmd_run(args) -> int:
@@ -666,6 +697,26 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the fingers to grasp with, comma-separated (default: all the hand's)")
     init.add_argument("--quiet", action="store_true")
     init.set_defaults(func=cmd_init)
+
+    batch = _command(sub, "batch", "make a validated grasp dataset: init, SGI and the hold check for every "
+                     "object and seed of a manifest, on a process pool or a Ray cluster",
+                     "Each job (object, seed) runs `init` with its seed, SGI on the scenario it writes "
+                     "and the hold check of the final grasp (1-6 gravity directions); its row is written "
+                     "to DIR/parts/ the moment it finishes, and DIR/grasps.parquet, grasps.jsonl and "
+                     "summary.md are rebuilt from the parts at the end. A job that raises or runs past "
+                     "--job-timeout is a failed row; a killed batch loses only the jobs in flight: "
+                     "--resume runs the rest.")
+    batch.add_argument("manifest", metavar="MANIFEST", help="the manifest YAML (sgi_drake/batch/manifest.py)")
+    batch.add_argument("--out", metavar="DIR", required=True, help="the dataset folder")
+    batch.add_argument("--workers", type=int, default=None, help="processes (default: the number of "
+                       "cores) or, with --ray, actors (default: the cluster's CPUs)")
+    batch.add_argument("--ray", metavar="auto|ADDRESS", default=None,
+                       help="run on Ray: auto joins or starts a local instance, ADDRESS joins a cluster")
+    batch.add_argument("--resume", action="store_true", help="run only the jobs DIR has no row for")
+    batch.add_argument("--job-timeout", type=float, default=None, metavar="S",
+                       help="seconds a job may take (default: the manifest's job_timeout, 3600)")
+    batch.add_argument("--quiet", action="store_true", help="no progress bar")
+    batch.set_defaults(func=cmd_batch)
 
     dia = _command(sub, "diagram", "write the Diagram's Graphviz picture (SVG, or .dot without Graphviz)")
     dia.add_argument("scenario", metavar="SCENARIO", nargs="?", default=None,

@@ -290,12 +290,15 @@ def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]
 
 def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0.0, -9.81),
                        attempts: int = 40, time_limit: float = 120.0, name: str = "grasp",
-                       progress=None, hand: str | None = None, fingers=None) -> tuple[InitialGrasp, dict]:
+                       progress=None, hand: str | None = None, fingers=None,
+                       models: dict | None = None) -> tuple[InitialGrasp, dict]:
     """Search a grasp of the object ``spec`` (ObjectSpec; ``obj_spec_data`` its YAML block)
     for ``seed`` with ``hand`` (a packaged hand's name or a hand YAML path; default the
     DLR/HIT II) and ``fingers`` (names; default all); returns the grasp and the complete
     scenario (as a dict) that ``run`` accepts. Raises NoGraspFound when no draw passes the
-    checks within the budget."""
+    checks within the budget. ``models``, a dict kept by the caller, holds the search's plants
+    and collision checkers between calls for the same hand, fingers and object (a batch
+    worker builds them once)."""
     from .collision import CollisionChecker
     from .hands import load_hand
     from .objects.spec import build_object
@@ -304,12 +307,17 @@ def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0
     t0 = time.perf_counter()
     obj = build_object(spec)
     hand_model = load_hand(hand)
-    search = _Search(obj, hand_model, fingers)
+    models = {} if models is None else models
+    key = (hand_model.source, tuple(fingers or ()), id(obj))  # build_object caches obj by content
+    if key not in models:
+        models[key] = (_Search(obj, hand_model, fingers), obj)  # (obj kept: its id stays unique)
+    search = models[key][0]
+    search.pair_keys = {}  # a reused search starts as a new one: the same draws as `init`
     names = [f.name for f in search.kin.fingers]
     nc = len(names)
     hand_ref = None if hand is None else (hand if hand_model.source.endswith(f"{hand}.hand.yaml")
                                           else hand_model.source)
-    verifier = None  # verify()'s collision checker (the default query distance), made on first use
+    verifier = models.get((*key, "verifier"))  # verify()'s collision checker, made on first use
     rng = np.random.default_rng(seed)
     reasons = []
     for k in range(attempts):
@@ -338,7 +346,8 @@ def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0
                             contact_points={f: list(p) for f, p in zip(names, points, strict=True)},
                             initial_q=list(q), gravity=list(gravity), hand=hand_model.source,
                             fingers=list(fingers or []))
-        verifier = verifier or CollisionChecker(obj, hand=hand_model, fingers=fingers)  # built once
+        if verifier is None:  # built once
+            verifier = models[(*key, "verifier")] = CollisionChecker(obj, hand=hand_model, fingers=fingers)
         why, numbers = verify(scenario, checker=verifier)
         if why:
             reasons.append(f"attempt {k}: {why}")

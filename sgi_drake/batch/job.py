@@ -1,0 +1,178 @@
+"""One batch job: plain data in (a ``Job`` as a dict), plain data out (a dataset row).
+
+A job runs what a person would: ``init`` for its seed, SGI on the scenario it wrote, and the
+hold check of the final grasp (under the scenario's gravity, or in 1–6 gravity directions).
+pydrake objects never cross a process boundary; each worker keeps its models (the search's
+plants and collision checkers, per hand, fingers and object) in ``_MODELS`` between jobs.
+Whatever goes wrong inside a job becomes a ``failed`` row with the error, never an exception
+out of ``run_job``; a job past its ``job_timeout`` fails with ``timeout``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import threading
+import time
+import traceback
+
+import numpy as np
+
+SCHEMA_VERSION = "1.0"
+_MODELS: dict = {}  # this worker's search models, reused across its jobs
+
+
+class JobTimeout(Exception):
+    pass
+
+
+def _alarm(signum, frame):
+    raise JobTimeout()
+
+
+def _grasp(prefix: str, ev) -> dict:
+    """The flat row fields of one grasp (``prefix`` initial or final), SI units, in O."""
+    from ..evaluation import rpy_matrix, split_parameters
+
+    _, p_OH, rpy = split_parameters(ev.p)
+    X_OH = np.eye(4)
+    X_OH[:3, :3], X_OH[:3, 3] = rpy_matrix(*rpy), p_OH
+    return {
+        f"{prefix}_p": ev.p.tolist(),
+        f"{prefix}_q": ev.q.tolist(),
+        f"{prefix}_X_OH": X_OH.ravel().tolist(),
+        f"{prefix}_contact_points": ev.p_OC.ravel().tolist(),
+        f"{prefix}_contact_normals": ev.R_OC[:, :, 2].ravel().tolist(),
+        f"{prefix}_forces": ev.forces_world.ravel().tolist(),
+        f"{prefix}_F": float(ev.F),
+        f"{prefix}_inv_manipulability": float(ev.inv_manipulability),
+        f"{prefix}_joint_limit_measure": float(ev.joint_limit_measure),
+        f"{prefix}_z": float(ev.z),
+        f"{prefix}_max_torque_ratio": float(ev.torque_ratio),
+    }
+
+
+def empty_row(job: dict) -> dict:
+    """The row's identity fields (the rest filled by the job)."""
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "job_id": job["job_id"],
+        "object": job["object_id"],
+        "object_file": job["object_file"],
+        "object_sha256": job["object_sha256"],
+        "hand": job["hand"] or "dlr_hit_ii",
+        "fingers": list(job["fingers"]),
+        "seed": job["seed"],
+        "mode": job["mode"],
+        "status": "failed",
+        "error": "",
+        "termination": None,
+        "iterations": None,
+        "init_attempt": None,
+        "held": None,
+        "hold_held": [],
+        "hold_gravity": [],
+        "hold_drift_m": [],
+        "hold_rotation_deg": [],
+        "time_init_s": 0.0,
+        "time_sgi_s": 0.0,
+        "time_hold_s": 0.0,
+        "time_total_s": 0.0,
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
+    }
+
+
+def run_job(job: dict) -> dict:
+    """The row of ``job`` (a ``Job.to_dict()``); never raises for a failing job."""
+    row = empty_row(job)
+    t0 = time.perf_counter()
+    timer = threading.current_thread() is threading.main_thread() and math.isfinite(job["job_timeout"])
+    if timer:
+        previous = signal.signal(signal.SIGALRM, _alarm)
+        signal.setitimer(signal.ITIMER_REAL, job["job_timeout"])
+    try:
+        _run(job, row)
+        row["status"] = "ok"
+    except JobTimeout:
+        row["error"] = f"timeout: the job ran past job_timeout = {job['job_timeout']:g} s"
+    except Exception as err:  # noqa: BLE001 (a job's failure is data: the batch goes on)
+        row["error"] = f"{type(err).__name__}: {err}"
+        row["traceback"] = traceback.format_exc(limit=6)[-2000:]
+    finally:
+        if timer:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+    row["time_total_s"] = time.perf_counter() - t0
+    row.pop("traceback", None) if row["status"] == "ok" else None
+    return row
+
+
+def _run(job: dict, row: dict) -> None:
+    import tempfile
+    from pathlib import Path
+
+    import yaml
+
+    from ..evaluation import GfoInfeasibleError
+    from ..grasp_search import NoGraspFound, find_initial_grasp
+    from ..hold import GRAVITY_DIRECTIONS, hold_check
+    from ..objects.spec import ObjectSpec
+    from ..scenario import _build, load_scenario
+    from ..sgi import run_sgi
+
+    block = dict(job["object_block"])
+    spec = _build(ObjectSpec, block, "object")
+    t = time.perf_counter()
+    try:
+        grasp, data = find_initial_grasp(
+            spec,
+            block,
+            job["seed"],
+            list(job["gravity"]),
+            attempts=job["attempts"],
+            time_limit=job["time_limit"],
+            name=job["job_id"].replace("/", "_"),
+            hand=job["hand"] or None,
+            fingers=list(job["fingers"]) or None,
+            models=_MODELS,
+        )
+    except NoGraspFound as err:
+        row["time_init_s"] = time.perf_counter() - t
+        raise RuntimeError(f"init: {err}") from None
+    row["time_init_s"] = time.perf_counter() - t
+    row["init_attempt"] = grasp.attempt
+    if job["max_iterations"] is not None:
+        data["sgi"]["max_iterations"] = job["max_iterations"]
+    with tempfile.TemporaryDirectory() as tmp:  # through the strict loader, as `run` reads it
+        path = Path(tmp) / "scenario.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        scenario = load_scenario(path)
+        scenario.object._base = str(Path(job["object_file"]).parent)
+    t = time.perf_counter()
+    result = run_sgi(scenario, job["mode"])
+    row["time_sgi_s"] = time.perf_counter() - t
+    row.update(termination=result.termination, iterations=result.iterations)
+    row.update(_grasp("initial", result.initial))
+    row.update(_grasp("final", result.final))
+    if job["hold"]:
+        t = time.perf_counter()
+        g = float(np.linalg.norm(scenario.gravity))
+        gravities = (
+            [g * np.asarray(d, float) for d in GRAVITY_DIRECTIONS[: job["gravity_directions"]]]
+            if job["gravity_directions"]
+            else [np.asarray(scenario.gravity, float)]
+        )
+        for gravity in gravities:  # the field's gravity test, each direction with its own forces
+            try:
+                report = hold_check(scenario, result.final, "final", gravity=gravity)
+                held, drift, angle = bool(report.held), report.translation_drift_m, report.rotation_drift_deg
+            except GfoInfeasibleError:  # no forces at these contacts hold it against this gravity
+                held, drift, angle = False, float("nan"), float("nan")
+            row["hold_held"].append(held)
+            row["hold_gravity"].append(gravity.tolist())
+            row["hold_drift_m"].append(float(drift))
+            row["hold_rotation_deg"].append(float(angle))
+        row["time_hold_s"] = time.perf_counter() - t
+        row["held"] = all(row["hold_held"])

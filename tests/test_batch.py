@@ -1,0 +1,239 @@
+"""`sgi-drake batch` (#16): manifests refused before any work, the dataset and its schema,
+per-job seeds (a row is what `init` + `run` give for that seed), resume after a kill, job
+timeouts, Ctrl-C, and a real Ray cluster (head + 2 worker nodes) against the local pool."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import run_cli
+
+ROOT = Path(__file__).resolve().parents[1]
+SPHERE = ROOT / "diagrams" / "sphere.yaml"
+# Cheap jobs: three-finger sphere grasps from 4 init draws (some seeds find one, some do not:
+# both kinds of row), 5 SGI iterations, no hold check unless asked.
+MANIFEST = """objects: [{objects}]
+fingers: [thumb, index, middle]
+grasps_per_object: {count}
+seed: {seed}
+mode: corrected
+validate: {{hold: {hold}, gravity_directions: {directions}}}
+sgi: {{max_iterations: 5}}
+init: {{attempts: 4, time_limit: 60}}
+"""
+# Fields that depend on the machine or the run, not on the job.
+RUN_FIELDS = ("time_init_s", "time_sgi_s", "time_hold_s", "time_total_s", "worker")
+
+
+def _manifest(tmp_path, count=4, hold="false", directions=0, objects=None, name="m.yaml", seed=0) -> Path:
+    path = tmp_path / name
+    path.write_text(
+        MANIFEST.format(
+            objects=objects or str(SPHERE), count=count, hold=hold, directions=directions, seed=seed
+        )
+    )
+    return path
+
+
+def _rows(out: Path) -> dict:
+    return {r["job_id"]: r for r in map(json.loads, (out / "grasps.jsonl").read_text().splitlines())}
+
+
+def _job_fields(row: dict) -> dict:
+    return {k: v for k, v in row.items() if k not in RUN_FIELDS}
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("objects: [nowhere.yaml]\n", "objects[0]: no such file 'nowhere.yaml'"),
+        ("objects: []\n", "objects: expected a list"),
+        ("objects: [{sphere}]\nmode: fast\n", "mode: must be one of corrected, paper"),
+        ("objects: [{sphere}]\ngrasps_per_object: 0\n", "grasps_per_object: expected an integer"),
+        ("objects: [{sphere}]\nhand: shadw\n", "hand: unknown hand 'shadw'"),
+        ("objects: [{sphere}]\nfingers: [thumb, pinky]\n", "fingers: 'pinky' is not a finger"),
+        (
+            "objects: [{sphere}]\nvalidate: {{hold: true, gravity_directions: 7}}\n",
+            "validate.gravity_directions",
+        ),
+        ("objects: [{sphere}]\nworkers: 3\n", "workers: unknown key"),
+        ("objects: [{{folder: .}}]\n", "objects[0].folder: no mesh files"),
+        ("objects: [{bad}]\n", "objects[0]:"),
+    ],
+)
+def test_bad_manifests_are_refused_before_any_work(tmp_path, text, fragment):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("object: {shape: cube, mass: 0.2, friction: 0.8}\n")
+    manifest = tmp_path / "m.yaml"
+    manifest.write_text(text.format(sphere=SPHERE, bad=bad))
+    proc = run_cli("batch", manifest, "--out", tmp_path / "out", "--quiet")
+    assert proc.returncode == 2, proc.stderr
+    assert fragment in proc.stderr and str(manifest) in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_batch_writes_a_dataset_whose_rows_are_what_init_and_run_give(tmp_path):
+    import jsonschema
+    import pyarrow.parquet as pq
+
+    from sgi_drake.resources import schemas_dir
+
+    manifest = _manifest(tmp_path, count=4, seed=8, hold="true")  # seed 10 finds a grasp in 4 draws
+    out = tmp_path / "out"
+    proc = run_cli("batch", manifest, "--out", out, "--workers", 2, "--quiet", timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "4/4 jobs have rows" in proc.stdout
+    rows = _rows(out)
+    assert sorted(rows) == sorted(f"sphere-seed{k}" for k in range(8, 12))
+    schema = json.loads((schemas_dir() / "grasp_row.schema.json").read_text())
+    for row in rows.values():
+        jsonschema.validate(row, schema)
+    table = pq.read_table(out / "grasps.parquet")
+    assert table.schema.metadata[b"schema_version"] == b"1.0"
+    assert {r["job_id"]: r for r in table.to_pylist()} == rows  # the same rows in both files
+    ok = [r for r in rows.values() if r["status"] == "ok"]
+    failed = [r for r in rows.values() if r["status"] == "failed"]
+    assert (
+        ok and failed and all(r["error"].startswith("RuntimeError: init: no feasible grasp") for r in failed)
+    )
+    for r in ok:  # per-job seeds: the row is `init` with that seed, then SGI on its scenario
+        from sgi_drake.grasp_search import find_initial_grasp
+        from sgi_drake.scenario import load_object_file
+
+        spec, block, gravity = load_object_file(SPHERE)
+        grasp, _ = find_initial_grasp(
+            spec, block, r["seed"], gravity, attempts=4, time_limit=60, fingers=["thumb", "index", "middle"]
+        )
+        assert r["initial_contact_points"] == pytest.approx(grasp.contact_points.ravel().tolist(), abs=1e-12)
+        assert r["final_z"] < r["initial_z"] and r["iterations"] == 5
+        assert r["held"] is not None and len(r["hold_held"]) == 1  # under the scenario's gravity
+    summary = (out / "summary.md").read_text()
+    assert f"| ok (init + SGI ran) | {len(ok)}/4" in summary and "jobs/s" in summary
+    for plot in ("z_reduction.png", "force_vs_weight.png", "hold_per_object.png"):
+        assert (out / plot).stat().st_size > 1000
+    # The same folder again: refused without --resume; with it, nothing is left to run.
+    again = run_cli("batch", manifest, "--out", out, "--quiet")
+    assert again.returncode == 2 and "--resume" in again.stderr
+    resumed = run_cli("batch", manifest, "--out", out, "--resume", "--quiet")
+    assert resumed.returncode == 0 and "(0 ran now" in resumed.stdout, resumed.stdout
+    # Another manifest into it: refused.
+    other = _manifest(tmp_path, count=5, name="other.yaml")
+    proc = run_cli("batch", other, "--out", out, "--resume", "--quiet")
+    assert proc.returncode == 2 and "different manifest" in proc.stderr
+
+
+def test_a_killed_batch_loses_only_the_jobs_in_flight_and_resume_completes_it(tmp_path):
+    manifest = _manifest(tmp_path, count=6)
+    out = tmp_path / "out"
+    batch = subprocess.Popen(
+        [sys.executable, "-m", "sgi_drake.cli", "batch", manifest, "--out", out, "--workers", "2", "--quiet"],
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list((out / "parts").glob("*.json"))) < 2:
+        time.sleep(0.1)
+    os.killpg(batch.pid, signal.SIGKILL)  # the driver and its workers, at once
+    batch.wait()
+    parts = list((out / "parts").glob("*.json"))
+    assert 2 <= len(parts) < 6
+    for part in parts:
+        json.loads(part.read_text())  # every part is whole: written atomically
+    proc = run_cli("batch", manifest, "--out", out, "--resume", "--quiet", timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert f"({6 - len(parts)} ran now" in proc.stdout, proc.stdout
+    rows = _rows(out)
+    assert len(rows) == 6
+    assert not list(out.rglob(".*.json.*")) and not list(out.rglob(".grasps*"))  # no temporary files
+
+
+def test_jobs_past_the_timeout_are_failed_rows_and_ctrl_c_stops_with_130(tmp_path):
+    manifest = _manifest(tmp_path, count=3)
+    out = tmp_path / "timeout"
+    proc = run_cli(
+        "batch", manifest, "--out", out, "--workers", 2, "--job-timeout", 0.5, "--quiet", timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    rows = _rows(out)
+    assert len(rows) == 3 and all(
+        r["status"] == "failed" and r["error"].startswith("timeout") for r in rows.values()
+    )
+    # Ctrl-C: exit 130, whole parts, and the rest for --resume.
+    out = tmp_path / "interrupted"
+    batch = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sgi_drake.cli",
+            "batch",
+            _manifest(tmp_path, count=6, name="i.yaml"),
+            "--out",
+            out,
+            "--workers",
+            "1",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and not list((out / "parts").glob("*.json")):
+        time.sleep(0.1)
+    batch.send_signal(signal.SIGINT)
+    _, stderr = batch.communicate(timeout=120)
+    assert batch.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    for part in (out / "parts").glob("*.json"):
+        json.loads(part.read_text())
+
+
+def test_a_ray_cluster_gives_the_pool_results_and_loses_nothing_with_a_node(tmp_path):
+    """A head and two worker nodes (one CPU each) on this machine; 20 jobs; one worker node
+    removed after 5 rows: its job goes to the other actor, every row equals the pool's."""
+    pytest.importorskip("ray", reason="the ray extra (pip install sgi-drake[ray]) is not installed")
+    import threading
+
+    import ray
+    from ray.cluster_utils import Cluster
+
+    from sgi_drake.batch import run_batch
+
+    manifest = _manifest(tmp_path, count=20)
+    pool = tmp_path / "pool"
+    proc = run_cli("batch", manifest, "--out", pool, "--workers", 2, "--quiet", timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+    nodes = [cluster.add_node(num_cpus=1) for _ in range(2)]
+    cluster.wait_for_nodes()
+    out = tmp_path / "ray"
+    removed = []
+
+    def remove_a_node():
+        while len(list((out / "parts").glob("*.json"))) < 5:
+            time.sleep(0.1)
+        cluster.remove_node(nodes[1])
+        removed.append(len(list((out / "parts").glob("*.json"))))
+
+    try:
+        threading.Thread(target=remove_a_node, daemon=True).start()
+        stats = run_batch(manifest, out, ray=cluster.address, progress=False)
+        assert removed and removed[0] < 20 and stats["rows"] == 20
+        resumed = run_batch(manifest, out, ray=cluster.address, resume=True, progress=False)
+        assert resumed["ran"] == 0
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
+    ray_rows, pool_rows = _rows(out), _rows(pool)
+    assert {k: _job_fields(v) for k, v in ray_rows.items()} == {
+        k: _job_fields(v) for k, v in pool_rows.items()
+    }
+    assert len({r["worker"] for r in ray_rows.values()}) >= 2  # both nodes' actors ran jobs
