@@ -237,3 +237,11 @@ def test_a_ray_cluster_gives_the_pool_results_and_loses_nothing_with_a_node(tmp_
         k: _job_fields(v) for k, v in pool_rows.items()
     }
     assert len({r["worker"] for r in ray_rows.values()}) >= 2  # both nodes' actors ran jobs
+
+
+@pytest.mark.parametrize("name, jobs", [("minimal", 8), ("sphere_three_finger", 660)])
+def test_the_committed_manifests_load(name, jobs):
+    from sgi_drake.batch import load_manifest
+
+    manifest = load_manifest(ROOT / "diagrams" / "batch" / f"{name}.yaml")
+    assert len(manifest.jobs) == jobs and len({j.job_id for j in manifest.jobs}) == jobs
