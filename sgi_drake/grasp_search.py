@@ -91,13 +91,16 @@ class _Search:
         # needs a fixed length: at most max_pairs slots).
         self.pair_keys: dict = {}
         self.max_pairs = 64
-        # Points of the palm's outline (H, a 4 × 4 grid 5 mm inside it) and the clearance they
-        # and the finger joints (links taken as thick as the fingertip + 1 mm) keep while the
-        # collision check is off.
-        self.palm_points = _palm_grid(kin.palm_outline())
+        # Points of the palm (H: the description's search hints, or a 4 × 4 grid 5 mm inside its
+        # outline) and the clearance they and the finger joints (links as thick as the hints
+        # say, or as the fingertip + 1 mm) keep while the collision check is off.
+        hand = kin.hand
+        self.palm_points = (hand.search_palm_points if hand.search_palm_points is not None
+                            else _palm_grid(kin.palm_outline()))
         self.proxy_clearance = np.concatenate(
             [np.full(len(self.palm_points), SEARCH_CLEARANCE)]
-            + [np.full(len(f.links) - 1, f.radius + 0.001 + SEARCH_CLEARANCE) for f in kin.fingers])
+            + [np.full(len(f.links) - 1, (hand.search_link_radius or f.radius + 0.001) + SEARCH_CLEARANCE)
+               for f in kin.fingers])
 
     def signed_distances(self, centers_O) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance [m] of each point to the surface (> 0 outside) and the closest points."""

@@ -189,11 +189,15 @@ def test_jobs_past_the_timeout_are_failed_rows_and_ctrl_c_stops_with_130(tmp_pat
     while time.time() < deadline and not list((out / "parts").glob("*.json")):
         time.sleep(0.1)
     batch.send_signal(signal.SIGINT)
+    time.sleep(0.05)
+    batch.send_signal(signal.SIGINT)  # impatient: twice
     _, stderr = batch.communicate(timeout=120)
     assert batch.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
+    parts = {p.stem for p in (out / "parts").glob("*.json")}
     for part in (out / "parts").glob("*.json"):
         json.loads(part.read_text())
+    assert set(_rows(out)) == parts and (out / "summary.md").is_file()  # the merge ran whole
 
 
 def test_a_ray_cluster_gives_the_pool_results_and_loses_nothing_with_a_node(tmp_path):

@@ -8,7 +8,9 @@ keeps each finished job's row in DIR and merges them into the dataset.
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -80,6 +82,7 @@ def run_batch(
     atomic_write(record, json.dumps(identity, indent=1))
     ids = [j["job_id"] for j in jobs]
     pending = [j for j in jobs if j["job_id"] not in done]
+    asked = workers  # Ray: None means one actor per cluster CPU
     workers = workers or default_workers()
     engine = "ray" if ray else "local process pool"
     bar = _progress(
@@ -97,12 +100,15 @@ def run_batch(
     t0 = time.perf_counter()
     try:
         if ray:
-            run_ray(pending, ray, on_row, workers if workers else None)
+            workers = run_ray(pending, ray, on_row, asked)
         else:
             run_local(pending, workers, on_row)
     finally:
         bar.close()
         wall = time.perf_counter() - t0
+        # A second Ctrl-C must not cut the merge short: the dataset is written whole.
+        held_off = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if held_off else None
         rows = read_parts(out, ids)
         stats = {
             "manifest": str(manifest_path),
@@ -119,4 +125,6 @@ def run_batch(
         if rows:
             write_dataset(out, rows)
             write_summary(out, rows, stats)
+        if held_off:
+            signal.signal(signal.SIGINT, previous)
     return stats

@@ -21,10 +21,14 @@ def default_workers() -> int:
 
 
 def _worker_start() -> None:
-    """A pool worker ignores Ctrl-C: the driver stops the batch (and the workers) itself."""
+    """A pool worker ignores Ctrl-C (the driver stops the batch, and the workers, itself) and
+    imports what its jobs need before the first one (``job.warm_up``)."""
     import signal
 
+    from .job import warm_up
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    warm_up()
 
 
 def run_local(jobs: list[dict], workers: int, on_row) -> None:
@@ -73,6 +77,11 @@ def _ray_worker_class():
     class Worker:
         """One Ray actor: a process that keeps its models between jobs."""
 
+        def __init__(self):
+            from sgi_drake.batch.job import warm_up
+
+            warm_up()
+
         def run(self, job: dict) -> dict:
             from sgi_drake.batch.job import run_job
 
@@ -100,9 +109,9 @@ def connect_ray(address: str):
     return ray
 
 
-def run_ray(jobs: list[dict], address: str, on_row, workers: int | None = None) -> None:
+def run_ray(jobs: list[dict], address: str, on_row, workers: int | None = None) -> int:
     """The jobs on Ray actors (one per cluster CPU, or ``workers``); a job whose actor or node
-    dies goes to another actor."""
+    dies goes to another actor. Returns the number of actors."""
     from ray.exceptions import RayActorError, WorkerCrashedError
 
     ray = connect_ray(address)
@@ -128,3 +137,4 @@ def run_ray(jobs: list[dict], address: str, on_row, workers: int | None = None) 
                 continue
             actors.append(actor)
             on_row(row)
+    return count

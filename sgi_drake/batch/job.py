@@ -17,6 +17,7 @@ import socket
 import threading
 import time
 import traceback
+from pathlib import Path
 
 import numpy as np
 
@@ -24,8 +25,28 @@ SCHEMA_VERSION = "1.0"
 _MODELS: dict = {}  # this worker's search models, reused across its jobs
 
 
-class JobTimeout(Exception):
-    pass
+class JobTimeout(BaseException):
+    """The job's time is up. (A BaseException, as KeyboardInterrupt: library code that
+    catches Exception must not swallow it.)"""
+
+
+# What a job imports, imported once when a worker starts: a timer that fires inside pydrake's
+# C++ module initialisation would leave pydrake unusable in that process for good.
+WARM_UP = ("pydrake.common.value", "pydrake.math", "pydrake.autodiffutils", "pydrake.solvers",
+           "pydrake.geometry", "pydrake.multibody.tree", "pydrake.multibody.math", "pydrake.multibody.plant",
+           "pydrake.multibody.parsing", "pydrake.multibody.inverse_kinematics", "pydrake.systems.framework",
+           "pydrake.systems.analysis", "pydrake.systems.primitives", "numba", "scipy.optimize",
+           "scipy.spatial", "sgi_drake.evaluation", "sgi_drake.sensitivities", "sgi_drake.sgi",
+           "sgi_drake.hold", "sgi_drake.grasp_search", "sgi_drake.collision", "sgi_drake.gfo_ipm",
+           "sgi_drake.kkt_compiled", "sgi_drake.objects.mesh")
+
+
+def warm_up() -> None:
+    """Import everything a job needs (a worker does this before its first job)."""
+    import importlib
+
+    for name in WARM_UP:
+        importlib.import_module(name)
 
 
 def _alarm(signum, frame):
@@ -97,6 +118,7 @@ def run_job(job: dict) -> dict:
         row["status"] = "ok"
     except JobTimeout:
         row["error"] = f"timeout: the job ran past job_timeout = {job['job_timeout']:g} s"
+        _MODELS.clear()  # the interrupted job may have left them half-updated: the next job rebuilds
     except Exception as err:  # noqa: BLE001 (a job's failure is data: the batch goes on)
         row["error"] = f"{type(err).__name__}: {err}"
         row["traceback"] = traceback.format_exc(limit=6)[-2000:]
@@ -111,17 +133,23 @@ def run_job(job: dict) -> dict:
 
 def _run(job: dict, row: dict) -> None:
     import tempfile
-    from pathlib import Path
 
     import yaml
 
     from ..evaluation import GfoInfeasibleError
     from ..grasp_search import NoGraspFound, find_initial_grasp
+    from ..hands.description import hand_path
     from ..hold import GRAVITY_DIRECTIONS, hold_check
     from ..objects.spec import ObjectSpec
     from ..scenario import _build, load_scenario
     from ..sgi import run_sgi
+    from .manifest import digest
 
+    if job.get("hand_sha256") and digest(hand_path(job["hand"] or "dlr_hit_ii")) != job["hand_sha256"]:
+        raise RuntimeError(f"the hand description {job['hand'] or 'dlr_hit_ii'} changed since the batch was "
+                           "made (its jobs.json): rerun it into a new folder")
+    if digest(Path(job["object_file"])) != job["object_sha256"]:
+        raise RuntimeError(f"{job['object_file']} changed since the batch was made (its jobs.json)")
     block = dict(job["object_block"])
     spec = _build(ObjectSpec, block, "object")
     t = time.perf_counter()

@@ -57,6 +57,7 @@ class Job:
     time_limit: float
     max_iterations: int | None
     job_timeout: float
+    hand_sha256: str = ""  # the hand description's content when the batch was made
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -214,6 +215,7 @@ def _check(data, path: Path) -> Manifest:
                     time_limit,
                     max_iterations,
                     job_timeout,
+                    digest(Path(hand.source)),
                 )
             )
     _need(len(jobs) <= MAX_JOBS, "objects", f"{len(jobs)} jobs: at most {MAX_JOBS}")

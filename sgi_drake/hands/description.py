@@ -31,6 +31,10 @@ Schema (keys marked * are required)::
         rest: [rad per independent joint]           # an unused finger's posture (default: the
                                                     # value nearest 0 inside the limits)
     palm_outline: [[x, y, z], ...]                  # in H, for figures (optional)
+    search: {palm_points: [[x, y, z], ...], link_radius: m}   # hints for `init`'s first stage:
+                                # palm points (H) kept clear of the object and the finger
+                                # links' radius (default: a grid inside palm_outline, and each
+                                # finger's fingertip radius + 1 mm)
 """
 
 from __future__ import annotations
@@ -92,6 +96,8 @@ class Hand:
     palm_outline: np.ndarray | None
     source: str
     frames: tuple = ()  # (name, body, xyz): frames the description adds to the model
+    search_palm_points: np.ndarray | None = None  # init's palm proxies in H (None: from palm_outline)
+    search_link_radius: float | None = None  # init's finger-link proxy radius [m] (None: tip radius + 1 mm)
 
     @property
     def finger_names(self) -> tuple:
@@ -188,7 +194,7 @@ def _string(value, key: str) -> str:
     return value
 
 
-_TOP = ("name", "model", "provider", "frames", "palm_frame", "fingertip", "fingers", "palm_outline")
+_TOP = ("name", "model", "provider", "frames", "palm_frame", "fingertip", "fingers", "palm_outline", "search")
 PROVIDERS = {"shadow": "sgi_drake.hands.shadow"}
 _TIP = ("radius", "pad_normal", "pad_half_angle_deg")
 _FINGER = ("joints", "tip_frame", "tip_link", "couplings", "effort_limits", "ik_start", "rest") + _TIP
@@ -235,6 +241,14 @@ def _check(data, path: Path) -> Hand:
         _need(isinstance(outline, list), "palm_outline", "expected a list of [x, y, z]")
         outline = np.array([_numbers(p, f"palm_outline[{i}]", 3) for i, p in enumerate(outline)])
         outline = np.vstack([outline, outline[:1]])  # closed
+    search = data.get("search", {}) or {}
+    _keys(search, ("palm_points", "link_radius"), (), "search")
+    palm_points = None
+    if "palm_points" in search:
+        _need(isinstance(search["palm_points"], list), "search.palm_points", "expected a list of [x, y, z]")
+        palm_points = np.array([_numbers(p, f"search.palm_points[{i}]", 3)
+                                for i, p in enumerate(search["palm_points"])]).reshape(-1, 3)
+    link_radius = _number(search["link_radius"], "search.link_radius") if "link_radius" in search else None
     plant = _model_plant(str(model), tuple(extra))
     _need(plant.HasFrameNamed(_string(data["palm_frame"], "palm_frame")), "palm_frame",
           f"no frame {data['palm_frame']!r} in {model.name}")
@@ -245,7 +259,8 @@ def _check(data, path: Path) -> Hand:
             _need(joint not in owner, f"fingers.{finger.name}.joints",
                   f"joint {joint!r} is also a joint of {owner.get(joint)}")
             owner[joint] = finger.name
-    return Hand(name, str(model.resolve()), data["palm_frame"], built, outline, str(path), tuple(extra))
+    return Hand(name, str(model.resolve()), data["palm_frame"], built, outline, str(path), tuple(extra),
+                palm_points, link_radius)
 
 
 @functools.lru_cache(maxsize=8)
