@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
+
+from ..report import atomic_write
 
 PARTS = "parts"
 # Columns of grasps.parquet, in order: (name, kind) with kind one of str, int, float, bool,
@@ -62,18 +62,6 @@ COLUMNS = (
         ("worker", "str"),
     ]
 )
-
-
-def atomic_write(path: Path, data: bytes | str) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as stream:
-            stream.write(data.encode() if isinstance(data, str) else data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def part_path(out: Path, job_id: str) -> Path:

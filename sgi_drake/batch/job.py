@@ -127,7 +127,6 @@ def run_job(job: dict) -> dict:
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, previous)
     row["time_total_s"] = time.perf_counter() - t0
-    row.pop("traceback", None) if row["status"] == "ok" else None
     return row
 
 
