@@ -70,10 +70,9 @@ def finger_position_indices(plant, fingers, instance=None) -> list:
     return [_position_indices(plant, f, instance) for f in fingers]
 
 
-def set_finger_positions(plant, plant_context, q: np.ndarray, fingers, indices, rest=()) -> None:
-    """Write the independent joint angles q of ``fingers`` (couplings applied) into
-    ``plant_context``; ``rest`` = (fingers, indices) put at their rest posture."""
-    positions = plant.GetPositions(plant_context)
+def fill_positions(positions: np.ndarray, q: np.ndarray, fingers, indices, rest=()) -> np.ndarray:
+    """``positions`` (a plant's) with the independent joint angles q of ``fingers`` written in
+    (couplings applied) and ``rest`` = (fingers, indices) at their rest posture."""
     start = 0
     for finger, idx in zip(fingers, indices, strict=True):
         n = finger.num_joints
@@ -81,6 +80,13 @@ def set_finger_positions(plant, plant_context, q: np.ndarray, fingers, indices, 
         start += n
     for finger, idx in zip(*rest, strict=True) if rest else ():
         positions[idx] = finger.coupling @ finger.rest + finger.offset
+    return positions
+
+
+def set_finger_positions(plant, plant_context, q: np.ndarray, fingers, indices, rest=()) -> None:
+    """Write the independent joint angles q of ``fingers`` (couplings applied) into
+    ``plant_context``; ``rest`` = (fingers, indices) put at their rest posture."""
+    positions = fill_positions(plant.GetPositions(plant_context), q, fingers, indices, rest)
     plant.SetPositions(plant_context, positions)
 
 
@@ -124,18 +130,10 @@ class HandKinematics:
         self._q_set = None
 
     # --- configurations -------------------------------------------------------------
-    def split(self, q) -> list:
-        """q as one array per used finger."""
-        return [np.asarray(q)[s] for s in self.slices]
-
     def plant_positions(self, q: np.ndarray) -> np.ndarray:
         """The plant's positions from the independent joint angles (unused fingers at rest)."""
-        q_plant = np.zeros(self.plant.num_positions())
-        for finger, idx in zip(*self.rest, strict=True):
-            q_plant[idx] = finger.coupling @ finger.rest + finger.offset
-        for finger, idx, q_f in zip(self.fingers, self.plant_index, self.split(q), strict=True):
-            q_plant[idx] = finger.coupling @ q_f + finger.offset
-        return q_plant
+        positions = np.zeros(self.plant.num_positions())
+        return fill_positions(positions, q, self.fingers, self.plant_index, self.rest)
 
     def set(self, q: np.ndarray) -> None:
         q = np.asarray(q, dtype=float)
