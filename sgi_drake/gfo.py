@@ -184,6 +184,12 @@ class GfoResult:
         }
 
 
+def world_forces(G: np.ndarray, f3: np.ndarray) -> np.ndarray:
+    """The contact forces f3 (nc, 3, in C_i) in O: G's force rows hold the contact frames, so
+    R_OC,i f_i."""
+    return np.einsum("jik,ik->ij", G[:3].reshape(3, -1, 3), f3)
+
+
 def classify_contacts(f: np.ndarray, mu: np.ndarray, friction: np.ndarray) -> list[str]:
     """Guess each contact's state from an interior-point solution (f (nc, 3), μ (nc,)).
 
@@ -550,8 +556,7 @@ class GfoSolver:
             f3, forces_world, lam, F = self._kernels.unscale(G, res.f, res.lam, force, length)
         else:
             f3 = np.reshape(res.f, (-1, 3)) * force
-            # G's force rows hold the contact frames: R_OC,i f_i is the force in O.
-            forces_world = np.einsum("jik,ik->ij", G[:3].reshape(3, -1, 3), f3)
+            forces_world = world_forces(G, f3)
             lam = res.lam.copy()
             lam[3:] /= length
             F = np.sqrt(f3[:, 2] @ f3[:, 2])

@@ -28,6 +28,7 @@ from .gfo import (
     add_grasp_force_optimization,
     classify_contacts,
     cone_multipliers,
+    world_forces,
 )
 from .kkt import ACTIVE, INACTIVE, ZERO_FORCE, ActiveSet, kkt_matrix, kkt_residual, relative_residual
 
@@ -171,7 +172,7 @@ class TorqueLimitedGfo:
                 mu_out[i] = (G[:, 3 * i + 2] @ lam + T[:, 3 * i + 2] @ xi) / self.friction[i]
         K = extended_matrix(f, lam, mu, G, self.friction, active_set, T_a)
         F = float(np.linalg.norm(f3[:, 2]))
-        return GfoResult("optimal", "", F, f3, _world_forces(G, f3), lam, mu_out, active_set.states, res,
+        return GfoResult("optimal", "", F, f3, world_forces(G, f3), lam, mu_out, active_set.states, res,
                          float(np.linalg.cond(K)), "Clarabel + Newton (torque limits)", 0,
                          _certificate(f3, lam, mu_out, xi_a, signs, b_a, G, w_ext, self.friction),
                          xi, tuple(active))
@@ -205,11 +206,6 @@ def _certificate(f3, lam, mu, xi_a, signs, b_a, G, w_ext, friction) -> Certifica
     dual = float(max(0.0, -mu.min(initial=0.0), -(np.asarray(xi_a) * signs).min(initial=0.0)))
     gap = abs(F - (lam @ w_ext - np.asarray(xi_a) @ b_a)) / F
     return Certificate(equilibrium, cone, dual, gap)
-
-
-def _world_forces(G, f3) -> np.ndarray:
-    """The contact forces in O: G's force rows are R_OC per contact."""
-    return np.array([G[:3, 3 * i : 3 * i + 3] @ f3[i] for i in range(len(f3))])
 
 
 __all__ = ["ACTIVE", "INACTIVE", "ZERO_FORCE", "TorqueLimitedGfo", "extended_matrix", "extended_residual"]
