@@ -274,7 +274,7 @@ def cmd_init(args) -> int:
     import yaml
 
     from . import __version__
-    from .grasp_search import NoGraspFound, find_initial_grasp
+    from .grasp_search import find_initial_grasps
     from .hands import HandError, load_hand
     from .report import atomic_write, check_writable_file
     from .scenario import ScenarioError, load_object_file, load_scenario
@@ -285,14 +285,26 @@ def cmd_init(args) -> int:
         raise InputError(f"--attempts: must be between 1 and 100000, got {args.attempts}")
     if not (math.isfinite(args.time_limit) and 0 < args.time_limit <= 36000):
         raise InputError(f"--time-limit: must be in (0, 36000] s, got {args.time_limit}")
+    if args.count is not None and not 1 <= args.count <= 10_000:
+        raise InputError(f"--count: must be between 1 and 10000, got {args.count}")
+    if not 1 <= args.workers <= 256:
+        raise InputError(f"--workers: must be between 1 and 256, got {args.workers}")
+    count = args.count or 1
     out = Path(args.out)
-    check_writable_file(out, "--out")
+    if args.count is None:
+        check_writable_file(out, "--out")
+        outputs = [out]
+    else:  # --out is a folder: DIR/grasp_000.yaml, …
+        if out.exists() and not out.is_dir():
+            raise InputError(f"--out {out}: with --count, --out is a folder (this is a file)")
+        outputs = [out / f"grasp_{k:03d}.yaml" for k in range(count)]
+        check_writable_file(outputs[0], "--out")
     try:
         spec, block, gravity = load_object_file(args.object)
     except ScenarioError as err:
         raise InputError(str(err)) from None
     if spec.shape == "mesh":  # the written scenario's mesh path is relative to it
-        block["file"] = os.path.relpath(spec.path.resolve(), out.resolve().parent)
+        block["file"] = os.path.relpath(spec.path.resolve(), outputs[0].resolve().parent)
     fingers = [f.strip() for f in args.fingers.split(",")] if args.fingers else None
     try:
         hand = load_hand(args.hand)
@@ -302,37 +314,40 @@ def cmd_init(args) -> int:
         raise InputError(f"{option}: {err}") from None
     if fingers is not None and len(fingers) < 2:
         raise InputError("--fingers: a grasp needs at least 2 fingers")
-    name = args.name or out.stem
-    progress = None if args.quiet else (lambda k, cost: print(f"attempt {k}: residual {cost:.3g}",
-                                                                file=sys.stderr))
-    try:
-        grasp, data = find_initial_grasp(spec, block, args.seed, gravity, attempts=args.attempts,
-                                         time_limit=args.time_limit, name=name, progress=progress,
-                                         hand=args.hand, fingers=fingers)
-    except NoGraspFound as err:
-        print(f"sgi-drake init: {args.object}: {err}", file=sys.stderr)
-        return EXIT_INFEASIBLE
-    if os.path.isabs(data.get("hand", "")):  # a hand YAML: relative to the written scenario
-        data["hand"] = os.path.relpath(data["hand"], out.resolve().parent)
+    name = args.name or (out.stem if args.count is None else "grasp")
+    progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    found, tally = find_initial_grasps(spec, block, args.seed, gravity, count=count, attempts=args.attempts,
+                                       time_limit=args.time_limit, name=name, progress=progress,
+                                       hand=args.hand, fingers=fingers, workers=args.workers)
     options = ((f" --hand {args.hand}" if args.hand else "")
-               + (f" --fingers {args.fingers}" if fingers else ""))
-    header = (f"# Found by `sgi-drake init {args.object} --seed {args.seed}{options}` "
-              f"(sgi-drake {__version__}):\n"
-              f"# attempt {grasp.attempt} of a seeded search ({grasp.wall_time_s:.1f} s): every fingertip\n"
-              f"# on the surface on its pad, joints >= 0.1 rad inside their limits, clearance "
-              f"{grasp.clearance * 1e3:.2f} mm, GFO feasible (also at mu/1.25), the hold check holds it.\n"
-              f"# At the initial grasp F = {grasp.F:.6g} N, 1/M = {grasp.inv_manipulability:.6g}, "
-              f"Q = {grasp.joint_limit_measure:.6g};\n"
-              "# the weights make each term of z equal to 1 there (w1 = 1/F0, w2 = M0, w3 = 1/Q0).\n")
-    text = header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
-    atomic_write(out, text)
-    try:
-        load_scenario(out)  # what `run` will read
-    except ScenarioError as err:  # a bug, not bad input: say so and keep nothing
-        out.unlink()
-        raise RuntimeError(f"init wrote a scenario that does not load: {err}") from None
-    print(f"{out}: grasp found at attempt {grasp.attempt} in {grasp.wall_time_s:.1f} s "
-          f"(F = {grasp.F:.4g} N, clearance {grasp.clearance * 1e3:.2f} mm)")
+               + (f" --fingers {args.fingers}" if fingers else "")
+               + (f" --count {args.count}" if args.count else ""))
+    for path, (grasp, data) in zip(outputs, found, strict=False):
+        if os.path.isabs(data.get("hand", "")):  # a hand YAML: relative to the written scenario
+            data["hand"] = os.path.relpath(data["hand"], path.resolve().parent)
+        header = (f"# Found by `sgi-drake init {args.object} --seed {args.seed}{options}` "
+                  f"(sgi-drake {__version__}):\n"
+                  f"# attempt {grasp.attempt} of a seeded contact-first search ({grasp.wall_time_s:.1f} s): "
+                  "every fingertip\n"
+                  f"# on the surface on its pad, joints >= 0.1 rad inside their limits, clearance "
+                  f"{grasp.clearance * 1e3:.2f} mm, GFO feasible (also at mu/1.25), the hold check "
+                  "holds it.\n"
+                  f"# At the initial grasp F = {grasp.F:.6g} N, 1/M = {grasp.inv_manipulability:.6g}, "
+                  f"Q = {grasp.joint_limit_measure:.6g};\n"
+                  "# the weights make each term of z equal to 1 there (w1 = 1/F0, w2 = M0, w3 = 1/Q0).\n")
+        text = header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+        atomic_write(path, text)
+        try:
+            load_scenario(path)  # what `run` will read
+        except ScenarioError as err:  # a bug, not bad input: say so and keep nothing
+            path.unlink()
+            raise RuntimeError(f"init wrote a scenario that does not load: {err}") from None
+        print(f"{path}: grasp found at attempt {grasp.attempt} in {grasp.wall_time_s:.1f} s "
+              f"(F = {grasp.F:.4g} N, clearance {grasp.clearance * 1e3:.2f} mm)")
+    if len(found) < count:
+        what = "no feasible grasp" if not found else f"{len(found)} of {count} distinct grasps only"
+        print(f"sgi-drake init: {args.object}: {what} in {tally}", file=sys.stderr)
+        return EXIT_INFEASIBLE
     return EXIT_OK
 
 
@@ -685,10 +700,18 @@ def build_parser() -> argparse.ArgumentParser:
                     "--fingers) and write a complete scenario (exit 3 when none is found)")
     init.add_argument("object", metavar="OBJECT", help="YAML with an object: block, or a scenario whose "
                       "object (and gravity) is used")
-    init.add_argument("--out", metavar="SCENARIO", required=True, help="the scenario YAML to write")
+    init.add_argument("--out", metavar="SCENARIO|DIR", required=True,
+                      help="the scenario YAML to write (with --count: the folder for DIR/grasp_000.yaml, …)")
     init.add_argument("--seed", type=int, default=0, help="the search's seed (default 0): same seed, "
                       "same grasp")
-    init.add_argument("--attempts", type=int, default=200, help="draws to try (default 200)")
+    init.add_argument("--attempts", type=int, default=200,
+                      help="rounds of the search to try (default 200; a round places the hand up to 48 "
+                      "times)")
+    init.add_argument("--count", type=int, default=None,
+                      help="write N distinct grasps (some finger's contact 1 cm or more from every other "
+                      "grasp's) as DIR/grasp_000.yaml, … (exit 3 when fewer are found; those are written)")
+    init.add_argument("--workers", type=int, default=1,
+                      help="processes to run rounds on (default 1); the grasps do not depend on it")
     init.add_argument("--time-limit", type=float, default=900.0, help="seconds (default 900)")
     init.add_argument("--name", help="the scenario's name (default: the --out file's stem)")
     init.add_argument("--hand", metavar="NAME|FILE", default=None,

@@ -1,36 +1,70 @@
-"""A grasp to start from: search a feasible pad grasp of any object, with every finger in use.
+"""A grasp to start from: a contact-first search of a feasible pad grasp of any object, with
+the fingers in use (issue #21).
 
-The object is known only through local surface queries (``surface.closest``) and its
-SceneGraph geometry (the collision check). For a seed, the search draws a finger posture
-and an object orientation in the hand, then bounded least squares (scipy, 'trf') moves the
-object pose X_HO and the fingers' joints so that every fingertip sphere touches the surface
-(signed distance of its centre = r), the contact lies on the pad (within SEARCH_PAD_ANGLE
-of the pad normal), the links keep SEARCH_CLEARANCE from each other, the palm and the
-object, and every joint stays JOINT_MARGIN inside its limits (bounds). A candidate is then
-checked by the real pipeline: the scenario's IK puts each fingertip exactly on its contact,
-the GFO must hold the object, joints ≥ ACCEPT_MARGIN from their limits, the pads within
-PAD_HALF_ANGLE, every link ≥ MIN_CLEARANCE clear, the GFO feasible also with the hold
-check's friction margin (μ/1.25), and (last, as it costs seconds) the simulated hold check
-holds the grasp. Up to ``attempts`` draws are tried.
+The object is known only through its surface queries (``surface.closest`` and the vectorised
+``surface.rough_distances``) and its SceneGraph geometry (the final collision check). A draw
+(an *attempt*) is one round of ``SAMPLES_PER_ROUND`` hand placements, each cheap:
+
+1. **Placement.** The palm faces a surface point (from a fixed pool of surface points of the
+   object), its normal tilted at most ``MAX_TILT`` from the palm's, spun about it at random,
+   the surface a sampled distance off the palm. The joints that do not close the finger
+   (abduction, opposition) are sampled in range; each closing joint gets a path from an open
+   to a closed value.
+2. **Closing.** Every finger closes along its path until its fingertip sphere touches the
+   surface (the first touch on ``PATH_STEPS`` samples of the path, then bisection, on the
+   vectorised signed distances; the contact is then the exact closest point). No finite
+   differences: nothing is fitted, the fingers move until they touch, as a hand does.
+3. **Cheap rejection**, in order of cost: the open hand already overlaps the object; a finger
+   closes without touching it; the palm or a finger's link within ``SEARCH_CLEARANCE`` of it
+   (proxy points); a contact off its pad by more than ``the pad cone less PAD_ANGLE_MARGIN; two fingertips
+   closer than ``SEARCH_CLEARANCE``; the GFO with the hold check's friction margin (μ/1.25)
+   infeasible (~50 µs a solve).
+4. **Full checks** of the survivors, best first (lowest F at μ/1.25): ``verify`` — the
+   scenario's exact IK onto the contacts, the GFO at μ and at μ/1.25, joints ≥
+   ``ACCEPT_MARGIN`` inside their limits, pads within their half-angles, every link ≥
+   ``MIN_CLEARANCE`` clear in SceneGraph, no contact on an edge, torques within the limits,
+   and last (it costs seconds) the simulated hold check. The first survivor that passes is
+   the round's grasp; at most ``MAX_VERIFIED`` survivors are checked in a round.
+
+Round ``r`` of seed ``s`` draws from ``numpy.random.default_rng([s, r])`` alone, so a round's
+outcome does not depend on the others: rounds may run on several processes
+(``workers``) and the grasps are taken in round order, the same whatever the number of
+workers. Distinct grasps (``count``): a round's grasp is kept only if, against every grasp
+kept before it, at least one finger's contact is ``DISTINCT_CONTACT`` or farther from that
+finger's contact there.
 """
 
 from __future__ import annotations
 
 import re
 import time
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 
 import numpy as np
 
-JOINT_MARGIN = 0.13  # rad: the search's bounds
+JOINT_MARGIN = 0.13  # rad: the search's joint bounds (what a found grasp keeps is ACCEPT_MARGIN)
 ACCEPT_MARGIN = 0.10  # rad: what a found grasp keeps from every joint limit
 MIN_FLEXION = 0.15  # rad: flexion joints stay flexed (a straight finger is singular)
 SEARCH_CLEARANCE = 0.002  # m: the search's target between links, palm and object
 MIN_CLEARANCE = 0.001  # m: what a found grasp keeps
-SEARCH_PAD_ANGLE = np.radians(40.0)
-# Least squares without the collision check first; from a residual above this (½‖r‖², r in
-# mm and rad) the draw is given up rather than polished with the collision check.
-STAGE_ONE_GIVE_UP = 5.0
+PAD_ANGLE_MARGIN = np.radians(10.0)  # a candidate's contacts lie this far inside their pad cones
+SAMPLES_PER_ROUND = 48  # hand placements closed per round
+MAX_VERIFIED = 6  # survivors given the full checks per round
+ENOUGH_SURVIVORS = 3  # a round stops placing once this many passed the cheap checks
+AIM_ITERATIONS = 6  # Newton steps aiming the pads at one centre
+AIM_DAMPING = 1e-4  # m²: the aim's damping (joint steps in units of their range)
+FIT_EVALUATIONS = 50  # residual evaluations per stage of the fit's bounded least squares
+FIT_GAP = 1e-4  # m: a fingertip gap's scale in the fit
+FIT_SOFT_STAGES = (3e-4, 3e-3)  # m: the other rows' scale in the fit's stages
+FIT_SPACING_WEIGHT = 3.0  # fingertips' and hand parts' shortfalls against the pads' excess
+FIT_OPPOSITION = 0.003  # m: the weight of the pad normals' sum (pads facing each other)
+FIT_PAD_ANGLE = np.radians(25.0)  # the fit keeps contacts within about this of the pad normal
+HAND_QUERY = 0.01  # m: hand parts farther apart than this are not weighed by the fit
+FIT_GAP_TOLERANCE = 1e-4  # m: the largest fingertip gap a fit may leave (IK closes it exactly)
+SURFACE_POOL = 128  # surface points whose distances from the COM are the aimed spheres' radii
+PLACEMENT_JITTER = 0.005  # m: the object's centre off the fingertips' centroid, at most, per axis
+DISTINCT_CONTACT = 0.01  # m: two grasps differ when some finger's contacts are this far apart
 # The SGI settings written into a found scenario (local charts: steps in metres).
 SGI_SETTINGS = {"epsilon_contact": [0.0004, 0.0004], "epsilon_wrist": [0.0004, 0.0004, 0.0004, 0.004, 0.004,
                                                                          0.004],
@@ -39,13 +73,14 @@ SGI_SETTINGS = {"epsilon_contact": [0.0004, 0.0004], "epsilon_wrist": [0.0004, 0
 
 
 class NoGraspFound(RuntimeError):
-    """The search found no grasp passing the checks (the message says what failed most)."""
+    """The search found no grasp passing the checks (the message counts the reasons)."""
 
 
 @dataclass
 class InitialGrasp:
     """A found grasp: contact points (nc, 3) in O, X_OH as (p_OH, rpy), joints q (n,),
-    the z parts at unit weights, the clearance [m], the seed and the attempt it took."""
+    the z parts at unit weights, the clearance [m], the seed, the attempt (round) it took and
+    the search's wall time until then [s]."""
 
     contact_points: np.ndarray
     p_OH: np.ndarray
@@ -60,124 +95,27 @@ class InitialGrasp:
     wall_time_s: float
 
 
-def _rotation(rotvec) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
+@dataclass
+class RoundResult:
+    """One round: its grasp (or None), the rejections counted by kind, and its sample counts."""
 
-    return Rotation.from_rotvec(rotvec).as_matrix()
+    attempt: int
+    grasp: InitialGrasp | None
+    reasons: Counter = field(default_factory=Counter)
+    samples: int = 0
+    survivors: int = 0
+    verified: int = 0
+    seconds: float = 0.0
 
 
-class _Search:
-    """The search's models (hand kinematics, collision checker) for one object, and one draw."""
-
-    def __init__(self, obj, hand=None, fingers=None):
-        from .collision import CollisionChecker
-        from .hands.kinematics import HandKinematics
-
-        self.obj = obj
-        self.kin = HandKinematics(hand, fingers)
-        kin = self.kin
-        self.checker = CollisionChecker(obj, query_distance=0.02, hand=kin.hand, fingers=fingers)
-        lower = kin.lower + JOINT_MARGIN
-        upper = kin.upper - JOINT_MARGIN
-        # Flexion joints (those whose range starts at 0, straight) stay flexed, but a finger's
-        # first joint (its abduction or opposition).
-        flexed = np.concatenate([[False] + [bool(lo == 0.0) for lo in f.lower[1:]] for f in kin.fingers])
-        self.q_lower = np.where(flexed, np.maximum(lower, MIN_FLEXION), lower)
-        self.q_upper = upper
-        # Finite-difference step of the least squares: a mesh's fitted patches change a little,
-        # not smoothly, where the vertices near a point change, so its differences need 1e-4.
-        self.diff_step = 1e-4 if getattr(obj, "triangles", ()) else 1e-6
-        # Collision residuals: one slot per pair that has come too close (least squares
-        # needs a fixed length: at most max_pairs slots).
-        self.pair_keys: dict = {}
-        self.max_pairs = 64
-        # Points of the palm (H: the description's search hints, or a 4 × 4 grid 5 mm inside its
-        # outline) and the clearance they and the finger joints (links as thick as the hints
-        # say, or as the fingertip + 1 mm) keep while the collision check is off.
-        hand = kin.hand
-        self.palm_points = (hand.search_palm_points if hand.search_palm_points is not None
-                            else _palm_grid(kin.palm_outline()))
-        self.proxy_clearance = np.concatenate(
-            [np.full(len(self.palm_points), SEARCH_CLEARANCE)]
-            + [np.full(len(f.links) - 1, (hand.search_link_radius or f.radius + 0.001) + SEARCH_CLEARANCE)
-               for f in kin.fingers])
-
-    def signed_distances(self, centers_O) -> tuple[np.ndarray, np.ndarray]:
-        """Signed distance [m] of each point to the surface (> 0 outside) and the closest points."""
-        out, points = np.empty(len(centers_O)), np.empty((len(centers_O), 3))
-        for i, c in enumerate(centers_O):
-            x, n_in = self.obj.surface.closest(c)
-            out[i], points[i] = -(c - x) @ n_in, x
-        return out, points
-
-    def pad_normals(self, q) -> np.ndarray:
-        """(nc, 3) each finger's pad normal in H at q."""
-        kin = self.kin
-        kin.set(q)
-        return np.array([frame.CalcPose(kin.context, kin.hand_frame).rotation().matrix() @ f.pad_normal
-                         for frame, f in zip(kin.distal_frames, kin.fingers, strict=True)])
-
-    def residuals(self, x, R0, collisions: bool = True) -> np.ndarray:
-        """Fingertip-sphere gaps to the surface (×1000, m → mm), pad-angle excesses [rad], and
-        either the proxy points' clearance shortfalls (×1000) or, with ``collisions``, one
-        SceneGraph clearance shortfall per geometry pair (×100; a distal link and the object:
-        its penetration)."""
-        from pydrake.math import RigidTransform, RotationMatrix
-
-        R_HO = _rotation(x[:3]) @ R0
-        p_HO, q = x[3:6], x[6:]
-        kin = self.kin
-        centers_O = (kin.centers(q) - p_HO) @ R_HO
-        d, points_O = self.signed_distances(centers_O)
-        directions_H = (points_O - centers_O) @ R_HO.T
-        directions_H /= np.linalg.norm(directions_H, axis=1, keepdims=True)
-        cos = np.einsum("fi,fi->f", directions_H, self.pad_normals(q))
-        pad = np.maximum(0.0, np.arccos(np.clip(cos, -1, 1)) - SEARCH_PAD_ANGLE)
-        out = [1000 * (d - kin.radius), pad]
-        if not collisions:  # a cheap stand-in: palm points and finger joints stay out of the object
-            proxies_H = np.vstack([self.palm_points] + [c[1:-1] for c in kin.finger_chains(q)])
-            sd = self.obj.surface.rough_distances((proxies_H - p_HO) @ R_HO)
-            out.append(1000 * np.maximum(0.0, self.proxy_clearance - sd))
-        if collisions:  # one residual per geometry pair (a fixed order), so each is smooth
-            pairs = self.checker.pair_distances(q, RigidTransform(RotationMatrix(R_HO), p_HO))
-            shortfall = np.zeros(len(self.pair_keys))
-            for key, distance in pairs.items():
-                target = 0.0 if key[0] == "tip" else SEARCH_CLEARANCE
-                if distance < target:
-                    if key not in self.pair_keys:
-                        self.pair_keys[key] = len(self.pair_keys)
-                        shortfall = np.append(shortfall, 0.0)
-                    shortfall[self.pair_keys[key]] = 100 * (target - distance)
-            out.append(shortfall[: self.max_pairs])
-            out.append(np.zeros(self.max_pairs - min(len(shortfall), self.max_pairs)))
-        return np.concatenate(out)
-
-    def attempt(self, rng):
-        """One draw: a posture and an orientation; least squares without, then with, the
-        collision terms. Returns (scipy result, R0)."""
-        from scipy.optimize import least_squares
-        from scipy.spatial.transform import Rotation
-
-        kin = self.kin
-        n = kin.num_joints
-        q0 = self.q_lower + rng.uniform(0.2, 0.6, size=n) * (self.q_upper - self.q_lower)
-        R0 = Rotation.random(random_state=rng).as_matrix()
-        normals = self.pad_normals(q0)
-        pads = kin.centers(q0) + kin.radius[:, None] * normals
-        # The object's centre starts where the pads point to, about half its size in.
-        p_HO = pads.mean(axis=0) + normals.mean(axis=0) * 0.5 * self.obj.extent
-        x = np.concatenate([np.zeros(3), p_HO, q0])
-        bounds = (np.concatenate([-np.full(3, 2 * np.pi), p_HO - 0.3, self.q_lower]),
-                  np.concatenate([np.full(3, 2 * np.pi), p_HO + 0.3, self.q_upper]))
-        scale = np.concatenate([[1.0] * 3, [0.02] * 3, [0.3] * n])
-        result = None
-        for collisions, evaluations in ((False, 300), (True, 300)):
-            result = least_squares(self.residuals, x, args=(R0, collisions), bounds=bounds, method="trf",
-                                   diff_step=self.diff_step, x_scale=scale, max_nfev=evaluations)
-            x = result.x
-            if result.cost > STAGE_ONE_GIVE_UP:  # the fingers cannot get around the object from here
-                break
-        return result, R0
+@dataclass
+class _Candidate:
+    index: int
+    F: float
+    points_O: np.ndarray
+    q: np.ndarray
+    R_HO: np.ndarray
+    p_HO: np.ndarray
 
 
 def _palm_grid(outline) -> np.ndarray:
@@ -194,6 +132,404 @@ def _palm_grid(outline) -> np.ndarray:
     points = np.empty((u.size, 3))
     points[:, flat], points[:, a], points[:, b] = (lo[flat] + hi[flat]) / 2, u.ravel(), v.ravel()
     return points
+
+
+class _Degenerate(ArithmeticError):
+    """A fit met a point where its residuals or their derivatives are not finite."""
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    if not np.all(np.isfinite(values)):
+        raise _Degenerate("the fit's residuals are not finite there")
+    return values
+
+
+def _link_proxies(chain: np.ndarray) -> np.ndarray:
+    """A finger's proxy points from its chain (link origins palm → tip, then the fingertip
+    centre): the origins past the first with the midpoints between them, then the midpoint of
+    the distal link (as ``link_clearance`` orders them)."""
+    inner = chain[1:-1]
+    mids = (inner[:-1] + inner[1:]) / 2
+    points = np.empty((2 * len(inner) - 1, 3))
+    points[0::2], points[1::2] = inner, mids
+    return np.vstack([points, (chain[-2] + chain[-1]) / 2])
+
+
+# Errors of a surface query or of the full checks that reject a draw (a mesh's patch that
+# cannot be fitted, a chart that cannot reach, an IK that fails), never crash the search.
+def _draw_errors() -> tuple:
+    from .evaluation import GfoInfeasibleError
+    from .hands.kinematics import IkError
+
+    return (ValueError, ArithmeticError, IkError, GfoInfeasibleError)
+
+
+
+
+def _rotation(rotvec) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(rotvec).as_matrix()
+
+
+class GraspSearch:
+    """The search's models for one object, hand and fingers (built once), and its rounds.
+
+    ``spec``: the object's ``ObjectSpec``; ``hand``: a ``Hand``; ``fingers``: names (default
+    all); ``gravity`` (3,) in O [m/s²]; ``hold``: whether the full checks end with the
+    simulated hold check."""
+
+    def __init__(self, spec, hand, fingers=None, gravity=(0.0, 0.0, -9.81), hold: bool = True):
+        from .collision import CollisionChecker
+        from .gfo import GfoSolver
+        from .grasp import external_wrench
+        from .hands.kinematics import HandKinematics
+        from .hold import FRICTION_MARGIN
+        from .objects.spec import build_object
+
+        self.spec, self.hand, self.hold = spec, hand, hold
+        self.fingers = list(fingers or [])
+        self.gravity = np.asarray(gravity, dtype=float)
+        self.obj = obj = build_object(spec)
+        self.kin = kin = HandKinematics(hand, fingers)
+        self.names = [f.name for f in kin.fingers]
+        self.checker = CollisionChecker(obj, hand=hand, fingers=fingers)
+        self.w_ext = external_wrench(spec.mass, self.gravity)
+        self.gfo = GfoSolver(len(self.names), spec.friction / FRICTION_MARGIN)
+        self.q_lower = kin.lower + JOINT_MARGIN
+        self.q_upper = kin.upper - JOINT_MARGIN
+        # Flexion joints (those whose range starts at 0, straight) stay flexed, but a finger's
+        # first joint (its abduction or opposition).
+        flexed = np.concatenate([[False] + [bool(lo == 0.0) for lo in f.lower[1:]] for f in kin.fingers])
+        self.q_lower = np.where(flexed, np.maximum(self.q_lower, MIN_FLEXION), self.q_lower)
+        self.span = self.q_upper - self.q_lower
+        # The palm's proxy points (the description's hints, or a grid inside its outline) and
+        # the clearance the finger links (as thick as the hints say, or the fingertip + 1 mm) keep.
+        self.palm_points = (hand.search_palm_points if hand.search_palm_points is not None
+                            else _palm_grid(kin.palm_outline()))
+        # Link proxies: the origins of the links the flexion moves, the midpoints between them,
+        # and the distal link's (as thick as the fingertip there, as the hint says elsewhere).
+        radii = []
+        for f in kin.fingers:
+            link = hand.search_link_radius or f.radius + 0.001
+            origins = len(f.links) - 1  # past the first: _link_proxies' points are 2·origins
+            radii += [link] * (2 * origins - 2) + [f.radius, f.radius]
+        self.link_clearance = np.array(radii)
+        # Each fingertip centre and pad normal in its distal link's frame D (fixed).
+        kin.set((self.q_lower + self.q_upper) / 2)
+        self.p_DC = np.array([c.CalcPose(kin.context, d).translation()
+                              for c, d in zip(kin.center_frames, kin.distal_frames, strict=True)])
+        self.n_D = np.array([f.pad_normal for f in kin.fingers])
+        self.pool_radii = self._surface_radii()
+        self.tip_pairs = np.triu_indices(len(self.names), 1)
+        self.tips_needed = kin.radius[self.tip_pairs[0]] + kin.radius[self.tip_pairs[1]] + SEARCH_CLEARANCE
+        self.pad_allowance = kin.radius * (1 - np.cos(FIT_PAD_ANGLE))
+        parts = ["palm", *(f.name for f in hand.fingers)]
+        self.hand_groups = {tuple(sorted((a, b))): k for k, (a, b) in
+                            enumerate((a, b) for i, a in enumerate(parts) for b in parts[i + 1:])}
+        sizes = [2 * (len(f.links) - 1) for f in kin.fingers]
+        self.proxy_starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+
+    # --- what the search knows of the hand and the object, once --------------------------
+    def _surface_radii(self) -> np.ndarray:
+        """The distances [m] from the COM of SURFACE_POOL surface points (the closest points to a
+        Fibonacci sphere of directions twice the object's extent out): the sizes of the
+        spheres the pads are aimed at."""
+        k = np.arange(SURFACE_POOL) + 0.5
+        polar, azimuth = np.arccos(1 - 2 * k / SURFACE_POOL), np.pi * (1 + 5 ** 0.5) * k
+        directions = np.column_stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar),
+                                      np.cos(polar)])
+        radii = []
+        for d in directions:
+            try:
+                radii.append(np.linalg.norm(self.obj.surface.closest(2 * self.obj.extent * d)[0]))
+            except _draw_errors():
+                continue
+        return np.array(radii) if radii else np.array([self.obj.extent])
+
+    def _hand_clearances(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """The least SceneGraph signed distance [m] between each two parts of the hand (the
+        palm, each finger; HAND_GROUPS order) and its gradient (rows, n) in the independent
+        joints: ∂φ/∂q = n̂_BA · (J_Ca − J_Cb) at the witness points. Parts farther apart than
+        the query distance read that distance, gradient 0."""
+        from pydrake.math import RigidTransform
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        ch, n = self.checker, self.kin.num_joints
+        ch.set_state(q, RigidTransform([1e3, 0.0, 0.0]))  # the object out of the way
+        query = ch.scene_graph.get_query_output_port().Eval(ch.sg_context)
+        inspector = query.inspector()
+        plant, ctx, W = ch.plant, ch.plant_context, ch.plant.world_frame()
+        distance = np.full(len(self.hand_groups), HAND_QUERY)
+        gradient = np.zeros((len(self.hand_groups), n))
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(HAND_QUERY):
+            a, b = ch._body_of[pair.id_A], ch._body_of[pair.id_B]
+            key = tuple(sorted((ch._finger_of.get(a, "palm"), ch._finger_of.get(b, "palm"))))
+            row = self.hand_groups.get(key)
+            if row is None or pair.distance >= distance[row]:
+                continue
+            distance[row] = pair.distance
+            J = []
+            for geometry, p_GC in ((pair.id_A, pair.p_ACa), (pair.id_B, pair.p_BCb)):
+                body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
+                p_BC = inspector.GetPoseInFrame(geometry).multiply(p_GC)
+                J.append(plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kQDot,
+                                                                 body.body_frame(), p_BC, W, W))
+            dphi = pair.nhat_BA_W @ (J[0] - J[1])
+            gradient[row] = np.concatenate([dphi[idx] @ C for idx, C in zip(ch._index, self.kin.couplings,
+                                                                             strict=True)])
+        return distance, gradient
+
+    def pad_normals(self, q) -> np.ndarray:
+        """(nc, 3) each finger's pad normal in H at q."""
+        kin = self.kin
+        kin.set(q)
+        return np.array([frame.CalcPose(kin.context, kin.hand_frame).rotation().matrix() @ f.pad_normal
+                         for frame, f in zip(kin.distal_frames, kin.fingers, strict=True)])
+
+    # --- one placement --------------------------------------------------------------------
+    def _virtual_points(self, q, offsets) -> tuple[np.ndarray, list]:
+        """(nc, 3) the points fixed in each distal link at ``offsets`` (nc, 3) [m, its frame],
+        in H, and their Jacobians (3, n_f) with respect to each finger's independent joints."""
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        kin = self.kin
+        kin.set(q)
+        plant, ctx, H = kin.plant, kin.context, kin.hand_frame
+        points, J = np.empty((len(self.names), 3)), []
+        for f, frame in enumerate(kin.distal_frames):
+            points[f] = plant.CalcPointsPositions(ctx, frame, offsets[f], H)[:, 0]
+            J_all = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kQDot, frame, offsets[f],
+                                                            H, H)
+            J.append(J_all[:, kin.plant_index[f]] @ kin.couplings[f])
+        return points, J
+
+    def _aim(self, q, radius: float, jitter: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pads aimed at one centre, as nearly as the hand allows: joints q (in the
+        search's bounds) that bring each finger's aim point — (r + ``radius``) from its
+        fingertip centre along its pad normal, where a sphere of ``radius`` touching the pad's
+        centre would have its centre — to the aim points' mean (moved by ``jitter``), by
+        AIM_ITERATIONS least-squares Newton steps per finger. Returns (q, the centre in H)."""
+        offsets = self.p_DC + (self.kin.radius + radius)[:, None] * self.n_D
+        for _ in range(AIM_ITERATIONS):
+            points, J = self._virtual_points(q, offsets)
+            residual = points - (points.mean(axis=0) + jitter)
+            q = q.copy()
+            for f, s in enumerate(self.kin.slices):  # damped, in joint coordinates scaled by range
+                Js = J[f] * self.span[s]
+                step = self.span[s] * np.linalg.solve(Js.T @ Js + AIM_DAMPING * np.eye(len(Js.T)),
+                                                      Js.T @ residual[f])
+                q[s] -= step * min(1.0, 0.3 / max(np.abs(step).max(), 1e-300))
+            q = np.clip(q, self.q_lower, self.q_upper)
+        points, _ = self._virtual_points(q, offsets)
+        return q, points.mean(axis=0) + jitter
+
+    def _residuals(self, q, R_HO, p_HO) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The fit's residuals at joints q and object pose X_HO = (R_HO, p_HO), their Jacobian
+        in x = (q, δ, p) (the object's rotation perturbed as exp([δ]×) R_HO), and the contacts
+        (the closest points, O) with their inward normals.
+
+        Rows: each fingertip's gap (signed distance of its centre − r; 0 when it touches),
+        over FIT_GAP; then, in metres (``_fit`` weighs them by stage): each pad centre's signed
+        distance beyond
+        r(1 − cos FIT_PAD_ANGLE) (what a pad centre has at that angle off a plane), fingertips
+        closer than SEARCH_CLEARANCE, the sum of the pad normals (the pads facing each other),
+        and the hand's parts closer than SEARCH_CLEARANCE (SceneGraph). Derivatives are exact:
+        a signed distance moves with its outward direction at the closest point, a point of a
+        finger with the fingers' closed-form Jacobians, with δ by [R y]× δ (y the point from the
+        object's origin, in H) and with the object's translation by −1; a hinge off has none."""
+        from .grasp import skew
+
+        kin, n, nc = self.kin, self.kin.num_joints, len(self.names)
+        jac = kin.jacobians(q)
+        pads = self.pad_normals(q)
+        centres_O = (jac.centers - p_HO) @ R_HO
+        queries = np.vstack([centres_O, centres_O + kin.radius[:, None] * (pads @ R_HO)])
+        closest = [self.obj.surface.closest(c) for c in queries]
+        x, n_in = np.array([c[0] for c in closest]), np.array([c[1] for c in closest])
+        offset = queries - x
+        sd = np.linalg.norm(offset, axis=1) * np.where(np.einsum("fi,fi->f", offset, n_in) <= 0, 1.0, -1.0)
+        outward_O = offset / np.where(sd == 0, 1.0, sd)[:, None]  # ∇sd
+        pairs = self.tip_pairs
+        apart = jac.centers[pairs[0]] - jac.centers[pairs[1]]
+        distance = np.linalg.norm(apart, axis=1)
+        short = np.maximum(0.0, self.tips_needed - distance)
+        pad_excess = np.maximum(0.0, sd[nc:] - self.pad_allowance)
+        hand_distance, hand_gradient = self._hand_clearances(q)
+        hand_short = np.maximum(0.0, SEARCH_CLEARANCE - hand_distance)
+        w = FIT_SPACING_WEIGHT
+        r = np.concatenate([(sd[:nc] - kin.radius) / FIT_GAP, pad_excess, w * short,
+                            FIT_OPPOSITION * pads.sum(axis=0), w * hand_short])
+
+        A = np.zeros((len(r), n + 6))
+        opposition = slice(2 * nc + len(short), 2 * nc + len(short) + 3)
+        for f, s in enumerate(kin.slices):
+            J_normal = -skew(pads[f]) @ jac.axes[f] @ jac.couplings[f]  # ∂(pad normal)/∂q
+            A[opposition, s] = FIT_OPPOSITION * J_normal
+            for row, J, weight in ((f, jac.J_center[f], 1 / FIT_GAP),
+                                   (nc + f, jac.J_center[f] + kin.radius[f] * J_normal,
+                                    float(pad_excess[f] > 0))):
+                n_H = weight * R_HO @ outward_O[row]
+                A[row, s] = n_H @ J
+                A[row, n:n + 3] = n_H @ skew(R_HO @ queries[row])
+                A[row, n + 3:] = -n_H
+        for k, (i, j) in enumerate(zip(*pairs, strict=True)):
+            if short[k] > 0:
+                u = apart[k] / distance[k]
+                A[2 * nc + k, kin.slices[i]] = -w * u @ jac.J_center[i]
+                A[2 * nc + k, kin.slices[j]] = w * u @ jac.J_center[j]
+        A[len(r) - len(hand_short):, :n] = -w * (hand_short > 0)[:, None] * hand_gradient
+        return _finite(r), _finite(A), x[:nc], n_in[:nc]
+
+    def _fit(self, q, R0, p0) -> tuple:
+        """Joints q (in the search's bounds) and the object's pose X_HO that put every fingertip
+        on the surface with the other terms of ``_residuals`` as small as that allows: scipy's
+        bounded trust-region least squares ('trf') on the exact Jacobians, in FIT_SOFT_STAGES
+        (the pads and the hand's spacing weigh most in the first, the gaps in the last). The
+        contacts slide on the surface. Returns (q, R_HO, p_HO, contacts (nc, 3) and inward
+        normals (nc, 3) in O, the largest gap [m])."""
+        from scipy.optimize import least_squares
+
+        n = self.kin.num_joints
+        cache: dict = {}
+        stage = [1.0]
+
+        def model(x):
+            key = x.tobytes()
+            if key not in cache:
+                cache.clear()
+                R = _rotation(x[n:n + 3]) @ R0
+                cache[key] = (R, self._residuals(x[:n], R, x[n + 3:]))
+            return cache[key]
+
+        def weigh(values):  # the soft rows by the stage's weight
+            out = values.copy()
+            out[len(self.names):] *= stage[0]
+            return out
+
+        lower = np.concatenate([self.q_lower, np.full(6, -np.inf)])
+        upper = np.concatenate([self.q_upper, np.full(6, np.inf)])
+        x = np.concatenate([np.clip(q, self.q_lower + 1e-9, self.q_upper - 1e-9), np.zeros(3), p0])
+        scale = np.concatenate([np.full(n, 0.3), np.ones(3), np.full(3, 0.02)])
+        for scale_m in FIT_SOFT_STAGES:
+            stage[0] = 1 / scale_m
+            x = least_squares(lambda x: weigh(model(x)[1][0]), x, jac=lambda x: weigh(model(x)[1][1]),
+                              bounds=(lower, upper), method="trf", max_nfev=FIT_EVALUATIONS, x_scale=scale).x
+            x = np.clip(x, lower, upper)
+        R, (r, _, points, normals) = model(x)
+        return (x[:n], R, x[n + 3:], points, normals, float(np.abs(r[:len(self.names)]).max() * FIT_GAP))
+
+    def _screen(self, index, rng) -> tuple[_Candidate | None, str | None]:
+        """One placement aimed, put on the surface and checked cheaply: a candidate, or None
+        and why not."""
+        from scipy.spatial.transform import Rotation
+
+        from .grasp import frames_from_normals, grasp_matrix
+
+        kin, surface = self.kin, self.obj.surface
+        q0 = self.q_lower + rng.uniform(0.15, 0.85, kin.num_joints) * self.span
+        radius = float(rng.choice(self.pool_radii))
+        R_HO = Rotation.random(random_state=rng).as_matrix()
+        q, p_HO = self._aim(q0, radius, rng.uniform(-PLACEMENT_JITTER, PLACEMENT_JITTER, 3))
+        # Back the object off along the pads' mean normal until no fingertip overlaps it.
+        direction = self.pad_normals(q).mean(axis=0)
+        direction /= np.linalg.norm(direction)
+        centres = kin.centers(q)
+        shifts = np.linspace(0.0, 2 * self.obj.extent, 41)
+        gaps = np.array([surface.rough_distances((centres - p_HO - t * direction) @ R_HO) for t in shifts])
+        clear = (gaps >= kin.radius).all(axis=1)
+        if clear.any():
+            p_HO = p_HO + shifts[int(np.argmax(clear))] * direction
+        # The hand fits the surface (joints and the object's pose, the contacts sliding), and
+        # the fingertips go onto the contacts by the scenario's exact IK.
+        q, R_HO, p_HO, points, normals, gap = self._fit(q, R_HO, p_HO)
+        if gap > FIT_GAP_TOLERANCE:
+            return None, "the fingertips do not all reach the surface"
+        to_O = lambda points_H: (points_H - p_HO) @ R_HO  # noqa: E731
+        targets_H = (points - kin.radius[:, None] * normals) @ R_HO.T + p_HO
+        q, err = kin.newton_ik(targets_H, q)
+        if not err.max() <= 1e-9:
+            return None, "a fingertip cannot reach its contact"
+        if kin.limit_margin(q).min() < ACCEPT_MARGIN:
+            return None, "a joint is too near its limit"
+        centers_H = kin.centers(q)
+        directions_H = normals @ R_HO.T
+        cos = np.einsum("fi,fi->f", directions_H, self.pad_normals(q))
+        if (np.arccos(np.clip(cos, -1, 1)) > kin.pad_half_angles - PAD_ANGLE_MARGIN).any():
+            return None, "a contact is off its pad"
+        if len(self.palm_points) and surface.rough_distances(to_O(self.palm_points)).min() < SEARCH_CLEARANCE:
+            return None, "the palm touches the object"
+        links = np.vstack([_link_proxies(c) for c in kin.finger_chains(q)])
+        if (surface.rough_distances(to_O(links)) < self.link_clearance).any():
+            return None, "a finger's link touches the object"
+        apart = np.linalg.norm(centers_H[:, None] - centers_H[None], axis=2)
+        needed = kin.radius[:, None] + kin.radius[None] + MIN_CLEARANCE
+        if (apart + np.eye(len(apart)) * 1e9 < needed).any():
+            return None, "two fingertips touch each other"
+        result = self.gfo.solve(grasp_matrix(points, frames_from_normals(normals)), self.w_ext)
+        if not result.optimal:
+            return None, "the contacts cannot hold the object with friction μ/1.25 (GFO)"
+        return _Candidate(index, float(result.F), points, q, R_HO, p_HO), None
+
+    # --- one round ------------------------------------------------------------------------
+    def run_round(self, seed: int, attempt: int, name: str = "grasp", t0: float | None = None) -> RoundResult:
+        """Round ``attempt`` of ``seed``: SAMPLES_PER_ROUND placements screened, the survivors
+        given the full checks best first (``verify``)."""
+        t_start = time.perf_counter()
+        rng = np.random.default_rng([seed, attempt])
+        out = RoundResult(attempt, None)
+        errors = _draw_errors()
+        survivors = []
+        for i in range(SAMPLES_PER_ROUND):
+            try:
+                candidate, why = self._screen(i, rng)
+            except errors as err:
+                candidate, why = None, f"a surface query failed ({type(err).__name__})"
+            out.samples += 1
+            if candidate is None:
+                out.reasons[why] += 1
+            else:
+                survivors.append(candidate)
+                if len(survivors) >= ENOUGH_SURVIVORS:
+                    break
+        out.survivors = len(survivors)
+        survivors.sort(key=lambda c: (c.F, c.index))
+        for candidate in survivors[:MAX_VERIFIED]:
+            scenario = self._scenario(candidate, name)
+            out.verified += 1
+            try:
+                why, numbers = verify(scenario, hold=self.hold, checker=self.checker)
+            except errors as err:
+                why, numbers = f"a full check failed ({type(err).__name__}: {err})", {}
+            if why:
+                out.reasons[_kind(why)] += 1
+                continue
+            ev = numbers["evaluation"]
+            X_OH = scenario.wrist_xyz, scenario.wrist_rpy
+            out.grasp = InitialGrasp(ev.p_OC, np.array(X_OH[0]), np.array(X_OH[1]), ev.q, ev.F,
+                                     ev.inv_manipulability, ev.joint_limit_measure, numbers["clearance"],
+                                     seed, attempt, time.perf_counter() - (t0 or t_start))
+            break
+        out.seconds = time.perf_counter() - t_start
+        return out
+
+    def _scenario(self, c: _Candidate, name: str):
+        from pydrake.math import RollPitchYaw, RotationMatrix
+
+        from .scenario import Scenario, SgiSettings, Weights
+
+        R_OH, p_OH = c.R_HO.T, -c.R_HO.T @ c.p_HO
+        rpy = RollPitchYaw(RotationMatrix(R_OH)).vector()
+        return Scenario(name=name, object=self.spec, wrist_xyz=list(p_OH), wrist_rpy=list(rpy),
+                        weights=Weights(1.0, 1.0, 1.0), sgi=SgiSettings(**SGI_SETTINGS),
+                        contact_points={f: list(p) for f, p in zip(self.names, c.points_O, strict=True)},
+                        initial_q=list(c.q), gravity=list(self.gravity), hand=self.hand.source,
+                        fingers=self.fingers)
+
+
+def _kind(reason: str) -> str:
+    """A rejection reason without its numbers (what the tally counts)."""
+    return re.sub(r"-?\d[\d.e+-]*", "…", reason.split(" (")[0])
 
 
 def _scenario_data(obj_spec_data: dict, grasp: InitialGrasp, weights, gravity, name: str,
@@ -291,80 +627,123 @@ def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]
     return None, numbers
 
 
+# --- the driver: rounds in order, on this process or on a pool --------------------------------
+_WORKER: dict = {}  # a pool worker's GraspSearch (built once by _worker_start)
+
+
+def _worker_start(spec, hand, fingers, gravity, hold) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver stops the pool itself
+    _WORKER["search"] = GraspSearch(spec, hand, fingers, gravity, hold)
+
+
+def _worker_round(seed: int, attempt: int, name: str) -> RoundResult:
+    return _WORKER["search"].run_round(seed, attempt, name)
+
+
+def _distinct(grasp: InitialGrasp, kept: list[InitialGrasp]) -> bool:
+    return all(np.linalg.norm(grasp.contact_points - other.contact_points, axis=1).max() >= DISTINCT_CONTACT
+               for other in kept)
+
+
+def _rounds(search: GraspSearch | None, setup: tuple, seed: int, attempts: int, name: str, workers: int):
+    """Yield RoundResults in attempt order; rounds run ahead on ``workers`` processes."""
+    if workers <= 1:
+        for k in range(attempts):
+            yield search.run_round(seed, k, name)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_start, initargs=setup)
+    try:
+        pending = {}
+        submitted = 0
+        for k in range(attempts):
+            while submitted < attempts and submitted < k + 2 * workers:
+                pending[submitted] = pool.submit(_worker_round, seed, submitted, name)
+                submitted += 1
+            yield pending.pop(k).result()
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def find_initial_grasps(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0.0, -9.81), count: int = 1,
+                        attempts: int = 40, time_limit: float = 120.0, name: str = "grasp", progress=None,
+                        hand: str | None = None, fingers=None, models: dict | None = None, workers: int = 1,
+                        hold: bool = True) -> tuple[list[tuple[InitialGrasp, dict]], str]:
+    """Up to ``count`` distinct grasps of the object ``spec`` (ObjectSpec; ``obj_spec_data`` its
+    YAML block) for ``seed`` with ``hand`` (a packaged hand's name or a hand YAML path; default
+    the DLR/HIT II) and ``fingers`` (names; default all), each with the complete scenario (a
+    dict) that ``run`` accepts, in round order; and the tally of the rejections. At most
+    ``attempts`` rounds and about ``time_limit`` s. ``progress(line)`` hears one line per round.
+    ``workers`` > 1 runs rounds on that many spawned processes (the same grasps). ``models``, a
+    dict kept by the caller, holds the search's models between calls (a batch worker builds
+    them once). ``hold=False`` leaves out the simulated hold check (not for ``init``)."""
+    from .hands import load_hand
+
+    t0 = time.perf_counter()
+    hand_model = load_hand(hand)
+    setup = (spec, hand_model, list(fingers or []) or None, tuple(float(g) for g in gravity), hold)
+    models = {} if models is None else models
+    key = (hand_model.source, tuple(fingers or ()), spec.geometry_key(), setup[3], hold, spec.mass,
+           spec.friction)
+    search = models.get(key)
+    if search is None and workers <= 1:
+        search = models[key] = GraspSearch(*setup)
+    names = [f.name for f in hand_model.select(fingers)]
+    hand_ref = None if hand is None else (hand if hand_model.source.endswith(f"{hand}.hand.yaml")
+                                          else hand_model.source)
+    found: list[tuple[InitialGrasp, dict]] = []
+    kept: list[InitialGrasp] = []
+    reasons: Counter = Counter()
+    rounds = 0
+    for result in _rounds(search, setup, seed, attempts, name, workers):
+        rounds += 1
+        reasons.update(result.reasons)
+        grasp = result.grasp
+        if grasp is not None and not _distinct(grasp, kept):
+            reasons["the grasp repeats one found before (every contact within 1 cm)"] += 1
+            grasp = None
+        if grasp is not None:
+            grasp.wall_time_s = time.perf_counter() - t0
+            kept.append(grasp)
+            weights = (1 / grasp.F, 1 / grasp.inv_manipulability, 1 / grasp.joint_limit_measure)
+            weights = tuple(float(f"{w:.6g}") for w in weights)
+            grasp_name = name if count == 1 else f"{name}_{len(found):03d}"
+            found.append((grasp, _scenario_data(obj_spec_data, grasp, weights, gravity, grasp_name, names,
+                                                hand_ref, bool(fingers))))
+        if progress:
+            if grasp is not None:
+                line = (f"attempt {result.attempt}: grasp {len(found)} of {count} (F = {grasp.F:.4g} N, "
+                        f"clearance {grasp.clearance * 1e3:.2f} mm; {result.samples} placements, "
+                        f"{result.survivors} passed the cheap checks)")
+            else:
+                top = result.reasons.most_common(1)
+                line = (f"attempt {result.attempt}: no grasp ({result.samples} placements, "
+                        f"{result.survivors} passed the cheap checks"
+                        + (f"; most: {top[0][0]}" if top else "") + ")")
+            progress(line)
+        if len(found) >= count:
+            break
+        if time.perf_counter() - t0 > time_limit:
+            if rounds < attempts:
+                reasons[f"the time limit of {time_limit:g} s was reached"] += 1
+            break
+    tally = "; ".join(f"{n}× {kind}" for kind, n in sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0])))
+    return found, f"{rounds} attempts (seed {seed}): {tally}"
+
+
 def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0.0, -9.81),
                        attempts: int = 40, time_limit: float = 120.0, name: str = "grasp",
                        progress=None, hand: str | None = None, fingers=None,
-                       models: dict | None = None) -> tuple[InitialGrasp, dict]:
-    """Search a grasp of the object ``spec`` (ObjectSpec; ``obj_spec_data`` its YAML block)
-    for ``seed`` with ``hand`` (a packaged hand's name or a hand YAML path; default the
-    DLR/HIT II) and ``fingers`` (names; default all); returns the grasp and the complete
-    scenario (as a dict) that ``run`` accepts. Raises NoGraspFound when no draw passes the
-    checks within the budget. ``models``, a dict kept by the caller, holds the search's plants
-    and collision checkers between calls for the same hand, fingers and object (a batch
-    worker builds them once)."""
-    from .collision import CollisionChecker
-    from .hands import load_hand
-    from .objects.spec import build_object
-    from .scenario import Scenario, SgiSettings, Weights
-
-    t0 = time.perf_counter()
-    obj = build_object(spec)
-    hand_model = load_hand(hand)
-    models = {} if models is None else models
-    key = (hand_model.source, tuple(fingers or ()), id(obj))  # build_object caches obj by content
-    if key not in models:
-        models[key] = (_Search(obj, hand_model, fingers), obj)  # (obj kept: its id stays unique)
-    search = models[key][0]
-    search.pair_keys = {}  # a reused search starts as a new one: the same draws as `init`
-    names = [f.name for f in search.kin.fingers]
-    nc = len(names)
-    hand_ref = None if hand is None else (hand if hand_model.source.endswith(f"{hand}.hand.yaml")
-                                          else hand_model.source)
-    verifier = models.get((*key, "verifier"))  # verify()'s collision checker, made on first use
-    rng = np.random.default_rng(seed)
-    reasons = []
-    for k in range(attempts):
-        if time.perf_counter() - t0 > time_limit:
-            reasons.append(f"the time limit of {time_limit:g} s was reached")
-            break
-        result, R0 = search.attempt(rng)
-        x = result.x
-        R_HO = _rotation(x[:3]) @ R0
-        p_HO, q = x[3:6], x[6:]
-        centers_O = (search.kin.centers(q) - p_HO) @ R_HO
-        _, points = search.signed_distances(centers_O)
-        if progress:
-            progress(k, float(result.cost))
-        gap = float(np.abs(result.fun[:nc]).max()) / 1000  # m
-        if gap > 1e-4 or result.fun[nc : 2 * nc].max() > 0.05:
-            reasons.append(f"attempt {k}: the fingertips did not all reach the surface on their pads "
-                           f"(largest gap {gap * 1e3:.3g} mm)")
-            continue
-        R_OH, p_OH = R_HO.T, -R_HO.T @ p_HO
-        from pydrake.math import RollPitchYaw, RotationMatrix
-
-        rpy = RollPitchYaw(RotationMatrix(R_OH)).vector()
-        scenario = Scenario(name=name, object=spec, wrist_xyz=list(p_OH), wrist_rpy=list(rpy),
-                            weights=Weights(1.0, 1.0, 1.0), sgi=SgiSettings(**SGI_SETTINGS),
-                            contact_points={f: list(p) for f, p in zip(names, points, strict=True)},
-                            initial_q=list(q), gravity=list(gravity), hand=hand_model.source,
-                            fingers=list(fingers or []))
-        if verifier is None:  # built once
-            verifier = models[(*key, "verifier")] = CollisionChecker(obj, hand=hand_model, fingers=fingers)
-        why, numbers = verify(scenario, checker=verifier)
-        if why:
-            reasons.append(f"attempt {k}: {why}")
-            continue
-        ev = numbers["evaluation"]
-        grasp = InitialGrasp(ev.p_OC, p_OH, rpy, ev.q, ev.F, ev.inv_manipulability, ev.joint_limit_measure,
-                             numbers["clearance"], seed, k, time.perf_counter() - t0)
-        weights = (1 / ev.F, 1 / ev.inv_manipulability, 1 / ev.joint_limit_measure)
-        weights = tuple(float(f"{w:.6g}") for w in weights)
-        return grasp, _scenario_data(obj_spec_data, grasp, weights, gravity, name, names, hand_ref,
-                                     bool(fingers))
-    counts: dict[str, int] = {}
-    for reason in reasons:  # counted by kind: the reason without its numbers
-        kind = re.sub(r"-?\d[\d.e+-]*", "…", reason.split(": ", 1)[-1].split(" (")[0])
-        counts[kind] = counts.get(kind, 0) + 1
-    tally = "; ".join(f"{n}× {kind}" for kind, n in sorted(counts.items(), key=lambda kv: -kv[1]))
-    raise NoGraspFound(f"no feasible grasp in {len(reasons)} attempts (seed {seed}): {tally}")
+                       models: dict | None = None, workers: int = 1) -> tuple[InitialGrasp, dict]:
+    """The first grasp ``find_initial_grasps`` finds (see there) and its scenario (a dict).
+    Raises NoGraspFound, counting the reasons, when no round finds one within the budget."""
+    found, tally = find_initial_grasps(spec, obj_spec_data, seed, gravity, 1, attempts, time_limit, name,
+                                       progress, hand, fingers, models, workers)
+    if not found:
+        raise NoGraspFound(f"no feasible grasp in {tally}")
+    return found[0]

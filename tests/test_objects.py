@@ -267,17 +267,6 @@ def test_init_refuses_bad_object_files(tmp_path, text, fragment):
     assert not (tmp_path / "s.yaml").exists()
 
 
-def test_a_search_draw_is_deterministic_for_a_seed():
-    from sgi_drake.grasp_search import _Search
-
-    obj = build_object(_spec(dict(shape="ellipsoid", radii=[0.035, 0.03, 0.05])))
-    draws = []
-    for _ in range(2):
-        result, R0 = _Search(obj).attempt(np.random.default_rng(5))
-        draws.append(np.concatenate([result.x, R0.ravel()]))
-    assert np.array_equal(draws[0], draws[1])
-
-
 @pytest.fixture(scope="module")
 def real_runs():
     from sgi_drake.sgi import Sgi

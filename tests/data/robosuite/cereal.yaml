@@ -1,0 +1,2 @@
+# robosuite 1.5.2's cereal mesh (MIT, see LICENSE here), closed as shipped.
+object: {shape: mesh, file: cereal.stl, mass: 0.15, friction: 0.8}

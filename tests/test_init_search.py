@@ -1,0 +1,164 @@
+"""`sgi-drake init`'s contact-first search (#21): the fit's exact Jacobians against finite
+differences, rounds that depend on (seed, round) alone, the same grasps whatever the number of
+workers, `--count` grasps distinct and each re-checked independently (SceneGraph, the hold
+check), troubled draws counted as reasons (thin parts, sharp creases), never a crash."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+from conftest import run_cli
+
+from sgi_drake.hands import load_hand
+from sgi_drake.resources import diagrams_dir
+from sgi_drake.scenario import load_object_file, load_scenario
+
+SPHERE = diagrams_dir() / "sphere.yaml"
+THREE = ["thumb", "index", "middle"]
+
+
+def _search(path, fingers=None, hold=False):
+    from sgi_drake.grasp_search import GraspSearch
+
+    spec, _, gravity = load_object_file(path)
+    return GraspSearch(spec, load_hand(None), fingers, gravity, hold=hold)
+
+
+@pytest.mark.parametrize("name, tolerance", [("ellipsoid", 1e-5), ("rock", 1e-3)])
+def test_the_fit_jacobian_matches_finite_differences(name, tolerance):
+    """Every residual row of the fit (fingertip gaps, pad excesses, fingertip spacing, the pads'
+    sum, the hand's SceneGraph spacing) against central differences in (q, δ, p), at a grasp
+    perturbed so that the hinges are active. A mesh's distance is that of its fitted local
+    patch, whose weights move with the query point: its differences agree to ~5e-4."""
+    from sgi_drake.evaluation import rpy_matrix
+    from sgi_drake.grasp_search import _rotation
+
+    s = load_scenario(diagrams_dir() / f"{name}.yaml")
+    search = _search(diagrams_dir() / "objects" / f"{name}.yaml")
+    R_OH = rpy_matrix(*s.wrist_rpy)
+    R, p = R_OH.T, -R_OH.T @ np.array(s.wrist_xyz)
+    q = np.clip(np.array(s.initial_q) + 0.03, search.q_lower, search.q_upper)
+    r, A, _, _ = search._residuals(q, R, p)
+    n, h = q.size, 1e-7
+    F = np.zeros_like(A)
+    for k in range(n + 6):
+        e = np.zeros(n + 6)
+        e[k] = h
+        plus = search._residuals(q + e[:n], _rotation(e[n:n + 3]) @ R, p + e[n + 3:])[0]
+        minus = search._residuals(q - e[:n], _rotation(-e[n:n + 3]) @ R, p - e[n + 3:])[0]
+        F[:, k] = (plus - minus) / (2 * h)
+    active = np.abs(r) > 0
+    assert active[: len(search.names)].all() and active.sum() > len(search.names)  # hinges on too
+    scale = np.maximum(1.0, np.abs(F).max(axis=1))
+    hand_rows = slice(len(r) - len(search.hand_groups), len(r))
+    error = np.abs(A - F).max(axis=1) / scale
+    # SceneGraph's witness points move with the pair's closest features: differences of a
+    # minimum over geometry pairs agree to ~1e-3 there, the rest to rounding.
+    assert error[: hand_rows.start].max() < tolerance, error
+    assert error[hand_rows].max() < 1e-2, error
+
+
+def test_a_round_depends_on_its_seed_and_number_alone():
+    search = _search(SPHERE, THREE)
+    first = search.run_round(3, 1)
+    search.run_round(3, 0)  # another round between changes nothing
+    again = search.run_round(3, 1)
+    fresh = _search(SPHERE, THREE).run_round(3, 1)
+    for other in (again, fresh):
+        assert other.reasons == first.reasons and other.samples == first.samples
+        assert (other.grasp is None) == (first.grasp is None)
+        if first.grasp is not None:
+            np.testing.assert_array_equal(other.grasp.contact_points, first.grasp.contact_points)
+            np.testing.assert_array_equal(other.grasp.q, first.grasp.q)
+
+
+@pytest.fixture(scope="module")
+def counted(tmp_path_factory):
+    """`init --count 2` of the three-finger sphere, on one worker and on two."""
+    out = {}
+    for workers in (1, 2):
+        folder = tmp_path_factory.mktemp(f"w{workers}")
+        proc = run_cli("init", SPHERE, "--fingers", ",".join(THREE), "--count", 2, "--workers", workers,
+                       "--seed", 1, "--attempts", 12, "--out", folder, timeout=900)
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stderr.count("attempt ") >= 2  # a progress line per round
+        out[workers] = (folder, proc)
+    return out
+
+
+def _data(path):
+    return yaml.safe_load(path.read_text())
+
+
+def test_count_grasps_are_the_same_whatever_the_workers(counted):
+    one, two = counted[1][0], counted[2][0]
+    assert sorted(p.name for p in one.iterdir()) == ["grasp_000.yaml", "grasp_001.yaml"]
+    for name in ("grasp_000.yaml", "grasp_001.yaml"):
+        assert _data(one / name) == _data(two / name)
+
+
+def test_count_grasps_are_distinct_and_each_holds_checked_independently(counted):
+    """Each written grasp, re-checked without the search: every fingertip touches the object in
+    SceneGraph (0 ± 0.1 mm), links ≥ 1 mm clear, joints ≥ 0.1 rad inside their limits, pads in
+    their cones, the GFO optimal at μ/1.25 (cvxpy), and the simulated hold check holds it; two
+    grasps differ by ≥ 1 cm at some finger."""
+    from conftest import cvxpy_gfo
+
+    from sgi_drake.collision import CollisionChecker
+    from sgi_drake.evaluation import evaluate
+    from sgi_drake.hold import hold_check
+    from sgi_drake.sgi import object_pose_in_hand
+
+    folder = counted[1][0]
+    contacts = []
+    for name in ("grasp_000.yaml", "grasp_001.yaml"):
+        s = load_scenario(folder / name)
+        ev = evaluate(s)
+        checker = CollisionChecker(s.object, hand=s.problem().hand, fingers=s.fingers)
+        pairs = checker.pair_distances(ev.q, object_pose_in_hand(ev.p))
+        tips = [pairs.get(("tip", f), np.inf) for f in THREE]
+        assert np.all(np.abs(tips) <= 1e-4), tips
+        report = checker.check(ev.q, object_pose_in_hand(ev.p))
+        assert report.min_distance >= 1e-3 and report.tip_penetration <= 1e-4
+        kin = s.problem().kinematics
+        assert kin.limit_margin(ev.q).min() >= 0.1 - 1e-9
+        assert (kin.pad_angles(ev.q, ev.directions) <= kin.pad_half_angles).all()
+        status, F, *_ = cvxpy_gfo(ev.G, s.problem().w_ext, np.full(3, s.object.friction / 1.25))
+        assert status == "optimal" and F > 0
+        assert hold_check(s, ev, grasp="initial").held
+        contacts.append(ev.p_OC)
+    assert np.linalg.norm(contacts[0] - contacts[1], axis=1).max() >= 0.01
+
+
+def test_troubled_draws_are_counted_never_a_crash(tmp_path):
+    """A thin plate with sharp 90° creases (6 × 4 cm, 3 mm thick) and a 40 cm ball: init exits
+    0 (what it wrote loads) or 3 with counted reasons, never a traceback; nothing written on 3."""
+    import trimesh
+
+    mesh_path = tmp_path / "plate.obj"
+    trimesh.creation.box(extents=[0.06, 0.04, 0.003]).export(mesh_path)
+    cases = [f"object: {{shape: mesh, file: {mesh_path}, mass: 0.05, friction: 0.8}}\n",
+             "object: {shape: sphere, radius: 0.2, mass: 0.2, friction: 0.8}\n"]
+    for k, text in enumerate(cases):
+        obj = tmp_path / f"o{k}.yaml"
+        obj.write_text(text)
+        proc = run_cli("init", obj, "--out", tmp_path / f"s{k}.yaml", "--attempts", 2, "--quiet", timeout=600)
+        assert "Traceback" not in proc.stderr, proc.stderr
+        if proc.returncode == 3:
+            assert "no feasible grasp in 2 attempts (seed 0): " in proc.stderr and "×" in proc.stderr
+            assert not (tmp_path / f"s{k}.yaml").exists()
+        else:  # the plate may be grasped; then what was written loads
+            assert proc.returncode == 0 and k == 0, proc.stderr
+            load_scenario(tmp_path / f"s{k}.yaml")
+
+
+def test_count_refuses_a_file_as_its_folder(tmp_path):
+    target = tmp_path / "a.yaml"
+    target.write_text("x")
+    proc = run_cli("init", SPHERE, "--count", 2, "--out", target, "--quiet")
+    assert proc.returncode == 2 and "with --count, --out is a folder" in proc.stderr
+    for option, value, fragment in (("--count", 0, "--count: must be between 1 and 10000"),
+                                    ("--workers", 0, "--workers: must be between 1 and 256")):
+        proc = run_cli("init", SPHERE, option, value, "--out", tmp_path / "d", "--quiet")
+        assert proc.returncode == 2 and fragment in proc.stderr and "Traceback" not in proc.stderr
