@@ -51,6 +51,9 @@ MIN_CLEARANCE = 0.001  # m: what a found grasp keeps
 PAD_ANGLE_MARGIN = np.radians(10.0)  # a candidate's contacts lie this far inside their pad cones
 SAMPLES_PER_ROUND = 48  # hand placements closed per round
 MAX_VERIFIED = 6  # survivors given the full checks per round
+# A candidate's GFO at μ/1.25 may need at most this many times the object's weight in Σ fn²'s
+# root: grasps that need more hold only on paper (the simulated hold check drops or creeps them).
+MAX_FORCE_RATIO = 1.0
 ENOUGH_SURVIVORS = 3  # a round stops placing once this many passed the cheap checks
 AIM_ITERATIONS = 6  # Newton steps aiming the pads at one centre
 AIM_DAMPING = 1e-4  # m²: the aim's damping (joint steps in units of their range)
@@ -195,6 +198,7 @@ class GraspSearch:
         self.names = [f.name for f in kin.fingers]
         self.checker = CollisionChecker(obj, hand=hand, fingers=fingers)
         self.w_ext = external_wrench(spec.mass, self.gravity)
+        self.weight = spec.mass * float(np.linalg.norm(self.gravity))
         self.gfo = GfoSolver(len(self.names), spec.friction / FRICTION_MARGIN)
         self.q_lower = kin.lower + JOINT_MARGIN
         self.q_upper = kin.upper - JOINT_MARGIN
@@ -469,6 +473,8 @@ class GraspSearch:
         result = self.gfo.solve(grasp_matrix(points, frames_from_normals(normals)), self.w_ext)
         if not result.optimal:
             return None, "the contacts cannot hold the object with friction μ/1.25 (GFO)"
+        if result.F > MAX_FORCE_RATIO * self.weight:
+            return None, f"the contacts need more than {MAX_FORCE_RATIO:g}× the object's weight (GFO, μ/1.25)"
         return _Candidate(index, float(result.F), points, q, R_HO, p_HO), None
 
     # --- one round ------------------------------------------------------------------------
@@ -666,8 +672,11 @@ def _rounds(search: GraspSearch | None, setup: tuple, seed: int, attempts: int, 
                 pending[submitted] = pool.submit(_worker_round, seed, submitted, name)
                 submitted += 1
             yield pending.pop(k).result()
-    finally:
+    finally:  # rounds still running are not needed: stop their workers now
+        processes = list(getattr(pool, "_processes", {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
 
 
 def find_initial_grasps(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0.0, -9.81), count: int = 1,

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import yaml
 from conftest import run_cli
 
 from sgi_drake.hands import load_hand
@@ -73,29 +72,30 @@ def test_a_round_depends_on_its_seed_and_number_alone():
             np.testing.assert_array_equal(other.grasp.q, first.grasp.q)
 
 
+def test_the_same_seed_gives_the_same_grasps_whatever_the_workers():
+    """Rounds on two spawned workers against one process (the static checks; the hold check is
+    the last check of a round either way)."""
+    from sgi_drake.grasp_search import find_initial_grasps
+
+    spec, block, gravity = load_object_file(SPHERE)
+    runs = [find_initial_grasps(spec, block, 2, gravity, count=2, attempts=4, fingers=THREE, workers=w,
+                                hold=False) for w in (1, 2)]
+    (one, tally_one), (two, tally_two) = runs
+    assert len(one) == 2 and tally_one == tally_two
+    for (a, data_a), (b, data_b) in zip(one, two, strict=True):
+        assert data_a == data_b and a.attempt == b.attempt
+
+
 @pytest.fixture(scope="module")
 def counted(tmp_path_factory):
-    """`init --count 2` of the three-finger sphere, on one worker and on two."""
-    out = {}
-    for workers in (1, 2):
-        folder = tmp_path_factory.mktemp(f"w{workers}")
-        proc = run_cli("init", SPHERE, "--fingers", ",".join(THREE), "--count", 2, "--workers", workers,
-                       "--seed", 1, "--attempts", 12, "--out", folder, timeout=900)
-        assert proc.returncode == 0, proc.stderr
-        assert proc.stderr.count("attempt ") >= 2  # a progress line per round
-        out[workers] = (folder, proc)
-    return out
-
-
-def _data(path):
-    return yaml.safe_load(path.read_text())
-
-
-def test_count_grasps_are_the_same_whatever_the_workers(counted):
-    one, two = counted[1][0], counted[2][0]
-    assert sorted(p.name for p in one.iterdir()) == ["grasp_000.yaml", "grasp_001.yaml"]
-    for name in ("grasp_000.yaml", "grasp_001.yaml"):
-        assert _data(one / name) == _data(two / name)
+    """`init --count 2 --workers 2` of the three-finger sphere."""
+    folder = tmp_path_factory.mktemp("count")
+    proc = run_cli("init", SPHERE, "--fingers", ",".join(THREE), "--count", 2, "--workers", 2, "--seed", 1,
+                   "--attempts", 12, "--out", folder, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count("attempt ") >= 2  # a progress line per round
+    assert sorted(p.name for p in folder.iterdir()) == ["grasp_000.yaml", "grasp_001.yaml"]
+    return folder
 
 
 def test_count_grasps_are_distinct_and_each_holds_checked_independently(counted):
@@ -110,7 +110,7 @@ def test_count_grasps_are_distinct_and_each_holds_checked_independently(counted)
     from sgi_drake.hold import hold_check
     from sgi_drake.sgi import object_pose_in_hand
 
-    folder = counted[1][0]
+    folder = counted
     contacts = []
     for name in ("grasp_000.yaml", "grasp_001.yaml"):
         s = load_scenario(folder / name)
