@@ -137,11 +137,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--grasps", type=int, default=3)
     parser.add_argument("--attempts", type=int, default=8)
-    parser.add_argument("--rows", default=None, help="comma-separated row names (default all)")
+    parser.add_argument("--rows", default=None, help="row names separated by ; (default all)")
     parser.add_argument("--no-cli", action="store_true")
     parser.add_argument("--update", action="store_true")
     args = parser.parse_args()
-    rows = [r for r in ROWS if args.rows is None or r[0] in args.rows.split(",")]
+    rows = [r for r in ROWS if args.rows is None or r[0] in args.rows.split(";")]
     unit = yardstick()
     results = {"yardstick_cvxpy_gfo_s": unit, "grasps_asked": args.grasps, "attempts": args.attempts,
                "rows": {}}

@@ -748,11 +748,12 @@ def find_initial_grasps(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 
 def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0.0, -9.81),
                        attempts: int = 40, time_limit: float = 120.0, name: str = "grasp",
                        progress=None, hand: str | None = None, fingers=None,
-                       models: dict | None = None, workers: int = 1) -> tuple[InitialGrasp, dict]:
+                       models: dict | None = None, workers: int = 1,
+                       hold: bool = True) -> tuple[InitialGrasp, dict]:
     """The first grasp ``find_initial_grasps`` finds (see there) and its scenario (a dict).
     Raises NoGraspFound, counting the reasons, when no round finds one within the budget."""
     found, tally = find_initial_grasps(spec, obj_spec_data, seed, gravity, 1, attempts, time_limit, name,
-                                       progress, hand, fingers, models, workers)
+                                       progress, hand, fingers, models, workers, hold)
     if not found:
         raise NoGraspFound(f"no feasible grasp in {tally}")
     return found[0]

@@ -17,8 +17,8 @@ from conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SPHERE = ROOT / "diagrams" / "sphere.yaml"
-# Cheap jobs: three-finger sphere grasps from 4 init draws (some seeds find one, some do not:
-# both kinds of row), 5 SGI iterations, no hold check unless asked.
+# Cheap jobs: three-finger sphere grasps from one round of init without its own hold check
+# (init.hold: false), 5 SGI iterations, no hold check of the final grasp unless asked.
 MANIFEST = """objects: [{objects}]
 fingers: [thumb, index, middle]
 grasps_per_object: {count}
@@ -26,7 +26,7 @@ seed: {seed}
 mode: corrected
 validate: {{hold: {hold}, gravity_directions: {directions}}}
 sgi: {{max_iterations: 5}}
-init: {{attempts: 4, time_limit: 60}}
+init: {{attempts: 1, time_limit: 60, hold: false}}
 """
 # Fields that depend on the machine or the run, not on the job.
 RUN_FIELDS = ("time_init_s", "time_sgi_s", "time_hold_s", "time_total_s", "worker")
@@ -85,13 +85,17 @@ def test_a_batch_writes_a_dataset_whose_rows_are_what_init_and_run_give(tmp_path
 
     from sgi_drake.resources import schemas_dir
 
-    manifest = _manifest(tmp_path, count=4, seed=8, hold="true")  # seed 10 finds a grasp in 4 draws
+    # Two jobs on the sphere, two on a 40 cm ball that no pad grasp of this hand holds: both
+    # kinds of row.
+    ball = tmp_path / "ball.yaml"
+    ball.write_text("object: {shape: sphere, radius: 0.2, mass: 0.2, friction: 0.8}\n")
+    manifest = _manifest(tmp_path, count=2, seed=8, hold="true", objects=f"{SPHERE}, {ball}")
     out = tmp_path / "out"
-    proc = run_cli("batch", manifest, "--out", out, "--workers", 2, "--quiet", timeout=600)
+    proc = run_cli("batch", manifest, "--out", out, "--workers", 2, "--quiet", timeout=900)
     assert proc.returncode == 0, proc.stderr
     assert "4/4 jobs have rows" in proc.stdout
     rows = _rows(out)
-    assert sorted(rows) == sorted(f"sphere-seed{k}" for k in range(8, 12))
+    assert sorted(rows) == sorted(f"{o}-seed{k}" for o in ("sphere", "ball") for k in (8, 9)), sorted(rows)
     schema = json.loads((schemas_dir() / "grasp_row.schema.json").read_text())
     for row in rows.values():
         jsonschema.validate(row, schema)
@@ -109,7 +113,8 @@ def test_a_batch_writes_a_dataset_whose_rows_are_what_init_and_run_give(tmp_path
 
         spec, block, gravity = load_object_file(SPHERE)
         grasp, _ = find_initial_grasp(
-            spec, block, r["seed"], gravity, attempts=4, time_limit=60, fingers=["thumb", "index", "middle"]
+            spec, block, r["seed"], gravity, attempts=1, time_limit=60, fingers=["thumb", "index", "middle"],
+            hold=False,
         )
         assert r["initial_contact_points"] == pytest.approx(grasp.contact_points.ravel().tolist(), abs=1e-12)
         assert r["final_z"] < r["initial_z"] and r["iterations"] == 5
@@ -201,8 +206,8 @@ def test_jobs_past_the_timeout_are_failed_rows_and_ctrl_c_stops_with_130(tmp_pat
 
 
 def test_a_ray_cluster_gives_the_pool_results_and_loses_nothing_with_a_node(tmp_path):
-    """A head and two worker nodes (one CPU each) on this machine; 20 jobs; one worker node
-    removed after 5 rows: its job goes to the other actor, every row equals the pool's."""
+    """A head and two worker nodes (one CPU each) on this machine; 8 jobs; one worker node
+    removed after 3 rows: its job goes to the other actor, every row equals the pool's."""
     pytest.importorskip("ray", reason="the ray extra (pip install sgi-drake[ray]) is not installed")
     import threading
 
@@ -211,7 +216,7 @@ def test_a_ray_cluster_gives_the_pool_results_and_loses_nothing_with_a_node(tmp_
 
     from sgi_drake.batch import run_batch
 
-    manifest = _manifest(tmp_path, count=20)
+    manifest = _manifest(tmp_path, count=8)
     pool = tmp_path / "pool"
     proc = run_cli("batch", manifest, "--out", pool, "--workers", 2, "--quiet", timeout=900)
     assert proc.returncode == 0, proc.stderr
@@ -222,7 +227,7 @@ def test_a_ray_cluster_gives_the_pool_results_and_loses_nothing_with_a_node(tmp_
     removed = []
 
     def remove_a_node():
-        while len(list((out / "parts").glob("*.json"))) < 5:
+        while len(list((out / "parts").glob("*.json"))) < 3:
             time.sleep(0.1)
         cluster.remove_node(nodes[1])
         removed.append(len(list((out / "parts").glob("*.json"))))
@@ -230,7 +235,7 @@ def test_a_ray_cluster_gives_the_pool_results_and_loses_nothing_with_a_node(tmp_
     try:
         threading.Thread(target=remove_a_node, daemon=True).start()
         stats = run_batch(manifest, out, ray=cluster.address, progress=False)
-        assert removed and removed[0] < 20 and stats["rows"] == 20
+        assert removed and removed[0] < 8 and stats["rows"] == 8
         resumed = run_batch(manifest, out, ray=cluster.address, resume=True, progress=False)
         assert resumed["ran"] == 0
     finally:

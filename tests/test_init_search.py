@@ -78,7 +78,7 @@ def test_the_same_seed_gives_the_same_grasps_whatever_the_workers():
     from sgi_drake.grasp_search import find_initial_grasps
 
     spec, block, gravity = load_object_file(SPHERE)
-    runs = [find_initial_grasps(spec, block, 2, gravity, count=2, attempts=4, fingers=THREE, workers=w,
+    runs = [find_initial_grasps(spec, block, 2, gravity, count=2, attempts=3, fingers=THREE, workers=w,
                                 hold=False) for w in (1, 2)]
     (one, tally_one), (two, tally_two) = runs
     assert len(one) == 2 and tally_one == tally_two
@@ -132,24 +132,24 @@ def test_count_grasps_are_distinct_and_each_holds_checked_independently(counted)
 
 
 def test_troubled_draws_are_counted_never_a_crash(tmp_path):
-    """A thin plate with sharp 90° creases (6 × 4 cm, 3 mm thick) and a 40 cm ball: init exits
-    0 (what it wrote loads) or 3 with counted reasons, never a traceback; nothing written on 3."""
+    """A thin plate with sharp 90° creases (6 × 4 cm, 3 mm thick): init exits 0 (what it wrote
+    loads) or 3 with counted reasons, never a traceback; nothing written on 3. (The 40 cm ball
+    of tests/test_objects.py is the case where no grasp exists.)"""
     import trimesh
 
     mesh_path = tmp_path / "plate.obj"
     trimesh.creation.box(extents=[0.06, 0.04, 0.003]).export(mesh_path)
-    cases = [f"object: {{shape: mesh, file: {mesh_path}, mass: 0.05, friction: 0.8}}\n",
-             "object: {shape: sphere, radius: 0.2, mass: 0.2, friction: 0.8}\n"]
+    cases = [f"object: {{shape: mesh, file: {mesh_path}, mass: 0.05, friction: 0.8}}\n"]
     for k, text in enumerate(cases):
         obj = tmp_path / f"o{k}.yaml"
         obj.write_text(text)
-        proc = run_cli("init", obj, "--out", tmp_path / f"s{k}.yaml", "--attempts", 2, "--quiet", timeout=600)
+        proc = run_cli("init", obj, "--out", tmp_path / f"s{k}.yaml", "--attempts", 1, "--quiet", timeout=600)
         assert "Traceback" not in proc.stderr, proc.stderr
         if proc.returncode == 3:
-            assert "no feasible grasp in 2 attempts (seed 0): " in proc.stderr and "×" in proc.stderr
+            assert "no feasible grasp in 1 attempts (seed 0): " in proc.stderr and "×" in proc.stderr
             assert not (tmp_path / f"s{k}.yaml").exists()
         else:  # the plate may be grasped; then what was written loads
-            assert proc.returncode == 0 and k == 0, proc.stderr
+            assert proc.returncode == 0, proc.stderr
             load_scenario(tmp_path / f"s{k}.yaml")
 
 

@@ -164,6 +164,7 @@ def _run(job: dict, row: dict) -> None:
             hand=job["hand"] or None,
             fingers=list(job["fingers"]) or None,
             models=_MODELS,
+            hold=job.get("init_hold", True),
         )
     except NoGraspFound as err:
         row["time_init_s"] = time.perf_counter() - t

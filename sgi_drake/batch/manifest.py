@@ -15,7 +15,9 @@ Schema (paths relative to the manifest; keys marked * are required)::
     seed: 0
     mode: corrected             # or paper
     validate: {hold: true, gravity_directions: 6}   # the hold check of the final grasp
-    init: {attempts: 200, time_limit: 900}          # `sgi-drake init`'s budget per grasp
+    init: {attempts: 200, time_limit: 900, hold: true}   # `sgi-drake init`'s budget per grasp;
+                                # hold: false leaves out init's own simulated hold check of each
+                                # candidate (validate still checks the final grasp)
     sgi: {max_iterations: N}    # overrides of the scenario init writes
     job_timeout: 3600           # s; a job past it is recorded as failed
 """
@@ -58,6 +60,7 @@ class Job:
     max_iterations: int | None
     job_timeout: float
     hand_sha256: str = ""  # the hand description's content when the batch was made
+    init_hold: bool = True  # init's own hold check of each candidate (manifest init.hold)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -153,9 +156,11 @@ def _check(data, path: Path) -> Manifest:
     _need(isinstance(hold, bool), "validate.hold", "expected true or false")
     directions = _int(validate, "gravity_directions", 6, 0, 6, "validate.")
     init = data.get("init", {}) or {}
-    _need(isinstance(init, dict), "init", "expected {attempts, time_limit}")
+    _need(isinstance(init, dict), "init", "expected {attempts, time_limit, hold}")
     for key in init:
-        _need(key in ("attempts", "time_limit"), f"init.{key}", "unknown key")
+        _need(key in ("attempts", "time_limit", "hold"), f"init.{key}", "unknown key")
+    init_hold = init.get("hold", True)
+    _need(isinstance(init_hold, bool), "init.hold", "expected true or false")
     attempts = _int(init, "attempts", 200, 1, 100_000, "init.")
     time_limit = _number(init, "time_limit", 900.0, 0.0, 36000.0, "init.")
     sgi = data.get("sgi", {}) or {}
@@ -216,6 +221,7 @@ def _check(data, path: Path) -> Manifest:
                     max_iterations,
                     job_timeout,
                     digest(Path(hand.source)),
+                    init_hold,
                 )
             )
     _need(len(jobs) <= MAX_JOBS, "objects", f"{len(jobs)} jobs: at most {MAX_JOBS}")
