@@ -2,23 +2,24 @@
 the fingers in use (issue #21).
 
 The object is known only through its surface queries (``surface.closest`` and the vectorised
-``surface.rough_distances``) and its SceneGraph geometry (the final collision check). A draw
-(an *attempt*) is one round of ``SAMPLES_PER_ROUND`` hand placements, each cheap:
+``surface.rough_distances``) and its SceneGraph geometry. A draw (an *attempt*) is one round of
+at most ``SAMPLES_PER_ROUND`` hand placements, each cheap next to the hold check:
 
-1. **Placement.** The palm faces a surface point (from a fixed pool of surface points of the
-   object), its normal tilted at most ``MAX_TILT`` from the palm's, spun about it at random,
-   the surface a sampled distance off the palm. The joints that do not close the finger
-   (abduction, opposition) are sampled in range; each closing joint gets a path from an open
-   to a closed value.
-2. **Closing.** Every finger closes along its path until its fingertip sphere touches the
-   surface (the first touch on ``PATH_STEPS`` samples of the path, then bisection, on the
-   vectorised signed distances; the contact is then the exact closest point). No finite
-   differences: nothing is fitted, the fingers move until they touch, as a hand does.
-3. **Cheap rejection**, in order of cost: the open hand already overlaps the object; a finger
-   closes without touching it; the palm or a finger's link within ``SEARCH_CLEARANCE`` of it
-   (proxy points); a contact off its pad by more than ``the pad cone less PAD_ANGLE_MARGIN; two fingertips
-   closer than ``SEARCH_CLEARANCE``; the GFO with the hold check's friction margin (μ/1.25)
-   infeasible (~50 µs a solve).
+1. **Aim.** A posture drawn in the search's joint bounds; every finger's pad is aimed, by a few
+   damped Newton steps, at one centre where a sphere of a radius drawn from the object's own
+   surface (``_surface_radii``) would touch every pad; the object, at a uniform orientation,
+   goes there and backs off along the pads' mean normal until no fingertip overlaps it.
+2. **Fit.** Bounded least squares (scipy ``trf``) on exact Jacobians moves the joints and the
+   object pose until every fingertip touches the surface, the contacts sliding on it, with the
+   pads inside their cones, fingertips and hand parts ``SEARCH_CLEARANCE`` apart and the pads
+   facing each other (``_residuals``, ``_fit``). No finite differences.
+3. **Cheap rejection**, in order of cost: a fingertip that does not reach the surface or its
+   contact (exact IK); a joint nearer than ``ACCEPT_MARGIN`` to its limit; a contact farther
+   than its pad's half-angle less ``PAD_ANGLE_MARGIN`` off the pad normal; the palm or a finger's
+   link on the object (proxy points); two fingertips closer than ``MIN_CLEARANCE``; the GFO with
+   the hold check's friction margin (μ/1.25, ~50 µs) infeasible or needing more than
+   ``MAX_FORCE_RATIO`` times the object's weight. A round stops placing after
+   ``ENOUGH_SURVIVORS`` placements pass.
 4. **Full checks** of the survivors, best first (lowest F at μ/1.25): ``verify`` — the
    scenario's exact IK onto the contacts, the GFO at μ and at μ/1.25, joints ≥
    ``ACCEPT_MARGIN`` inside their limits, pads within their half-angles, every link ≥
@@ -231,8 +232,6 @@ class GraspSearch:
         parts = ["palm", *(f.name for f in hand.fingers)]
         self.hand_groups = {tuple(sorted((a, b))): k for k, (a, b) in
                             enumerate((a, b) for i, a in enumerate(parts) for b in parts[i + 1:])}
-        sizes = [2 * (len(f.links) - 1) for f in kin.fingers]
-        self.proxy_starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
 
     # --- what the search knows of the hand and the object, once --------------------------
     def _surface_radii(self) -> np.ndarray:
