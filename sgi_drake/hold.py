@@ -55,6 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .models import add_hand, add_object, make_parser
+from .objects.spec import build_object
 
 TIME_STEP = 2.5e-4  # s: SAP's friction creep grows with the step (module notes)
 STIFFNESS = 1e5  # N/m, per geometry
@@ -167,6 +168,7 @@ class HoldReport:
     history: list = field(default_factory=list, repr=False)  # (t [s], drift [m], rotation [deg]), 10 ms apart
     tip_radius_m: float = 0.0  # the fingertip spheres' (largest) radius, for contact_model
     commanded_torque_ratio: float = 0.0  # max_j |(Jᵀ f_cmd)_j| / τ_max,j (> 1: beyond the actuators)
+    mass_properties: dict = field(default_factory=dict)  # GraspedObject.mass_properties of the design
 
     def to_json(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k not in ("history", "tip_radius_m")}
@@ -601,7 +603,8 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
         gravity=gravity.tolist(), history=history,
         tip_radius_m=float(np.max([f.radius for f in rig.fingers])),
         commanded_torque_ratio=(float(np.max(np.abs(rig.tau_grasp) / ev.effort, initial=0.0))
-                                if ev.effort is not None else 0.0))
+                                if ev.effort is not None else 0.0),
+        mass_properties=build_object(spec).mass_properties)
 
 
 def creep_rates(history) -> tuple[float, float]:

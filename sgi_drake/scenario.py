@@ -184,6 +184,11 @@ class Scenario:
 
 # --- strict loading -------------------------------------------------------------------
 def _check_type(value, kind, where: str):
+    if isinstance(kind, tuple):  # a number or a list of numbers (an object's size)
+        scalar, listed = kind
+        if isinstance(value, list):
+            return _check_type(value, listed, where)
+        return _check_type(value, scalar, where)
     origin = getattr(kind, "__origin__", None)
     if origin is list:
         if not isinstance(value, list):
@@ -228,7 +233,9 @@ def _build(cls, data, where: str):
     values = {}
     types = {"list[float]": list[float], "list[str]": list[str],
              "dict[str, list[float]]": dict[str, list[float]],
-             "float": float, "int": int, "str": str, "bool": bool, "ObjectSpec": ObjectSpec,
+             "float": float,
+             "float | list[float]": (float, list[float]), "int": int, "str": str, "bool": bool,
+             "ObjectSpec": ObjectSpec,
              "Weights": Weights, "SgiSettings": SgiSettings}
     for name, f in hints.items():
         if name not in data:

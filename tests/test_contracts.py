@@ -235,7 +235,7 @@ def _old_run(out: Path) -> dict:
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-@pytest.mark.parametrize("delay", [0.05, 0.3, 0.45, 0.6, 1.5, 2.5])
+@pytest.mark.parametrize("delay", [0.03, 0.05, 0.3, 0.45, 0.6, 1.5, 2.5])
 def test_a_signal_at_any_moment_leaves_the_old_or_the_new_run_whole(tmp_path, delay, signum):
     """Including during pydrake's imports (where an interrupt used to come out as
     "ImportError: initialization failed") and just before or after publishing."""
@@ -247,7 +247,11 @@ def test_a_signal_at_any_moment_leaves_the_old_or_the_new_run_whole(tmp_path, de
     proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=120)
     assert "ImportError" not in stderr, stderr
-    if proc.returncode == -signum:  # the default exit, before main() installed its handler
+    if "Fatal Python error: init_import_site" in stderr:
+        # CPython's own start-up (site's .pth files), before any of our code ran: the
+        # interpreter exits 1 with its own message and nothing of ours has touched the folder.
+        assert proc.returncode == 1 and stderr.rstrip().endswith("KeyboardInterrupt"), stderr
+    elif proc.returncode == -signum:  # the default exit, before main() installed its handler
         assert "Traceback" not in stderr or stderr.rstrip().endswith("KeyboardInterrupt"), stderr
     else:
         assert proc.returncode in (0, 130), (proc.returncode, stderr)

@@ -95,7 +95,7 @@ def _mesh_scenario(folder, obj: dict):
     return path
 
 
-@pytest.mark.parametrize("case", ["missing", "not a mesh", "open", "flat", "absurd scale",
+@pytest.mark.parametrize("case", ["missing", "not a mesh", "two bodies apart", "flat", "absurd scale",
                                   "com without inertia"])
 def test_bad_meshes_are_exit_2_naming_the_file(tmp_path, case):
     import subprocess
@@ -107,8 +107,9 @@ def test_bad_meshes_are_exit_2_naming_the_file(tmp_path, case):
     obj = {"file": "m.obj"}
     if case == "not a mesh":
         (tmp_path / "m.obj").write_text("this is not a mesh\n")
-    elif case == "open":
-        write_obj(trimesh.Trimesh(box.vertices, box.faces[:-2]), tmp_path / "m.obj")
+    elif case == "two bodies apart":  # (an open mesh is repaired: tests/test_mesh_reading.py)
+        apart = box.copy().apply_translation([0.2, 0, 0])
+        write_obj(trimesh.util.concatenate([box, apart]), tmp_path / "m.obj")
     elif case == "flat":
         flat = box.copy()
         flat.vertices[:, 2] = 0.0

@@ -13,6 +13,7 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 from sgi_drake.objects import mesh as mesh_module
+from sgi_drake.objects import mesh_file
 from sgi_drake.objects.charts import basis_from_normal
 from sgi_drake.objects.mesh import (
     MAX_TRIANGLES,
@@ -237,9 +238,13 @@ def test_bad_mesh_files_are_refused_with_their_name(tmp_path, monkeypatch, capsy
     _refused(unsupported, "unsupported")
     box = trimesh.creation.box(extents=(0.02, 0.03, 0.04))
     open_box = write_obj(trimesh.Trimesh(box.vertices, box.faces[:-1], process=False), tmp_path / "open.obj")
-    message = _refused(open_box, "not closed")
-    assert "mass properties" in message
-    assert len(load_mesh(open_box, require_closed=False).faces) == 11
+    assert len(load_mesh(open_box, require_closed=False).faces) == 11  # as read: open
+    assert len(load_mesh(open_box).faces) == 12  # its one-triangle hole filled
+    monkeypatch.setattr(mesh_file, "_fill_holes", lambda vertices, faces: None)
+    monkeypatch.setattr(mesh_file, "_winding_remesh", lambda vertices, faces: None)
+    message = _refused(open_box, "not closed")  # when the repair cannot close it
+    assert "com and inertia" in message
+    monkeypatch.undo()
     flat = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 0]],
                            [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4], [0, 4, 1], [1, 4, 2]], process=False)
     _refused(write_obj(flat, tmp_path / "flat.obj"), "degenerate|no volume")
@@ -247,9 +252,9 @@ def test_bad_mesh_files_are_refused_with_their_name(tmp_path, monkeypatch, capsy
     for scale in (0.0, 1e9, float("nan"), float("inf"), -1.0):
         _refused(closed, "scale", scale=scale)
     big = write_obj(tessellated_sphere(0.02, triangles=1_000), tmp_path / "big.obj")
-    monkeypatch.setattr(mesh_module, "MAX_TRIANGLES", 500)
+    monkeypatch.setattr(mesh_file, "MAX_TRIANGLES", 500)
     assert "500" in _refused(big, "triangles")
-    monkeypatch.setattr(mesh_module, "MAX_TRIANGLES", 100_000)
+    monkeypatch.setattr(mesh_file, "MAX_TRIANGLES", 100_000)
     assert len(load_mesh(big).faces) == 1280
     assert MAX_TRIANGLES == 200_000
     assert "Traceback" not in capsys.readouterr().err
@@ -305,8 +310,8 @@ def test_convex_mesh_is_one_piece_cached_beside_its_file(tmp_path, monkeypatch):
     assert np.isclose(piece.volume, ball.volume, rtol=1e-6)
     # The folder beside the file is not writable: the user cache instead.
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    real = mesh_module._usable_dir
-    monkeypatch.setattr(mesh_module, "_usable_dir", lambda folder: "xdg" in str(folder) and real(folder))
+    real = mesh_module.usable_dir
+    monkeypatch.setattr(mesh_module, "usable_dir", lambda folder: "xdg" in str(folder) and real(folder))
     shifted = ball.copy()
     shifted.apply_translation([0.01, 0.0, 0.0])
     pieces = convex_pieces(shifted, source)

@@ -38,6 +38,7 @@ COLUMNS = (
         ("object", "str"),
         ("object_file", "str"),
         ("object_sha256", "str"),
+        ("mass_properties", "mass_properties"),
         ("hand", "str"),
         ("fingers", "strs"),
         ("seed", "int"),
@@ -105,6 +106,8 @@ def arrow_schema():
         "bools": pa.list_(pa.bool_()),
         "strs": pa.list_(pa.string()),
         "float_lists": pa.list_(pa.list_(pa.float64())),
+        "mass_properties": pa.struct([("mass", pa.float64()), ("com", pa.list_(pa.float64())),
+                                      ("inertia", pa.list_(pa.float64())), ("source", pa.string())]),
     }
     return pa.schema(
         [(name, kinds[kind]) for name, kind in COLUMNS],

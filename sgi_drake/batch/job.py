@@ -83,6 +83,7 @@ def empty_row(job: dict) -> dict:
         "object": job["object_id"],
         "object_file": job["object_file"],
         "object_sha256": job["object_sha256"],
+        "mass_properties": None,
         "hand": job["hand"] or "dlr_hit_ii",
         "fingers": list(job["fingers"]),
         "seed": job["seed"],
@@ -139,7 +140,7 @@ def _run(job: dict, row: dict) -> None:
     from ..grasp_search import NoGraspFound, find_initial_grasp
     from ..hands.description import hand_path
     from ..hold import GRAVITY_DIRECTIONS, hold_check
-    from ..objects.spec import ObjectSpec
+    from ..objects.spec import ObjectSpec, build_object
     from ..scenario import _build, load_scenario
     from ..sgi import run_sgi
     from .manifest import digest
@@ -152,6 +153,7 @@ def _run(job: dict, row: dict) -> None:
     block = dict(job["object_block"])
     spec = _build(ObjectSpec, block, "object")
     t = time.perf_counter()
+    row["mass_properties"] = build_object(spec).mass_properties
     try:
         grasp, data = find_initial_grasp(
             spec,

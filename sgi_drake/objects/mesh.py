@@ -1,16 +1,14 @@
-"""Triangle-mesh objects: checked loading, mass properties, local surface charts, convex pieces.
+"""Triangle-mesh objects: local surface charts and convex pieces (reading is ``mesh_file``).
 
-``load_mesh`` reads an OBJ/STL/PLY file and refuses, with a ``MeshError`` naming the file,
-anything SGI cannot use (unreadable, empty, absurdly scaled, degenerate, too big, or open
-when mass properties are to come from it). ``mass_properties`` integrates a uniform
-density over the closed mesh. ``MeshSurface`` gives SGI its contact coordinates on a mesh:
-around a contact it fits a smooth quadric height field (``charts.HeightFieldChart``) to
-the nearby vertices and vertex normals, so the contact point, its normal and their
-derivatives vary smoothly instead of jumping from facet to facet. ``convex_pieces`` splits
-a non-convex mesh into convex pieces (CoACD) for collision geometry, cached on disk.
+``MeshSurface`` gives SGI its contact coordinates on a mesh: around a contact it fits a
+smooth quadric height field (``charts.HeightFieldChart``) to the nearby vertices and vertex
+normals, so the contact point, its normal and their derivatives vary smoothly instead of
+jumping from facet to facet. ``convex_pieces`` splits a non-convex mesh into convex pieces
+(CoACD) for collision geometry, cached on disk. ``load_mesh``, ``read_mesh``,
+``prepare_mesh`` and ``mass_properties`` (from ``mesh_file``) are public here too.
 
-All lengths are metres; a mesh's coordinates are in its own frame M (``load_mesh``) or,
-once shifted so that the centre of mass is the origin, in the object frame O.
+All lengths are metres; a mesh's coordinates are in its own frame M or, once shifted so
+that the centre of mass is the origin, in the object frame O.
 """
 
 from __future__ import annotations
@@ -19,7 +17,6 @@ import hashlib
 import json
 import math
 import os
-import secrets
 import shutil
 from importlib import metadata
 from pathlib import Path
@@ -29,106 +26,21 @@ import trimesh
 from numba import njit
 from scipy.spatial import cKDTree
 
+from .cache import cache_roots, create_unique, usable_dir
 from .charts import HeightFieldChart
-
-MAX_TRIANGLES = 200_000
-MIN_SCALE = 1e-5
-MAX_SCALE = 1e3
-MESH_EXTENSIONS = (".obj", ".stl", ".ply")
-# An ASCII STL spends ~250 bytes on a triangle: a file much larger than that per allowed
-# triangle is refused before it is parsed (and held in memory).
-_MAX_BYTES_PER_TRIANGLE = 400
-
-
-class MeshError(ValueError):
-    """A mesh file or mesh that cannot be used; the message names the file and the problem."""
-
-
-def _name(mesh: trimesh.Trimesh) -> str:
-    return str(mesh.metadata.get("file_path") or mesh.metadata.get("name") or "the mesh")
-
-
-def load_mesh(path: str | os.PathLike, scale: float = 1.0, require_closed: bool = True) -> trimesh.Trimesh:
-    """The triangle mesh in ``path`` (OBJ, STL or PLY), its coordinates multiplied by
-    ``scale`` (file units → metres), in the file's frame M. Raises ``MeshError`` for a file
-    that is missing or unreadable, not a mesh, empty, over ``MAX_TRIANGLES`` triangles, or
-    degenerate; for a scale that is not finite or outside [1e-5, 1e3]; and, when
-    ``require_closed``, for a mesh that is not watertight (its volume is then undefined)."""
-    path = Path(path)
-    if not path.is_file():
-        raise MeshError(f"{path}: no such mesh file" + (" (it is a directory)" if path.is_dir() else ""))
-    if path.suffix.lower() not in MESH_EXTENSIONS:
-        raise MeshError(f"{path}: unsupported mesh format {path.suffix!r} (expected one of "
-                        f"{', '.join(MESH_EXTENSIONS)})")
-    try:
-        scale = float(scale)
-    except (TypeError, ValueError):
-        raise MeshError(f"{path}: the scale {scale!r} is not a number") from None
-    if not (math.isfinite(scale) and MIN_SCALE <= scale <= MAX_SCALE):
-        raise MeshError(f"{path}: the scale {scale!r} is not a finite number in "
-                        f"[{MIN_SCALE:g}, {MAX_SCALE:g}]")
-    try:
-        size = path.stat().st_size
-        with path.open("rb"):
-            pass
-    except OSError as err:
-        raise MeshError(f"{path}: cannot read the file ({err.strerror or err})") from None
-    if size > MAX_TRIANGLES * _MAX_BYTES_PER_TRIANGLE:
-        raise MeshError(f"{path}: the file is {size / 1e6:.3g} MB, too large for a mesh of at most "
-                        f"{MAX_TRIANGLES} triangles (the limit); simplify the mesh")
-    try:
-        mesh = trimesh.load(path, force="mesh", process=True)
-    except Exception as err:  # trimesh raises anything from its parsers: report, no traceback
-        raise MeshError(f"{path}: cannot parse the file as a mesh ({type(err).__name__}: {err})") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise MeshError(f"{path}: the file holds no triangles (empty, or not a mesh)")
-    if len(mesh.faces) > MAX_TRIANGLES:
-        raise MeshError(f"{path}: the mesh has {len(mesh.faces)} triangles, more than the limit of "
-                        f"{MAX_TRIANGLES}; simplify the mesh")
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise MeshError(f"{path}: the mesh has non-finite vertex coordinates")
-    mesh.apply_scale(scale)
-    mesh.metadata["file_path"] = str(path)
-    extents = mesh.extents
-    if len(mesh.faces) < 4 or not np.all(extents > 1e-9 * max(float(extents.max()), 1e-300)):
-        raise MeshError(f"{path}: the mesh is degenerate ({len(mesh.faces)} triangles, extents "
-                        f"{np.array2string(extents, precision=3)} m): it encloses no volume")
-    if not mesh.is_watertight:
-        if require_closed:
-            raise MeshError(f"{path}: the mesh is not closed (watertight), so its volume, centre of "
-                            f"mass and inertia are undefined: repair the mesh or give the object's mass "
-                            f"properties explicitly")
-        return mesh
-    if not mesh.is_winding_consistent or mesh.volume < 0:
-        mesh.fix_normals()  # consistent winding, outward (a mesh wound inside out is flipped)
-    if not abs(mesh.volume) > 1e-9 * float(np.prod(extents)):
-        raise MeshError(f"{path}: the closed mesh encloses no volume ({mesh.volume:.3g} m³)")
-    return mesh
-
-
-def mass_properties(mesh: trimesh.Trimesh, mass: float) -> tuple[np.ndarray, np.ndarray]:
-    """(p_MCm (3,) [m], I_Cm (3, 3) [kg m²]): the centre of mass in the mesh frame M and the
-    rotational inertia about it (axes of M) of the closed ``mesh`` filled with a uniform
-    density ``mass`` [kg] / volume. A mesh wound inside out (negative volume) is integrated
-    with its winding reversed; an open or empty one is refused."""
-    try:
-        mass = float(mass)
-    except (TypeError, ValueError):
-        raise MeshError(f"{_name(mesh)}: the mass {mass!r} is not a number") from None
-    if not (math.isfinite(mass) and mass > 0):
-        raise MeshError(f"{_name(mesh)}: the mass {mass!r} kg is not a positive finite number")
-    if not (mesh.is_watertight and mesh.is_winding_consistent):
-        raise MeshError(f"{_name(mesh)}: the mesh is not closed with a consistent winding, so its mass "
-                        f"properties are undefined: give them explicitly")
-    triangles = np.asarray(mesh.triangles, dtype=float)
-    volume = trimesh.triangles.mass_properties(triangles, skip_inertia=True).volume
-    if not abs(volume) > 1e-9 * float(np.prod(mesh.extents)):
-        raise MeshError(f"{_name(mesh)}: the mesh encloses no volume ({volume:.3g} m³)")
-    if volume < 0:
-        triangles = triangles[:, ::-1]
-    props = trimesh.triangles.mass_properties(triangles, density=mass / abs(volume))
-    return np.array(props.center_mass, dtype=float), np.array(props.inertia, dtype=float)
-
+from .mesh_file import (  # noqa: F401  (the reading's names, public here too)
+    MAX_SCALE,
+    MAX_TRIANGLES,
+    MESH_EXTENSIONS,
+    MIN_SCALE,
+    MeshError,
+    _name,
+    is_closed,
+    load_mesh,
+    mass_properties,
+    prepare_mesh,
+    read_mesh,
+)
 
 # ----------------------------------------------------------------------------- local charts
 _jit = njit(cache=True, error_model="numpy")
@@ -610,24 +522,8 @@ COACD_DEFAULTS = {"threshold": 0.05, "max_convex_hull": -1, "preprocess_mode": "
                   "mcts_iterations": 150, "mcts_max_depth": 3, "merge": True, "seed": 0}
 COACD_OPTIONS = frozenset(COACD_DEFAULTS) | {"pca", "decimate", "max_ch_vertex", "extrude", "extrude_margin",
                                              "apx_mode", "real_metric"}
-_CACHE_FORMAT = 1
+_CACHE_FORMAT = 2  # 2: pieces in the file frame M (1: in O)
 _MANIFEST = "pieces.json"
-
-
-def _create_unique(parent: Path, prefix: str, directory: bool = False) -> Path:
-    """A new file (or folder) ``parent/prefix<random>.tmp``, made with the usual permissions
-    (0666 / 0777 less the umask, unlike ``tempfile``'s private 0600 / 0700)."""
-    for _ in range(100):
-        candidate = parent / f"{prefix}{secrets.token_hex(6)}.tmp"
-        try:
-            if directory:
-                os.mkdir(candidate, 0o777)
-            else:
-                os.close(os.open(candidate, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
-            return candidate
-        except FileExistsError:
-            continue
-    raise FileExistsError(f"no free temporary name in {parent}")
 
 
 def write_obj(mesh: trimesh.Trimesh, path: str | os.PathLike, fmt: str = "%.10g") -> Path:
@@ -638,7 +534,7 @@ def write_obj(mesh: trimesh.Trimesh, path: str | os.PathLike, fmt: str = "%.10g"
     faces = np.asarray(mesh.faces, dtype=np.int64) + 1
     lines = [f"v {fmt % x} {fmt % y} {fmt % z}" for x, y, z in vertices.tolist()]
     lines += [f"f {a} {b} {c}" for a, b, c in faces.tolist()]
-    tmp = _create_unique(path.parent, f".{path.name}.")
+    tmp = create_unique(path.parent, f".{path.name}.")
     try:
         with open(tmp, "w", encoding="ascii", newline="\n") as out:
             out.write("\n".join(lines) + "\n")
@@ -647,19 +543,6 @@ def write_obj(mesh: trimesh.Trimesh, path: str | os.PathLike, fmt: str = "%.10g"
         tmp.unlink(missing_ok=True)
         raise
     return path
-
-
-def _user_cache() -> Path:
-    root = os.environ.get("XDG_CACHE_HOME")
-    return (Path(root) if root else Path.home() / ".cache") / "sgi_drake"
-
-
-def _usable_dir(folder: Path) -> bool:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return False
-    return os.access(folder, os.W_OK | os.X_OK)
 
 
 def _cached(folder: Path) -> list[Path] | None:
@@ -699,20 +582,17 @@ def convex_pieces(mesh: trimesh.Trimesh, source_file: str | os.PathLike,
         raise TypeError(f"unknown CoACD options {sorted(unknown)}; known: {sorted(COACD_OPTIONS)}")
     parameters = {**COACD_DEFAULTS, **coacd_options}
     key = _mesh_hash(mesh, parameters)
-    if cache_dir is not None:
-        roots = [Path(cache_dir)]
-    else:
-        roots = [Path(source_file).resolve().parent / ".sgi_cache", _user_cache()]
+    roots = cache_roots(source_file, cache_dir)
     for root in roots:
         hit = _cached(root / key)
         if hit is not None:
             return hit
-    root = next((r for r in roots if _usable_dir(r)), None)
+    root = next((r for r in roots if usable_dir(r)), None)
     if root is None:
         raise MeshError(f"{source_file}: no writable cache folder for its convex pieces "
                         f"(tried {', '.join(map(str, roots))})")
     pieces = _decompose(mesh, parameters, source_file)
-    tmp = _create_unique(root, f".{key}.", directory=True)
+    tmp = create_unique(root, f".{key}.", directory=True)
     try:
         names = [f"piece_{k:03d}.obj" for k in range(len(pieces))]
         for piece, name in zip(pieces, names, strict=True):

@@ -10,9 +10,17 @@ Kinds and their keys (lengths in m, mass in kg):
   cylinder: radius, height (axis z)        sphere: radius
   ellipsoid: radii [a, b, c] (x, y, z)     capsule: radius, length (of the axis segment, z)
   box: size [x, y, z], edge_radius (≥ 0; rounded edges and corners)
-  mesh: file (OBJ/STL/PLY, relative to the scenario), scale; com [x, y, z] and inertia
-        [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] (about the COM, kg·m²) optional: computed from the closed
-        mesh at uniform density unless given (and required for an open mesh).
+  mesh: file (OBJ, STL, PLY, OFF, GLB or glTF, relative to the scenario); its size as
+        units (m, cm, mm or in: the file's unit, default m) and scale (a factor on top,
+        default 1), or as size (the largest extent after scaling, m) instead of both; com
+        [x, y, z] (in the file's frame M, m) and inertia [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] (about
+        the COM, kg·m²) optional. A mesh must measure MESH_EXTENTS (1 to 40 cm) across.
+
+A mesh is read as ``mesh_file`` says (merged by position, cleaned, holes filled). Its mass
+properties come, in this order, from com and inertia when given (source "given"), from the
+closed mesh at uniform density ("closed"; "repaired" when the hole filling closed it), or
+from the union of its convex pieces ("convex_pieces", for a mesh that stays open).
+``GraspedObject.mass_properties`` reports them and their source.
 """
 
 from __future__ import annotations
@@ -29,6 +37,9 @@ from . import analytic
 SHAPES = ("cylinder", "sphere", "ellipsoid", "capsule", "box", "mesh")
 # Every size must lie in this range [m]: a hand of ~20 cm grasps objects of mm to dm.
 MIN_SIZE, MAX_SIZE = 1e-3, 1.0
+# A mesh's largest extent must lie in this range [m]: what a hand can hold.
+MESH_EXTENTS = (0.01, 0.40)
+MASS_SOURCES = ("analytic", "closed", "repaired", "convex_pieces", "given")
 # Keys each kind needs, and keys it takes beyond mass and friction.
 _KEYS = {
     "cylinder": ({"radius", "height"}, set()),
@@ -36,7 +47,7 @@ _KEYS = {
     "ellipsoid": ({"radii"}, set()),
     "capsule": ({"radius", "length"}, set()),
     "box": ({"size"}, {"edge_radius"}),
-    "mesh": ({"file"}, {"scale", "com", "inertia"}),
+    "mesh": ({"file"}, {"scale", "units", "size", "com", "inertia"}),
 }
 
 
@@ -59,10 +70,11 @@ class ObjectSpec:
     height: float = 0.0
     length: float = 0.0
     radii: list[float] = field(default_factory=list)
-    size: list[float] = field(default_factory=list)
+    size: float | list[float] = field(default_factory=list)  # a box's edges; a mesh's extent
     edge_radius: float = 0.0
     file: str = ""
     scale: float = 1.0
+    units: str = "m"
     com: list[float] = field(default_factory=list)
     inertia: list[float] = field(default_factory=list)
     _base: str = field(default="", repr=False, compare=False)  # the folder ``file`` is relative to
@@ -85,9 +97,16 @@ class ObjectSpec:
     def geometry_key(self) -> tuple:
         """What the built object depends on (the mesh file by content, not by name)."""
         digest = file_digest(self.path) if self.shape == "mesh" else ""
+        size = tuple(self.size) if isinstance(self.size, list) else self.size
         return (self.shape, self.mass, self.radius, self.height, self.length, tuple(self.radii),
-                tuple(self.size), self.edge_radius, digest, self.scale, tuple(self.com),
+                size, self.edge_radius, digest, self.scale, self.units, tuple(self.com),
                 tuple(self.inertia))
+
+    def mesh_scale(self) -> float:
+        """File units → metres: the units' factor times the scale."""
+        from .mesh_file import UNITS
+
+        return UNITS[self.units] * self.scale
 
 
 def file_digest(path: Path) -> str:
@@ -131,6 +150,9 @@ def check_object(spec: ObjectSpec) -> None:
         for k, r in enumerate(spec.radii):
             _size(f"object.radii[{k}]", r)
     if spec.shape == "box":
+        if not isinstance(spec.size, list) or len(spec.size) != 3:
+            raise ObjectError("object.size", "expected 3 edge lengths [x, y, z], got "
+                              f"{len(spec.size) if isinstance(spec.size, list) else 'a number'}")
         if len(spec.size) != 3:
             raise ObjectError("object.size", f"expected 3 edge lengths [x, y, z], got {len(spec.size)}")
         for k, s in enumerate(spec.size):
@@ -139,8 +161,24 @@ def check_object(spec: ObjectSpec) -> None:
             raise ObjectError("object.edge_radius", f"must be >= 0 and below half the smallest edge "
                               f"({min(spec.size) / 2:g} m), got {spec.edge_radius:g}")
     if spec.shape == "mesh":
+        from .mesh_file import UNITS
+
         if not spec.file:
-            raise ObjectError("object.file", "must name an OBJ, STL or PLY file")
+            raise ObjectError("object.file", "must name a mesh file (OBJ, STL, PLY, OFF, GLB or glTF)")
+        if spec.units not in UNITS:
+            raise ObjectError("object.units", f"must be one of {', '.join(UNITS)} (the file's length unit), "
+                              f"got {spec.units!r}"[:200])
+        if "size" in spec.given_keys():
+            if isinstance(spec.size, list):
+                raise ObjectError("object.size", "a mesh's size is one number: its largest extent [m]")
+            for key in ("scale", "units"):
+                if key in spec.given_keys():
+                    raise ObjectError(f"object.{key}", "give size or units/scale, not both (size sets the "
+                                      "largest extent in metres)")
+            lo, hi = MESH_EXTENTS
+            if not lo <= spec.size <= hi:
+                raise ObjectError("object.size", f"must be between {lo:g} and {hi:g} m (what the hand can "
+                                  f"hold), got {spec.size:g}")
         if spec.com and len(spec.com) != 3:
             raise ObjectError("object.com", f"expected 3 numbers [m], got {len(spec.com)}")
         if spec.inertia and len(spec.inertia) != 6:
@@ -181,6 +219,20 @@ class GraspedObject:
     visual: tuple  # illustration shapes, the same form
     extent: float  # the farthest surface point from O [m]
     triangles: tuple = ()  # (vertices (V, 3), faces (F, 3)) in O, for drawing a mesh
+    mass_source: str = "analytic"  # one of MASS_SOURCES
+    p_MO: tuple = (0.0, 0.0, 0.0)  # a mesh's COM (O's origin) in its file frame M [m]
+    reading: tuple = ()  # a mesh: (state, notes, bodies, triangles in the file) of mesh_file
+
+    @property
+    def mass_properties(self) -> dict:
+        """{mass [kg], com [m] (in the mesh file's frame M; 0 for analytic shapes, whose frame
+        is O), inertia [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] about the COM in O's axes [kg·m²],
+        source}: what summary.json, hold.json and the batch's rows report."""
+        I = self.inertia
+        return {"mass": float(self.mass), "com": [float(x) for x in self.p_MO],
+                "inertia": [float(I[0, 0]), float(I[1, 1]), float(I[2, 2]), float(I[0, 1]), float(I[0, 2]),
+                            float(I[1, 2])],
+                "source": self.mass_source}
 
     @property
     def name(self) -> str:
@@ -361,25 +413,44 @@ def _build(spec: ObjectSpec) -> GraspedObject:
     return GraspedObject(spec, surface, global_chart, inertia, tuple(pieces), tuple(pieces), extent)
 
 
+def _length(x: float) -> str:
+    return f"{x:.3g} m" if x >= 1 else f"{x * 100:.3g} cm"
+
+
 def _build_mesh(spec: ObjectSpec) -> GraspedObject:
     from . import mesh as meshes
+    from .mesh_file import union_of_pieces
 
     path = spec.path
-    given = bool(spec.inertia)
-    mesh = meshes.load_mesh(path, spec.scale, require_closed=not given)
-    if given:
-        com, inertia = np.array(spec.com, float), _inertia_matrix(spec.inertia)
+    size = spec.size if "size" in spec.given_keys() else None
+    prepared = meshes.prepare_mesh(path, spec.mesh_scale(), size)
+    mesh_M = prepared.mesh
+    extents = np.asarray(mesh_M.extents)
+    lo, hi = MESH_EXTENTS
+    if not lo <= extents.max() <= hi:
+        raise meshes.MeshError(
+            f"{path}: the mesh is {_length(extents.max())} across after scaling (extents "
+            f"{np.array2string(extents, precision=4)} m), outside the {lo * 100:g} to {hi * 100:g} cm a hand "
+            f"can hold: set the file's units: (m, cm, mm, in), a scale:, or size: (its largest extent, m)")
+    piece_paths = meshes.convex_pieces(mesh_M, path)
+    if spec.inertia:
+        p_MO, inertia, source = np.array(spec.com, float), _inertia_matrix(spec.inertia), "given"
+    elif prepared.closed:
+        p_MO, inertia = meshes.mass_properties(mesh_M, spec.mass)
+        source = "repaired" if prepared.state == "repaired" else "closed"
     else:
-        com, inertia = meshes.mass_properties(mesh, spec.mass)
-    mesh_O = mesh.copy()
-    mesh_O.apply_translation(-com)
+        p_MO, inertia = meshes.mass_properties(union_of_pieces(piece_paths), spec.mass)
+        source = "convex_pieces"
+    mesh_O = mesh_M.copy()
+    mesh_O.apply_translation(-p_MO)
     surface = meshes.MeshSurface(mesh_O)
-    piece_paths = meshes.convex_pieces(mesh_O, path)
     visual_path = piece_paths[0].parent / "visual.obj"
     if not visual_path.is_file():
-        meshes.write_obj(mesh_O, visual_path)
-    pieces = tuple(_piece("convex", (p,)) for p in piece_paths)
-    visual = (_piece("mesh", (visual_path,)),)
+        meshes.write_obj(mesh_M, visual_path)
+    pieces = tuple(_piece("convex", (p,), -p_MO) for p in piece_paths)
+    visual = (_piece("mesh", (visual_path,), -p_MO),)
     extent = float(np.linalg.norm(mesh_O.vertices, axis=1).max())
+    reading = (prepared.state, prepared.notes, prepared.bodies, prepared.triangles_read)
     return GraspedObject(spec, surface, None, inertia, pieces, visual, extent,
-                         (np.asarray(mesh_O.vertices), np.asarray(mesh_O.faces)))
+                         (np.asarray(mesh_O.vertices), np.asarray(mesh_O.faces)), source,
+                         tuple(float(x) for x in p_MO), reading)
