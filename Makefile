@@ -26,9 +26,13 @@ $(STAMP): pyproject.toml | $(BIN)/python
 demo: $(RUNTIME)
 	$(BIN)/sgi-drake demo
 
+# The suite on both cores (pytest-xdist), a test file per worker at a time: the tests of one
+# file share its fixtures and folders.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
 	$(BIN)/ruff check sgi_drake tests benchmarks models
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # Writes results/bench/; `make bench-update` rewrites the committed benchmarks/results.md.
 bench: $(STAMP)

@@ -1,6 +1,6 @@
 """`sgi-drake batch` (#16): manifests refused before any work, the dataset and its schema,
 per-job seeds (a row is what `init` + `run` give for that seed), resume after a kill, job
-timeouts, Ctrl-C, and a real Ray cluster (head + 2 worker nodes) against the local pool."""
+timeouts and Ctrl-C (the Ray cluster against the local pool: tests/test_batch_ray.py)."""
 
 from __future__ import annotations
 
@@ -203,49 +203,6 @@ def test_jobs_past_the_timeout_are_failed_rows_and_ctrl_c_stops_with_130(tmp_pat
     for part in (out / "parts").glob("*.json"):
         json.loads(part.read_text())
     assert set(_rows(out)) == parts and (out / "summary.md").is_file()  # the merge ran whole
-
-
-def test_a_ray_cluster_gives_the_pool_results_and_loses_nothing_with_a_node(tmp_path):
-    """A head and two worker nodes (one CPU each) on this machine; 8 jobs; one worker node
-    removed after 3 rows: its job goes to the other actor, every row equals the pool's."""
-    pytest.importorskip("ray", reason="the ray extra (pip install sgi-drake[ray]) is not installed")
-    import threading
-
-    import ray
-    from ray.cluster_utils import Cluster
-
-    from sgi_drake.batch import run_batch
-
-    manifest = _manifest(tmp_path, count=8)
-    pool = tmp_path / "pool"
-    proc = run_cli("batch", manifest, "--out", pool, "--workers", 2, "--quiet", timeout=900)
-    assert proc.returncode == 0, proc.stderr
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
-    nodes = [cluster.add_node(num_cpus=1) for _ in range(2)]
-    cluster.wait_for_nodes()
-    out = tmp_path / "ray"
-    removed = []
-
-    def remove_a_node():
-        while len(list((out / "parts").glob("*.json"))) < 3:
-            time.sleep(0.1)
-        cluster.remove_node(nodes[1])
-        removed.append(len(list((out / "parts").glob("*.json"))))
-
-    try:
-        threading.Thread(target=remove_a_node, daemon=True).start()
-        stats = run_batch(manifest, out, ray=cluster.address, progress=False)
-        assert removed and removed[0] < 8 and stats["rows"] == 8
-        resumed = run_batch(manifest, out, ray=cluster.address, resume=True, progress=False)
-        assert resumed["ran"] == 0
-    finally:
-        ray.shutdown()
-        cluster.shutdown()
-    ray_rows, pool_rows = _rows(out), _rows(pool)
-    assert {k: _job_fields(v) for k, v in ray_rows.items()} == {
-        k: _job_fields(v) for k, v in pool_rows.items()
-    }
-    assert len({r["worker"] for r in ray_rows.values()}) >= 2  # both nodes' actors ran jobs
 
 
 @pytest.mark.parametrize("name, jobs", [("minimal", 8), ("sphere_three_finger", 660)])
