@@ -51,6 +51,11 @@ def test_summary_validates_and_has_the_sgi_issue_keys(short_run):
     assert summary["schema_version"] == "1.0"
     assert summary["min_joint_limit_margin"] == summary["min_joint_margin"]
     assert summary["scenario_file"].endswith("cylinder.yaml")
+    props = summary["object"]["mass_properties"]  # the paper's cylinder: 200 g, Ø 6 cm × 15 cm
+    m, r, h = 0.2, 0.03, 0.15
+    assert props["source"] == "analytic" and props["com"] == [0, 0, 0] and props["mass"] == m
+    assert props["inertia"] == pytest.approx([m * (3 * r * r + h * h) / 12] * 2 + [m * r * r / 2, 0, 0, 0],
+                                             rel=1e-14, abs=0)
     for grasp in ("initial", "final"):
         g = summary[grasp]
         assert len(g["contact_points"]) == len(g["contact_normals"]) == 5
@@ -100,6 +105,7 @@ def test_hold_json_validates_one_report_and_gravity_directions(tmp_path):
     report = json.loads(one.stdout)
     validate(report, "hold")
     assert report["time_step_s"] == 2.5e-4 and "creep_rate_m_per_s" in report
+    assert report["mass_properties"]["source"] == "analytic" and report["mass_properties"]["mass"] == 0.2
     six = run_cli("hold", CYLINDER, "--grasp", "initial", "--duration", "0.1", "--gravity-directions", "6",
                   "--json", timeout=600)
     assert six.returncode == 0, six.stderr

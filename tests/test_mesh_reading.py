@@ -264,3 +264,20 @@ def test_a_missing_mesh_outside_the_tree_and_an_oversized_file_exit_2(tmp_path, 
     monkeypatch.setattr(mesh_file, "MAX_TRIANGLES", 100)
     with pytest.raises(MeshError, match="lemon.obj: .*limit"):
         read_mesh(DATA / "lemon.obj")
+
+
+def test_the_summary_object_block_reports_the_reading_and_validates():
+    import jsonschema
+
+    from sgi_drake.report import _object_summary
+    from sgi_drake.resources import schemas_dir
+
+    schema = json.loads((schemas_dir() / "summary.schema.json").read_text())["properties"]["object"]
+    spec, _, _ = load_object_file(DATA / "sphere8.yaml")
+    block = _object_summary(spec)
+    jsonschema.Draft202012Validator(schema).validate(block)
+    assert block["reading"]["state"] == "repaired" and block["reading"]["triangles_read"] == 336
+    assert block["mass_properties"]["source"] == "repaired" and block["size"] == 0.06
+    broken = dict(block, mass_properties=dict(block["mass_properties"], source="guessed"))
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.Draft202012Validator(schema).validate(broken)

@@ -7,8 +7,9 @@ manifest becomes a list of ``Job``s, plain data (paths, numbers) that pickle to 
 Schema (paths relative to the manifest; keys marked * are required)::
 
     objects*: [entry, ...]      # a scenario or object YAML (its object: block is used), or
-                                # {folder: DIR, scale: s, mass: kg, friction: μ, pattern: "*.obj"}:
-                                # every mesh in DIR (OBJ/STL/PLY) as one object
+                                # {folder: DIR, scale: s, units: mm, size: m, mass: kg, friction: μ,
+                                #  pattern: "*.obj"} (units, size and scale as in an object block):
+                                # every mesh in DIR (OBJ/STL/PLY/OFF/GLB/glTF) as one object
     hand: dlr_hit_ii            # a packaged hand or a hand YAML (default the DLR/HIT II)
     fingers: [thumb, index, middle]   # the fingers in use (default all)
     grasps_per_object: 4        # initial grasps from `init` with seeds seed, seed+1, …
@@ -29,7 +30,6 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-MESH_SUFFIXES = (".obj", ".stl", ".ply")
 MODES = ("corrected", "paper")
 MAX_JOBS = 1_000_000
 
@@ -248,12 +248,15 @@ def _object_entries(entry, where: str, base: Path) -> list:
         "expected a scenario or object file, or {folder, scale, mass, friction}",
     )
     for key in entry:
-        _need(key in ("folder", "scale", "mass", "friction", "pattern"), f"{where}.{key}", "unknown key")
+        _need(key in ("folder", "scale", "units", "size", "mass", "friction", "pattern"), f"{where}.{key}",
+              "unknown key")
     folder = (base / str(entry["folder"])).resolve()
     _need(folder.is_dir(), f"{where}.folder", f"no such folder {entry['folder']!r}")
+    from ..objects.mesh_file import MESH_EXTENSIONS
+
     pattern = entry.get("pattern", "*")
-    meshes = sorted(p for p in folder.glob(pattern) if p.suffix.lower() in MESH_SUFFIXES)
-    _need(bool(meshes), f"{where}.folder", f"no mesh files ({', '.join(MESH_SUFFIXES)}) in {folder}")
+    meshes = sorted(p for p in folder.glob(pattern) if p.suffix.lower() in MESH_EXTENSIONS)
+    _need(bool(meshes), f"{where}.folder", f"no mesh files ({', '.join(MESH_EXTENSIONS)}) in {folder}")
     for key in ("mass", "friction"):
         _need(key in entry, f"{where}.{key}", "missing (one rule for every mesh of the folder)")
     out = []
@@ -264,7 +267,7 @@ def _object_entries(entry, where: str, base: Path) -> list:
         block = {
             "shape": "mesh",
             "file": str(mesh),
-            "scale": entry.get("scale", 1.0),
+            **{k: entry[k] for k in ("scale", "units", "size") if k in entry},
             "mass": entry["mass"],
             "friction": entry["friction"],
         }
