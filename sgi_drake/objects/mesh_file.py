@@ -331,10 +331,7 @@ def read_mesh(path: str | os.PathLike, scale: float = 1.0, size: float | None = 
     closed_as_read = is_closed(trimesh.Trimesh(vertices, as_read, process=False))
     vertices, faces = _merge_by_position(vertices, faces, MERGE_TOLERANCE * extent)
     faces, collapsed, duplicates = _drop_bad_faces(faces)
-    used = np.unique(faces)
-    remap = np.full(len(vertices), -1, dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    vertices, faces = vertices[used], remap[faces]
+    vertices, faces = _compact(vertices, faces)
     if len(vertices) < n_read:
         notes.append(f"merged {n_read} vertices by position into {len(vertices)}")
     if collapsed or duplicates:
@@ -389,11 +386,16 @@ def read_mesh(path: str | os.PathLike, scale: float = 1.0, size: float | None = 
     return PreparedMesh(mesh, state, tuple(notes), n_bodies, triangles_read)
 
 
-def _submesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
+def _compact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) without the vertices no face uses."""
     used = np.unique(faces)
     remap = np.full(len(vertices), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
-    return trimesh.Trimesh(vertices[used], remap[faces], process=False)
+    return vertices[used], remap[faces]
+
+
+def _submesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
+    return trimesh.Trimesh(*_compact(vertices, faces), process=False)
 
 
 def _check_touching(path: Path, vertices, faces, body, n_bodies) -> None:
