@@ -169,14 +169,16 @@ def main() -> None:
     lines += ["", "The search median is the wall time from one accepted grasp to the next, in-process, with "
               "the hold checks of every candidate that passed the static checks included (their count and "
               "median are the next column)."]
-    text = "\n".join(lines) + "\n"
-    out = ROOT / "results" / "bench"
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "init.json").write_text(json.dumps(results, indent=1))
-    (out / "init.md").write_text(text)
-    if args.update:
-        (ROOT / "benchmarks" / "init.json").write_text(json.dumps(results, indent=1))
-        (ROOT / "benchmarks" / "init.md").write_text(text)
+    write_results("init", results, "\n".join(lines) + "\n", args.update)
+
+
+def write_results(stem: str, results: dict, text: str, update: bool) -> None:
+    """results/bench/STEM.{json,md}, and with ``update`` benchmarks/STEM.{json,md}; prints the table."""
+    folders = [ROOT / "results" / "bench"] + ([ROOT / "benchmarks"] if update else [])
+    for folder in folders:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / f"{stem}.json").write_text(json.dumps(results, indent=1))
+        (folder / f"{stem}.md").write_text(text)
     print(text)
 
 

@@ -135,7 +135,7 @@ def main() -> None:
     parser.add_argument("--big", action="store_true", help="also the 100 000-triangle mesh")
     parser.add_argument("--update", action="store_true")
     args = parser.parse_args()
-    from bench_init import yardstick
+    from bench_init import write_results, yardstick
 
     scratch = Path(tempfile.mkdtemp(prefix="bench_meshes_"))
     os.environ["XDG_CACHE_HOME"] = str(scratch / "xdg")  # no user-cache hits: cold means cold
@@ -164,15 +164,7 @@ def main() -> None:
                 print(path.stem, json.dumps(row), flush=True)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    text = _markdown(results, unit)
-    out = ROOT / "results" / "bench"
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "meshes.json").write_text(json.dumps(results, indent=1))
-    (out / "meshes.md").write_text(text)
-    if args.update:
-        (ROOT / "benchmarks" / "meshes.json").write_text(json.dumps(results, indent=1))
-        (ROOT / "benchmarks" / "meshes.md").write_text(text)
-    print(text)
+    write_results("meshes", results, _markdown(results, unit), args.update)
 
 
 def _markdown(results: dict, unit: float) -> str:
