@@ -40,7 +40,7 @@ def _build_times(path: Path, block: dict, scratch: Path) -> dict:
     from sgi_drake.objects.overview import object_overview
     from sgi_drake.scenario import _build
 
-    folder = scratch / path.stem
+    folder = scratch / path.name
     folder.mkdir()
     shutil.copy(path, folder / path.name)
     spec = _build(spec_module.ObjectSpec, dict(block, file=path.name), "object")
