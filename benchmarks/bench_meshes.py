@@ -164,6 +164,12 @@ def main() -> None:
                 print(path.stem, json.dumps(row), flush=True)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+    committed = ROOT / "benchmarks" / "meshes.json"
+    if not args.grasp and committed.is_file():  # keep the committed grasp rows (they take ~30 min)
+        before = json.loads(committed.read_text())
+        if before.get("objects"):
+            results["objects"] = before["objects"]
+            results["grasp"] = dict(before["grasp"], from_an_earlier_run=True)
     write_results("meshes", results, _markdown(results, unit), args.update)
 
 
@@ -193,8 +199,9 @@ def _markdown(results: dict, unit: float) -> str:
                   f"{b.get('pieces', '?')} convex pieces." if "error" not in b else f"big: {b['error']}"]
     if results["objects"]:
         g = results["grasp"]
+        earlier = " (rows of an earlier run of `--grasp`, kept)" if g.get("from_an_earlier_run") else ""
         lines += ["", f"init (seed 0, {g['attempts']} rounds, DLR/HIT II {g['fingers']}), corrected SGI, "
-                  "the hold check of the final grasp:", "",
+                  f"the hold check of the final grasp{earlier}:", "",
                   "| object file | init | SGI | z | F [N] | hold (final) |", "|---|---|---|---|---|---|"]
         for name, r in results["objects"].items():
             if "refused" in r:

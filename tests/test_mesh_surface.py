@@ -4,6 +4,7 @@ inputs, and the cached convex decomposition."""
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -334,3 +335,16 @@ def test_an_interrupted_decomposition_leaves_no_cache_entry(tmp_path, monkeypatc
     monkeypatch.undo()
     pieces = convex_pieces(ball, tmp_path / "ball.obj", cache_dir=tmp_path / "cache")
     assert len(pieces) == 1 and pieces[0].is_file()
+
+
+def test_a_large_mesh_is_decomposed_as_its_closed_simplification(tmp_path, monkeypatch):
+    torus = trimesh.creation.torus(major_radius=0.03, minor_radius=0.01, major_sections=60, minor_sections=24)
+    monkeypatch.setattr(mesh_module, "SIMPLIFY_ABOVE", 2000)
+    monkeypatch.setattr(mesh_module, "SIMPLIFY_TO", 600)
+    assert len(torus.faces) == 2880
+    pieces = convex_pieces(torus, tmp_path / "torus.obj", cache_dir=tmp_path)
+    manifest = json.loads((pieces[0].parent / "pieces.json").read_text())
+    assert manifest["decomposed_triangles"] == 600
+    # The pieces still cover the torus: their union's volume is close to its own.
+    union = mesh_file.union_of_pieces(pieces)
+    assert 0.95 < union.volume / torus.volume < 1.25

@@ -522,6 +522,9 @@ COACD_DEFAULTS = {"threshold": 0.05, "max_convex_hull": -1, "preprocess_mode": "
                   "mcts_iterations": 150, "mcts_max_depth": 3, "merge": True, "seed": 0}
 COACD_OPTIONS = frozenset(COACD_DEFAULTS) | {"pca", "decimate", "max_ch_vertex", "extrude", "extrude_margin",
                                              "apx_mode", "real_metric"}
+# A mesh of more triangles is decomposed as its quadric simplification to SIMPLIFY_TO
+# (fast-simplification), if that stays closed.
+SIMPLIFY_ABOVE, SIMPLIFY_TO = 20_000, 8_000
 _CACHE_FORMAT = 2  # 2: pieces in the file frame M (1: in O)
 _MANIFEST = "pieces.json"
 
@@ -571,7 +574,9 @@ def convex_pieces(mesh: trimesh.Trimesh, source_file: str | os.PathLike,
                   cache_dir: str | os.PathLike | None = None, **coacd_options) -> list[Path]:
     """OBJ files of convex pieces covering ``mesh`` (vertices in the mesh's frame, metres):
     its hull if the mesh is convex (volume within 1e-3 of the hull's), else a CoACD
-    decomposition (``COACD_DEFAULTS`` updated by ``coacd_options``, e.g. ``threshold``).
+    decomposition (``COACD_DEFAULTS`` updated by ``coacd_options``, e.g. ``threshold``) of
+    the mesh or, above ``SIMPLIFY_ABOVE`` triangles, of its closed quadric simplification to
+    ``SIMPLIFY_TO`` triangles.
 
     Cached by content (the vertices, faces and parameters) in ``cache_dir/<hash>/``; by
     default in ``.sgi_cache/`` beside ``source_file`` if writable, else in
@@ -581,7 +586,8 @@ def convex_pieces(mesh: trimesh.Trimesh, source_file: str | os.PathLike,
     if unknown:
         raise TypeError(f"unknown CoACD options {sorted(unknown)}; known: {sorted(COACD_OPTIONS)}")
     parameters = {**COACD_DEFAULTS, **coacd_options}
-    key = _mesh_hash(mesh, parameters)
+    simplify = {"simplify": [SIMPLIFY_ABOVE, SIMPLIFY_TO]} if len(mesh.faces) > SIMPLIFY_ABOVE else {}
+    key = _mesh_hash(mesh, {**parameters, **simplify})
     roots = cache_roots(source_file, cache_dir)
     for root in roots:
         hit = _cached(root / key)
@@ -591,14 +597,15 @@ def convex_pieces(mesh: trimesh.Trimesh, source_file: str | os.PathLike,
     if root is None:
         raise MeshError(f"{source_file}: no writable cache folder for its convex pieces "
                         f"(tried {', '.join(map(str, roots))})")
-    pieces = _decompose(mesh, parameters, source_file)
+    pieces, simplified = _decompose(mesh, parameters, source_file)
     tmp = create_unique(root, f".{key}.", directory=True)
     try:
         names = [f"piece_{k:03d}.obj" for k in range(len(pieces))]
         for piece, name in zip(pieces, names, strict=True):
             write_obj(piece, tmp / name, fmt="%.17g")
         manifest = {"format": _CACHE_FORMAT, "source": str(source_file), "parameters": parameters,
-                    "pieces": names, "volumes": [float(p.volume) for p in pieces]}
+                    "pieces": names, "volumes": [float(p.volume) for p in pieces],
+                    "decomposed_triangles": simplified}
         (tmp / _MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
         try:
             os.rename(tmp, root / key)
@@ -614,10 +621,17 @@ def convex_pieces(mesh: trimesh.Trimesh, source_file: str | os.PathLike,
     return [root / key / name for name in names]
 
 
-def _decompose(mesh: trimesh.Trimesh, parameters: dict, source_file) -> list[trimesh.Trimesh]:
+def _decompose(mesh: trimesh.Trimesh, parameters: dict, source_file) -> tuple[list[trimesh.Trimesh], int]:
+    """(convex pieces, the triangles CoACD decomposed)."""
     hull = mesh.convex_hull
     if abs(hull.volume - abs(mesh.volume)) <= 1e-3 * hull.volume:
-        return [hull]
+        return [hull], len(mesh.faces)
+    if len(mesh.faces) > SIMPLIFY_ABOVE:
+        # CoACD's time grows with the triangles (a 100 000-triangle torus: ~2 min here); the
+        # pieces need no more detail than a few thousand triangles give (the torus: 0.4 mm).
+        simpler = mesh.simplify_quadric_decimation(face_count=SIMPLIFY_TO)
+        if is_closed(simpler):
+            mesh = simpler
     try:
         import coacd
     except ImportError as err:
@@ -639,4 +653,4 @@ def _decompose(mesh: trimesh.Trimesh, parameters: dict, source_file) -> list[tri
                 pieces.append(piece)
     if not pieces:
         raise MeshError(f"{source_file}: CoACD returned no convex pieces")
-    return pieces
+    return pieces, len(mesh.faces)
