@@ -80,6 +80,8 @@ def _grasp(path: Path, attempts: int, fingers: str) -> dict:
         spec, block, gravity = load_object_file(path)
     except ValueError as err:
         return {"refused": str(err).split(": ", 2)[-1]}
+    if spec.shape == "mesh":  # the scenario is written elsewhere: its mesh by absolute path
+        block = dict(block, file=str(spec.path.resolve()))
     t = time.perf_counter()
     found, tally = find_initial_grasps(spec, block, 0, gravity, count=1, attempts=attempts, time_limit=3600,
                                        fingers=fingers.split(","), models={})
@@ -91,7 +93,6 @@ def _grasp(path: Path, attempts: int, fingers: str) -> dict:
         scenario_path = Path(folder) / "s.yaml"
         scenario_path.write_text(yaml.safe_dump(data, sort_keys=False))
         scenario = load_scenario(scenario_path)
-        scenario.object._base = str(path.parent)
         t = time.perf_counter()
         result = run_sgi(scenario, "corrected")
         out.update(sgi_s=time.perf_counter() - t, termination=result.termination,
