@@ -193,10 +193,9 @@ def _markdown(results: dict, unit: float) -> str:
     if "big" in results:
         b = results["big"]
         lines += ["", f"A {b.get('triangles', '?')}-triangle torus (8 cm, non-convex), `sgi-drake object` "
-                  f"in a fresh process: cold {b.get('cold_s', float('nan')):.1f} s (of it building the "
-                  "object "
-                  f"{b.get('prepare_s_in_process', float('nan')):.1f} s), from the caches "
-                  f"{b.get('cached_s', float('nan')):.2f} s, start-up included; "
+                  f"in a fresh process, start-up included: cold {b.get('cold_s', float('nan')):.1f} s, from "
+                  f"the caches {b.get('cached_s', float('nan')):.2f} s (building the object "
+                  f"{b.get('prepare_s_in_process', float('nan')):.2f} s of it); "
                   f"{b.get('pieces', '?')} convex pieces." if "error" not in b else f"big: {b['error']}"]
     if results["objects"]:
         g = results["grasp"]
