@@ -96,10 +96,23 @@ def _edge_nets(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
     lo, hi = directed.min(axis=1), directed.max(axis=1)
     sign = np.where(directed[:, 0] < directed[:, 1], 1, -1)
-    keys, inverse, count = np.unique(np.stack([lo, hi], axis=1), axis=0, return_inverse=True,
-                                     return_counts=True)
-    net = np.bincount(inverse.ravel(), weights=sign, minlength=len(keys)).astype(np.int64)
+    keys, inverse, count = _unique_rows(np.stack([lo, hi], axis=1))
+    net = np.bincount(inverse, weights=sign, minlength=len(keys)).astype(np.int64)
     return keys, net, count
+
+
+def _unique_rows(rows: np.ndarray):
+    """np.unique(rows, axis=0, return_inverse=True, return_counts=True) for rows of small
+    non-negative integers, as one integer a row (an order of magnitude faster)."""
+    base = int(rows.max()) + 1 if len(rows) else 1
+    if base ** rows.shape[1] >= 2**62:
+        keys, inverse, count = np.unique(rows, axis=0, return_inverse=True, return_counts=True)
+        return keys, inverse.ravel(), count
+    code = np.zeros(len(rows), dtype=np.int64)
+    for column in rows.T:
+        code = code * base + column
+    _, first, inverse, count = np.unique(code, return_index=True, return_inverse=True, return_counts=True)
+    return rows[first], inverse.ravel(), count
 
 
 def is_closed(mesh: trimesh.Trimesh) -> bool:
@@ -138,8 +151,10 @@ def _drop_bad_faces(faces: np.ndarray) -> tuple[np.ndarray, int, int]:
     rows = np.arange(len(faces))[:, None]
     canon = faces[rows, (roll[:, None] + np.arange(3)) % 3]
     sign = np.where(canon[:, 1] < canon[:, 2], 1, -1)
-    keys, first, inverse = np.unique(np.sort(canon, axis=1), axis=0, return_index=True, return_inverse=True)
-    net = np.bincount(inverse.ravel(), weights=sign, minlength=len(keys))
+    keys, inverse, _ = _unique_rows(np.sort(canon, axis=1))
+    first = np.full(len(keys), len(canon), dtype=np.int64)
+    np.minimum.at(first, inverse, np.arange(len(canon)))  # each triple's first face
+    net = np.bincount(inverse, weights=sign, minlength=len(keys))
     keep = first[net != 0]
     kept = canon[keep]
     kept = np.where((np.sign(net[net != 0]) != sign[keep])[:, None], kept[:, ::-1], kept)
