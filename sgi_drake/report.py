@@ -176,6 +176,7 @@ def _grasp_summary(ev, scenario=None) -> dict:
 def _object_summary(spec) -> dict:
     """The object block as given (its kind's keys), a mesh's file with its sha256 and how it
     was read, and the mass properties with their source."""
+    from .objects.overview import reading_summary
     from .objects.spec import build_object, file_digest
 
     out = {k: getattr(spec, k) for k in sorted(spec.given_keys() | {"shape", "mass", "friction"})}
@@ -185,13 +186,6 @@ def _object_summary(spec) -> dict:
         out["file"], out["sha256"] = str(spec.path), file_digest(spec.path)
         out["reading"] = reading_summary(built)
     return out
-
-
-def reading_summary(built) -> dict:
-    """How a mesh file was read: {state, notes, bodies, triangles_read, triangles} (mesh_file)."""
-    state, notes, bodies, triangles_read = built.reading
-    return {"state": state, "notes": list(notes), "bodies": bodies, "triangles_read": triangles_read,
-            "triangles": len(built.triangles[1])}
 
 
 def summary(result, verification: dict | None = None, scenario=None) -> dict:

@@ -237,12 +237,23 @@ def test_object_command_describes_a_robosuite_mesh(tmp_path):
     proc = _cli("object", DATA / "bottle.yaml", "--json", "--png", tmp_path / "bottle.png")
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
+    import jsonschema
+
+    from sgi_drake.resources import schemas_dir
+
+    schema = json.loads((schemas_dir() / "object.schema.json").read_text())
+    jsonschema.Draft202012Validator(schema).validate(data)
     assert data["reading"]["state"] == "repaired" and data["mass_properties"]["source"] == "repaired"
     assert data["pieces"]["count"] >= 1 and 0 <= data["pieces"]["excess_over_volume"] < 0.2
     assert np.isclose(data["volume_m3"], read_mesh(DATA / "bottle.obj").mesh.volume, rtol=1e-12)
     assert (tmp_path / "bottle.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = _cli("object", DATA / "cube.yaml")
     assert text.returncode == 0 and "read merged" in text.stdout and "mass properties (closed)" in text.stdout
+    analytic = _cli("object", Path(__file__).parents[1] / "diagrams" / "cylinder.yaml", "--json")
+    assert analytic.returncode == 0, analytic.stderr
+    jsonschema.Draft202012Validator(schema).validate(json.loads(analytic.stdout))
+    with pytest.raises(jsonschema.ValidationError):  # the schema can fail
+        jsonschema.Draft202012Validator(schema).validate({**data, "pieces": {"count": 0}})
 
 
 @pytest.mark.parametrize("content, fragment", [

@@ -31,15 +31,13 @@ def object_overview(spec: ObjectSpec, prepare_s: float | None = None) -> dict:
         return out
     from .mesh_file import is_closed, union_of_pieces
 
-    state, notes, bodies, triangles_read = built.reading
     paths = [Path(p[1][0]) for p in built.pieces]
     union = union_of_pieces(paths)
     volume = float(abs(surface.volume)) if is_closed(surface) else None
     hull = float(surface.convex_hull.volume)
     out.update({
         "file": str(spec.path), "sha256": file_digest(spec.path), "scale": spec.mesh_scale(),
-        "reading": {"state": state, "notes": list(notes), "bodies": bodies, "triangles_read": triangles_read,
-                    "triangles": len(faces)},
+        "reading": reading_summary(built),
         "volume_m3": volume, "convex_hull_volume_m3": hull,
         "pieces": {"count": len(paths), "folder": str(paths[0].parent),
                    "union_volume_m3": float(union.volume),
@@ -47,6 +45,13 @@ def object_overview(spec: ObjectSpec, prepare_s: float | None = None) -> dict:
                    "excess_over_volume": None if volume is None else float(union.volume / volume - 1.0)},
     })
     return out
+
+
+def reading_summary(built) -> dict:
+    """How a mesh file was read: {state, notes, bodies, triangles_read, triangles} (``mesh_file``)."""
+    state, notes, bodies, triangles_read = built.reading
+    return {"state": state, "notes": list(notes), "bodies": bodies, "triangles_read": triangles_read,
+            "triangles": len(built.triangles[1])}
 
 
 def overview_lines(spec: ObjectSpec, data: dict) -> list[str]:

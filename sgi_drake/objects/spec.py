@@ -16,9 +16,9 @@ Kinds and their keys (lengths in m, mass in kg):
         [x, y, z] (in the file's frame M, m) and inertia [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] (about
         the COM, kg·m²) optional. A mesh must measure MESH_EXTENTS (1 to 40 cm) across.
 
-A mesh is read as ``mesh_file`` says (merged by position, cleaned, holes filled). Its mass
+A mesh is read as ``mesh_file`` says (merged by position, cleaned, repaired). Its mass
 properties come, in this order, from com and inertia when given (source "given"), from the
-closed mesh at uniform density ("closed"; "repaired" when the hole filling closed it), or
+closed mesh at uniform density ("closed"; "repaired" when the repair closed it), or
 from the union of its convex pieces ("convex_pieces", for a mesh that stays open).
 ``GraspedObject.mass_properties`` reports them and their source.
 """
@@ -153,8 +153,6 @@ def check_object(spec: ObjectSpec) -> None:
         if not isinstance(spec.size, list) or len(spec.size) != 3:
             raise ObjectError("object.size", "expected 3 edge lengths [x, y, z], got "
                               f"{len(spec.size) if isinstance(spec.size, list) else 'a number'}")
-        if len(spec.size) != 3:
-            raise ObjectError("object.size", f"expected 3 edge lengths [x, y, z], got {len(spec.size)}")
         for k, s in enumerate(spec.size):
             _size(f"object.size[{k}]", s)
         if not 0 <= spec.edge_radius < min(spec.size) / 2:
