@@ -362,7 +362,7 @@ def cmd_object(args) -> int:
     import time
 
     from .objects.overview import object_overview, overview_lines, overview_png
-    from .report import atomic_write, check_writable_file
+    from .report import SCHEMA_VERSION, atomic_write, check_writable_file
     from .scenario import ScenarioError, load_object_file
 
     if args.png is not None:
@@ -376,7 +376,7 @@ def cmd_object(args) -> int:
     if args.png is not None:
         atomic_write(args.png, overview_png(spec))
     if args.json:
-        print(json.dumps(data, indent=1))
+        print(json.dumps({"schema_version": SCHEMA_VERSION, **data}, indent=1))
     else:
         print("\n".join(overview_lines(spec, data)))
         if args.png is not None:
