@@ -298,7 +298,9 @@ def test_the_row_codes_agree_with_numpys_unique_rows():
     rng = np.random.default_rng(3)
     for width, high in ((2, 50), (3, 20), (3, 2_000_000)):  # the last one past the int64 codes
         rows = rng.integers(0, high, size=(5000, width))
-        keys, inverse, count = mesh_file._unique_rows(rows)
-        expected, inverse_np, count_np = np.unique(rows, axis=0, return_inverse=True, return_counts=True)
+        keys, first, inverse, count = mesh_file._unique_rows(rows)
+        expected, first_np, inverse_np, count_np = np.unique(rows, axis=0, return_index=True,
+                                                             return_inverse=True, return_counts=True)
         assert np.array_equal(keys, expected) and np.array_equal(count, count_np)
+        assert np.array_equal(first, first_np)
         assert np.array_equal(inverse, inverse_np.ravel()) and np.array_equal(keys[inverse], rows)

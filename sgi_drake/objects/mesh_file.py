@@ -96,23 +96,25 @@ def _edge_nets(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
     lo, hi = directed.min(axis=1), directed.max(axis=1)
     sign = np.where(directed[:, 0] < directed[:, 1], 1, -1)
-    keys, inverse, count = _unique_rows(np.stack([lo, hi], axis=1))
+    keys, _, inverse, count = _unique_rows(np.stack([lo, hi], axis=1))
     net = np.bincount(inverse, weights=sign, minlength=len(keys)).astype(np.int64)
     return keys, net, count
 
 
 def _unique_rows(rows: np.ndarray):
-    """np.unique(rows, axis=0, return_inverse=True, return_counts=True) for rows of small
-    non-negative integers, as one integer a row (an order of magnitude faster)."""
+    """(keys, first, inverse, count): np.unique(rows, axis=0, return_index=True,
+    return_inverse=True, return_counts=True) for rows of small non-negative integers, as one
+    integer a row (an order of magnitude faster)."""
     base = int(rows.max()) + 1 if len(rows) else 1
     if base ** rows.shape[1] >= 2**62:
-        keys, inverse, count = np.unique(rows, axis=0, return_inverse=True, return_counts=True)
-        return keys, inverse.ravel(), count
+        keys, first, inverse, count = np.unique(rows, axis=0, return_index=True, return_inverse=True,
+                                                return_counts=True)
+        return keys, first, inverse.ravel(), count
     code = np.zeros(len(rows), dtype=np.int64)
     for column in rows.T:
         code = code * base + column
     _, first, inverse, count = np.unique(code, return_index=True, return_inverse=True, return_counts=True)
-    return rows[first], inverse.ravel(), count
+    return rows[first], first, inverse.ravel(), count
 
 
 def is_closed(mesh: trimesh.Trimesh) -> bool:
@@ -151,9 +153,7 @@ def _drop_bad_faces(faces: np.ndarray) -> tuple[np.ndarray, int, int]:
     rows = np.arange(len(faces))[:, None]
     canon = faces[rows, (roll[:, None] + np.arange(3)) % 3]
     sign = np.where(canon[:, 1] < canon[:, 2], 1, -1)
-    keys, inverse, _ = _unique_rows(np.sort(canon, axis=1))
-    first = np.full(len(keys), len(canon), dtype=np.int64)
-    np.minimum.at(first, inverse, np.arange(len(canon)))  # each triple's first face
+    keys, first, inverse, _ = _unique_rows(np.sort(canon, axis=1))  # first: each triple's first face
     net = np.bincount(inverse, weights=sign, minlength=len(keys))
     keep = first[net != 0]
     kept = canon[keep]
@@ -393,10 +393,12 @@ def read_mesh(path: str | os.PathLike, scale: float = 1.0, size: float | None = 
                                  f"grid of {REMESH_CELLS} cells across, libigl; {len(mesh.faces)} triangles)")
                 else:
                     notes.append(f"open: {boundary} boundary edges that the repair could not close")
-    if state != "open" and _signed_volume(mesh) < 0:
-        mesh.invert()  # wound inside out: outward normals
-    if state != "open" and not abs(_signed_volume(mesh)) > 1e-9 * float(np.prod(mesh.extents)):
-        raise MeshError(f"{path}: the closed mesh encloses no volume ({_signed_volume(mesh):.3g} m³)")
+    if state != "open":
+        volume = _signed_volume(mesh)
+        if volume < 0:
+            mesh.invert()  # wound inside out: outward normals
+        if not abs(volume) > 1e-9 * float(np.prod(mesh.extents)):
+            raise MeshError(f"{path}: the closed mesh encloses no volume ({volume:.3g} m³)")
     mesh.metadata["file_path"] = str(path)
     return PreparedMesh(mesh, state, tuple(notes), n_bodies, triangles_read)
 
