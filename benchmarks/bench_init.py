@@ -1,7 +1,7 @@
 """`sgi-drake init` (#21): time per accepted grasp and the fraction of rounds that find one,
 per object and hand, in-process (models built once) and through the CLI.
 
-    python benchmarks/bench_init.py [--grasps 3] [--attempts 8] [--rows NAME,…] [--update]
+    python benchmarks/bench_init.py [--grasps 3] [--attempts 8] [--rows "NAME;…"] [--no-cli] [--update]
 
 Each row searches ``--grasps`` grasps (``find_initial_grasps(count=…)``, seed 0) and reports
 the median and p90 wall time per accepted grasp (the search and its static checks; the hold
@@ -97,17 +97,18 @@ def in_process(path: Path, hand, fingers, grasps: int, attempts: int) -> dict:
             hold_module.hold_check = real_hold
 
     gs.verify = timed_verify
-    accepted, rounds = [], 0
+    accepted, searched, rounds = [], [], 0
     try:
-        last = time.perf_counter()
+        last, last_hold = time.perf_counter(), 0.0
 
         def progress(line: str) -> None:
-            nonlocal last, rounds
+            nonlocal last, last_hold, rounds
             rounds += 1
             if ": grasp " in line:
-                now = time.perf_counter()
+                now, held = time.perf_counter(), float(np.sum(hold_times))
                 accepted.append(now - last)
-                last = now
+                searched.append(now - last - (held - last_hold))  # without the hold checks
+                last, last_hold = now, held
 
         found, tally = gs.find_initial_grasps(spec, block, 0, gravity, count=grasps, attempts=attempts,
                                               time_limit=3600, hand=hand, fingers=names, models=models,
@@ -115,9 +116,11 @@ def in_process(path: Path, hand, fingers, grasps: int, attempts: int) -> dict:
     finally:
         gs.verify = real_verify
     per = np.array(accepted) if accepted else np.array([np.nan])
+    search = np.array(searched) if searched else np.array([np.nan])
     return {"build_s": build, "grasps": len(found), "rounds": rounds,
             "accepted_fraction": len(found) / max(rounds, 1), "median_s": float(np.median(per)),
-            "p90_s": float(np.percentile(per, 90)), "hold_checks": len(hold_times),
+            "p90_s": float(np.percentile(per, 90)), "search_median_s": float(np.median(search)),
+            "search_p90_s": float(np.percentile(search, 90)), "hold_checks": len(hold_times),
             "hold_s_total": float(np.sum(hold_times)),
             "hold_s_median": float(np.median(hold_times or [np.nan])),
             "reasons": tally}
@@ -144,7 +147,7 @@ def main() -> None:
     rows = [r for r in ROWS if args.rows is None or r[0] in args.rows.split(";")]
     unit = yardstick()
     results = {"yardstick_cvxpy_gfo_s": unit, "grasps_asked": args.grasps, "attempts": args.attempts,
-               "rows": {}}
+               "complete": False, "rows": {}}
     for name, path, hand, fingers in rows:
         if hand == "shadow":
             import importlib.util
@@ -156,20 +159,31 @@ def main() -> None:
             row["cli"] = cli(path, hand, fingers, args.attempts)
         results["rows"][name] = row
         print(name, json.dumps(row), flush=True)
+        _write(results, unit, args.update)  # a run stopped early keeps its rows
+    results["complete"] = True
+    _write(results, unit, args.update)
+
+
+def _write(results: dict, unit: float, update: bool) -> None:
     lines = ["# `sgi-drake init` benchmark (`python benchmarks/bench_init.py`)", "",
              f"Yardstick: a cvxpy GFO re-solve took {unit * 1e3:.2f} ms in this run; "
-             "× columns are times over it.", "",
-             "| object | grasps / rounds | search median [s] (×) | p90 [s] | hold checks (median s) | "
-             "CLI, one grasp [s] |", "|---|---|---|---|---|---|"]
+             "× columns are times over it." + ("" if results["complete"] else " (Rows so far: the run was "
+                                                "stopped before its last rows.)"), "",
+             "| object | grasps / rounds | per grasp: median [s] (×) | p90 [s] "
+             "| of it, the search: median [s] (×) | hold checks (median s) | CLI, one grasp [s] |",
+             "|---|---|---|---|---|---|---|"]
     for name, r in results["rows"].items():
         cli_s = f"{r['cli']['wall_s']:.1f} (exit {r['cli']['exit']})" if "cli" in r else "–"
-        ratio = r["median_s"] / unit
-        lines.append(f"| {name} | {r['grasps']} / {r['rounds']} | {r['median_s']:.1f} ({ratio:.0f}) "
-                     f"| {r['p90_s']:.1f} | {r['hold_checks']} ({r['hold_s_median']:.1f}) | {cli_s} |")
-    lines += ["", "The search median is the wall time from one accepted grasp to the next, in-process, with "
+        lines.append(f"| {name} | {r['grasps']} / {r['rounds']} "
+                     f"| {r['median_s']:.1f} ({r['median_s'] / unit:.0f}) "
+                     f"| {r['p90_s']:.1f} | {r['search_median_s']:.2f} ({r['search_median_s'] / unit:.0f}) "
+                     f"| {r['hold_checks']} ({r['hold_s_median']:.1f}) | {cli_s} |")
+    lines += ["", "Per grasp: the wall time from one accepted grasp to the next, in-process (models built "
+              "once), "
               "the hold checks of every candidate that passed the static checks included (their count and "
-              "median are the next column)."]
-    write_results("init", results, "\n".join(lines) + "\n", args.update)
+              "median are a column); the search: the same without the hold checks. Reasons per row:", ""]
+    lines += [f"- {name}: {r['reasons']}" for name, r in results["rows"].items()]
+    write_results("init", results, "\n".join(lines) + "\n", update)
 
 
 def write_results(stem: str, results: dict, text: str, update: bool) -> None:

@@ -5,16 +5,22 @@ The object is known only through its surface queries (``surface.closest`` and th
 ``surface.rough_distances``) and its SceneGraph geometry. A draw (an *attempt*) is one round of
 at most ``SAMPLES_PER_ROUND`` hand placements, each cheap next to the hold check:
 
-1. **Aim.** A posture drawn in the search's joint bounds; every finger's pad is aimed, by a few
-   damped Newton steps, at one centre where a sphere of a radius drawn from the object's own
-   surface (``_surface_radii``) would touch every pad; the object, at a uniform orientation,
-   goes there and backs off along the pads' mean normal until no fingertip overlaps it.
-2. **Fit.** Bounded least squares (scipy ``trf``) on exact Jacobians moves the joints and the
-   object pose until every fingertip touches the surface, the contacts sliding on it, with the
-   pads inside their cones, fingertips and hand parts ``SEARCH_CLEARANCE`` apart and the pads
-   facing each other (``_residuals``, ``_fit``). No finite differences.
-3. **Cheap rejection**, in order of cost: a fingertip that does not reach the surface or its
-   contact (exact IK); a joint nearer than ``ACCEPT_MARGIN`` to its limit; a contact farther
+1. **Aim.** A posture drawn in the lower half of the search's joint bounds (``POSTURE``: pads
+   that face forward rather than into the palm); every finger's pad is aimed, by a few damped
+   Newton steps, at one centre where a sphere of a radius drawn from the object's own surface
+   (``_surface_pool``) would touch every pad. The object goes there at a uniform orientation,
+   or (``ALIGNED_FRACTION`` of the draws) with its longest axis along the direction the pads'
+   normals and the way out of the hand leave free, and backs out of the hand (away from the
+   palm) until no fingertip, palm point or finger link overlaps it.
+2. **Fit** (``grasp_fit.ContactFit``): a sequence of QPs moves the joints and the object pose
+   until every fingertip touches the surface with its pad facing it, the contacts sliding on
+   it: the gaps closed and the spacings kept (fingertips apart, palm points and finger links
+   off the object, the hand's parts apart in SceneGraph, the pads' cones) as constraints, the
+   pads' alignment and opposition as the objective, on exact Jacobians.
+3. **Cheap rejection**, in order of cost: a fingertip that does not reach the surface; a
+   contact on an edge or a crease (the surface's normal ``CREASE_ANGLE`` off the fingertip's
+   direction); a fingertip that does not reach its contact by exact IK; a joint nearer than
+   ``ACCEPT_MARGIN`` to its limit; a contact farther
    than its pad's half-angle less ``PAD_ANGLE_MARGIN`` off the pad normal; the palm or a finger's
    link on the object (proxy points); two fingertips closer than ``MIN_CLEARANCE``; the GFO with
    the hold check's friction margin (μ/1.25, ~50 µs) infeasible or needing more than
@@ -47,25 +53,23 @@ import numpy as np
 JOINT_MARGIN = 0.13  # rad: the search's joint bounds (what a found grasp keeps is ACCEPT_MARGIN)
 ACCEPT_MARGIN = 0.10  # rad: what a found grasp keeps from every joint limit
 MIN_FLEXION = 0.15  # rad: flexion joints stay flexed (a straight finger is singular)
-SEARCH_CLEARANCE = 0.002  # m: the search's target between links, palm and object
 MIN_CLEARANCE = 0.001  # m: what a found grasp keeps
-PAD_ANGLE_MARGIN = np.radians(10.0)  # a candidate's contacts lie this far inside their pad cones
+SEARCH_CLEARANCE = MIN_CLEARANCE + 0.0005  # m: what the fit keeps between the hand's parts and the object
+PAD_ANGLE_MARGIN = np.radians(3.0)  # a candidate's contacts lie this far inside their pad cones
+FIT_CONE_MARGIN = np.radians(2.0)  # … and the fit aims this much farther inside
 SAMPLES_PER_ROUND = 48  # hand placements closed per round
 MAX_VERIFIED = 6  # survivors given the full checks per round
 # A candidate's GFO at μ/1.25 may need at most this many times the object's weight in Σ fn²'s
 # root: grasps that need more hold only on paper (the simulated hold check drops or creeps them).
-MAX_FORCE_RATIO = 1.0
+MAX_FORCE_RATIO = 2.5
 ENOUGH_SURVIVORS = 3  # a round stops placing once this many passed the cheap checks
 AIM_ITERATIONS = 6  # Newton steps aiming the pads at one centre
 AIM_DAMPING = 1e-4  # m²: the aim's damping (joint steps in units of their range)
-FIT_EVALUATIONS = 50  # residual evaluations per stage of the fit's bounded least squares
-FIT_GAP = 1e-4  # m: a fingertip gap's scale in the fit
-FIT_SOFT_STAGES = (3e-4, 3e-3)  # m: the other rows' scale in the fit's stages
-FIT_SPACING_WEIGHT = 3.0  # fingertips' and hand parts' shortfalls against the pads' excess
-FIT_OPPOSITION = 0.003  # m: the weight of the pad normals' sum (pads facing each other)
-FIT_PAD_ANGLE = np.radians(25.0)  # the fit keeps contacts within about this of the pad normal
-HAND_QUERY = 0.01  # m: hand parts farther apart than this are not weighed by the fit
+POSTURE = (0.0, 0.5)  # a draw's joints, as fractions of the search's bounds
+ALIGNED_FRACTION = 0.5  # draws that put the object's longest axis across the pads
+CREASE_ANGLE = np.radians(5.0)  # a contact's surface normal this far off the fingertip's direction: an edge
 FIT_GAP_TOLERANCE = 1e-4  # m: the largest fingertip gap a fit may leave (IK closes it exactly)
+HAND_QUERY = 0.01  # m: hand parts farther apart than this are not weighed by the fit
 SURFACE_POOL = 128  # surface points whose distances from the COM are the aimed spheres' radii
 PLACEMENT_JITTER = 0.005  # m: the object's centre off the fingertips' centroid, at most, per axis
 DISTINCT_CONTACT = 0.01  # m: two grasps differ when some finger's contacts are this far apart
@@ -138,16 +142,6 @@ def _palm_grid(outline) -> np.ndarray:
     return points
 
 
-class _Degenerate(ArithmeticError):
-    """A fit met a point where its residuals or their derivatives are not finite."""
-
-
-def _finite(values: np.ndarray) -> np.ndarray:
-    if not np.all(np.isfinite(values)):
-        raise _Degenerate("the fit's residuals are not finite there")
-    return values
-
-
 def _link_proxies(chain: np.ndarray) -> np.ndarray:
     """A finger's proxy points from its chain (link origins palm → tip, then the fingertip
     centre): the origins past the first with the midpoints between them, then the midpoint of
@@ -168,6 +162,13 @@ def _draw_errors() -> tuple:
     return (ValueError, ArithmeticError, IkError, GfoInfeasibleError)
 
 
+
+
+def _rotation_between(a, b) -> np.ndarray:
+    """The smallest rotation taking unit vector a to unit vector b."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.align_vectors([b], [a])[0].as_matrix()
 
 
 def _rotation(rotvec) -> np.ndarray:
@@ -225,30 +226,42 @@ class GraspSearch:
         self.p_DC = np.array([c.CalcPose(kin.context, d).translation()
                               for c, d in zip(kin.center_frames, kin.distal_frames, strict=True)])
         self.n_D = np.array([f.pad_normal for f in kin.fingers])
-        self.pool_radii = self._surface_radii()
+        self.pool_radii, self.long_axis = self._surface_pool()
         self.tip_pairs = np.triu_indices(len(self.names), 1)
         self.tips_needed = kin.radius[self.tip_pairs[0]] + kin.radius[self.tip_pairs[1]] + SEARCH_CLEARANCE
-        self.pad_allowance = kin.radius * (1 - np.cos(FIT_PAD_ANGLE))
+        from .grasp_fit import ContactFit
+
         parts = ["palm", *(f.name for f in hand.fingers)]
         self.hand_groups = {tuple(sorted((a, b))): k for k, (a, b) in
                             enumerate((a, b) for i, a in enumerate(parts) for b in parts[i + 1:])}
 
+        self.fitter = ContactFit(kin, obj.surface, self.q_lower, self.q_upper, self.palm_points,
+                                 self.link_clearance, self.tip_pairs, self.tips_needed,
+                                 SEARCH_CLEARANCE,
+                                 kin.pad_half_angles - PAD_ANGLE_MARGIN - FIT_CONE_MARGIN,
+                                 self._hand_clearances, len(self.hand_groups))
+
     # --- what the search knows of the hand and the object, once --------------------------
-    def _surface_radii(self) -> np.ndarray:
+    def _surface_pool(self) -> tuple[np.ndarray, np.ndarray]:
         """The distances [m] from the COM of SURFACE_POOL surface points (the closest points to a
         Fibonacci sphere of directions twice the object's extent out): the sizes of the
-        spheres the pads are aimed at."""
+        spheres the pads are aimed at; and the object's longest direction (unit, O), the
+        principal axis of those points' spread."""
         k = np.arange(SURFACE_POOL) + 0.5
         polar, azimuth = np.arccos(1 - 2 * k / SURFACE_POOL), np.pi * (1 + 5 ** 0.5) * k
         directions = np.column_stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar),
                                       np.cos(polar)])
-        radii = []
+        points = []
         for d in directions:
             try:
-                radii.append(np.linalg.norm(self.obj.surface.closest(2 * self.obj.extent * d)[0]))
+                points.append(self.obj.surface.closest(2 * self.obj.extent * d)[0])
             except _draw_errors():
                 continue
-        return np.array(radii) if radii else np.array([self.obj.extent])
+        if len(points) < 3:
+            return np.array([self.obj.extent]), np.array([0.0, 0.0, 1.0])
+        points = np.array(points)
+        spread = np.cov((points - points.mean(axis=0)).T)
+        return np.linalg.norm(points, axis=1), np.linalg.eigh(spread)[1][:, -1]
 
     def _hand_clearances(self, q) -> tuple[np.ndarray, np.ndarray]:
         """The least SceneGraph signed distance [m] between each two parts of the hand (the
@@ -327,101 +340,6 @@ class GraspSearch:
         points, _ = self._virtual_points(q, offsets)
         return q, points.mean(axis=0) + jitter
 
-    def _residuals(self, q, R_HO, p_HO) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The fit's residuals at joints q and object pose X_HO = (R_HO, p_HO), their Jacobian
-        in x = (q, δ, p) (the object's rotation perturbed as exp([δ]×) R_HO), and the contacts
-        (the closest points, O) with their inward normals.
-
-        Rows: each fingertip's gap (signed distance of its centre − r; 0 when it touches),
-        over FIT_GAP; then, in metres (``_fit`` weighs them by stage): each pad centre's signed
-        distance beyond
-        r(1 − cos FIT_PAD_ANGLE) (what a pad centre has at that angle off a plane), fingertips
-        closer than SEARCH_CLEARANCE, the sum of the pad normals (the pads facing each other),
-        and the hand's parts closer than SEARCH_CLEARANCE (SceneGraph). Derivatives are exact:
-        a signed distance moves with its outward direction at the closest point, a point of a
-        finger with the fingers' closed-form Jacobians, with δ by [R y]× δ (y the point from the
-        object's origin, in H) and with the object's translation by −1; a hinge off has none."""
-        from .grasp import skew
-
-        kin, n, nc = self.kin, self.kin.num_joints, len(self.names)
-        jac = kin.jacobians(q)
-        pads = self.pad_normals(q)
-        centres_O = (jac.centers - p_HO) @ R_HO
-        queries = np.vstack([centres_O, centres_O + kin.radius[:, None] * (pads @ R_HO)])
-        closest = [self.obj.surface.closest(c) for c in queries]
-        x, n_in = np.array([c[0] for c in closest]), np.array([c[1] for c in closest])
-        offset = queries - x
-        sd = np.linalg.norm(offset, axis=1) * np.where(np.einsum("fi,fi->f", offset, n_in) <= 0, 1.0, -1.0)
-        outward_O = offset / np.where(sd == 0, 1.0, sd)[:, None]  # ∇sd
-        pairs = self.tip_pairs
-        apart = jac.centers[pairs[0]] - jac.centers[pairs[1]]
-        distance = np.linalg.norm(apart, axis=1)
-        short = np.maximum(0.0, self.tips_needed - distance)
-        pad_excess = np.maximum(0.0, sd[nc:] - self.pad_allowance)
-        hand_distance, hand_gradient = self._hand_clearances(q)
-        hand_short = np.maximum(0.0, SEARCH_CLEARANCE - hand_distance)
-        w = FIT_SPACING_WEIGHT
-        r = np.concatenate([(sd[:nc] - kin.radius) / FIT_GAP, pad_excess, w * short,
-                            FIT_OPPOSITION * pads.sum(axis=0), w * hand_short])
-
-        A = np.zeros((len(r), n + 6))
-        opposition = slice(2 * nc + len(short), 2 * nc + len(short) + 3)
-        for f, s in enumerate(kin.slices):
-            J_normal = -skew(pads[f]) @ jac.axes[f] @ jac.couplings[f]  # ∂(pad normal)/∂q
-            A[opposition, s] = FIT_OPPOSITION * J_normal
-            for row, J, weight in ((f, jac.J_center[f], 1 / FIT_GAP),
-                                   (nc + f, jac.J_center[f] + kin.radius[f] * J_normal,
-                                    float(pad_excess[f] > 0))):
-                n_H = weight * R_HO @ outward_O[row]
-                A[row, s] = n_H @ J
-                A[row, n:n + 3] = n_H @ skew(R_HO @ queries[row])
-                A[row, n + 3:] = -n_H
-        for k, (i, j) in enumerate(zip(*pairs, strict=True)):
-            if short[k] > 0:
-                u = apart[k] / distance[k]
-                A[2 * nc + k, kin.slices[i]] = -w * u @ jac.J_center[i]
-                A[2 * nc + k, kin.slices[j]] = w * u @ jac.J_center[j]
-        A[len(r) - len(hand_short):, :n] = -w * (hand_short > 0)[:, None] * hand_gradient
-        return _finite(r), _finite(A), x[:nc], n_in[:nc]
-
-    def _fit(self, q, R0, p0) -> tuple:
-        """Joints q (in the search's bounds) and the object's pose X_HO that put every fingertip
-        on the surface with the other terms of ``_residuals`` as small as that allows: scipy's
-        bounded trust-region least squares ('trf') on the exact Jacobians, in FIT_SOFT_STAGES
-        (the pads and the hand's spacing weigh most in the first, the gaps in the last). The
-        contacts slide on the surface. Returns (q, R_HO, p_HO, contacts (nc, 3) and inward
-        normals (nc, 3) in O, the largest gap [m])."""
-        from scipy.optimize import least_squares
-
-        n = self.kin.num_joints
-        cache: dict = {}
-        stage = [1.0]
-
-        def model(x):
-            key = x.tobytes()
-            if key not in cache:
-                cache.clear()
-                R = _rotation(x[n:n + 3]) @ R0
-                cache[key] = (R, self._residuals(x[:n], R, x[n + 3:]))
-            return cache[key]
-
-        def weigh(values):  # the soft rows by the stage's weight
-            out = values.copy()
-            out[len(self.names):] *= stage[0]
-            return out
-
-        lower = np.concatenate([self.q_lower, np.full(6, -np.inf)])
-        upper = np.concatenate([self.q_upper, np.full(6, np.inf)])
-        x = np.concatenate([np.clip(q, self.q_lower + 1e-9, self.q_upper - 1e-9), np.zeros(3), p0])
-        scale = np.concatenate([np.full(n, 0.3), np.ones(3), np.full(3, 0.02)])
-        for scale_m in FIT_SOFT_STAGES:
-            stage[0] = 1 / scale_m
-            x = least_squares(lambda x: weigh(model(x)[1][0]), x, jac=lambda x: weigh(model(x)[1][1]),
-                              bounds=(lower, upper), method="trf", max_nfev=FIT_EVALUATIONS, x_scale=scale).x
-            x = np.clip(x, lower, upper)
-        R, (r, _, points, normals) = model(x)
-        return (x[:n], R, x[n + 3:], points, normals, float(np.abs(r[:len(self.names)]).max() * FIT_GAP))
-
     def _screen(self, index, rng) -> tuple[_Candidate | None, str | None]:
         """One placement aimed, put on the surface and checked cheaply: a candidate, or None
         and why not."""
@@ -430,24 +348,40 @@ class GraspSearch:
         from .grasp import frames_from_normals, grasp_matrix
 
         kin, surface = self.kin, self.obj.surface
-        q0 = self.q_lower + rng.uniform(0.15, 0.85, kin.num_joints) * self.span
+        q0 = self.q_lower + rng.uniform(*POSTURE, kin.num_joints) * self.span
         radius = float(rng.choice(self.pool_radii))
         R_HO = Rotation.random(random_state=rng).as_matrix()
         q, p_HO = self._aim(q0, radius, rng.uniform(-PLACEMENT_JITTER, PLACEMENT_JITTER, 3))
-        # Back the object off along the pads' mean normal until no fingertip overlaps it.
-        direction = self.pad_normals(q).mean(axis=0)
+        # The way out of the hand: from the palm's proxies through the aimed centre.
+        if len(self.palm_points):
+            direction = p_HO - self.palm_points.mean(axis=0)
+        else:
+            direction = self.pad_normals(q).mean(axis=0)
         direction /= np.linalg.norm(direction)
+        if rng.random() < ALIGNED_FRACTION:
+            # The object's long axis along the direction the pads' normals and the way out leave most free.
+            pads = self.pad_normals(q)
+            a_H = np.linalg.eigh(pads.T @ pads + len(pads) * np.outer(direction, direction))[1][:, 0]
+            spin = _rotation(self.long_axis * rng.uniform(0, 2 * np.pi))
+            R_HO = _rotation_between(self.long_axis, a_H) @ spin
+        # Back the object out of the hand until no fingertip, palm point or finger link overlaps it.
         centres = kin.centers(q)
-        shifts = np.linspace(0.0, 2 * self.obj.extent, 41)
-        gaps = np.array([surface.rough_distances((centres - p_HO - t * direction) @ R_HO) for t in shifts])
-        clear = (gaps >= kin.radius).all(axis=1)
-        if clear.any():
-            p_HO = p_HO + shifts[int(np.argmax(clear))] * direction
+        links = np.vstack([_link_proxies(c) for c in kin.finger_chains(q)])
+        hand_points = np.vstack([centres, self.palm_points, links])
+        needed = np.concatenate([kin.radius, np.full(len(self.palm_points), SEARCH_CLEARANCE),
+                                 self.link_clearance])
+        for t in np.linspace(0.0, 2 * self.obj.extent, 41):
+            if (surface.rough_distances((hand_points - p_HO - t * direction) @ R_HO) >= needed).all():
+                p_HO = p_HO + t * direction
+                break
         # The hand fits the surface (joints and the object's pose, the contacts sliding), and
         # the fingertips go onto the contacts by the scenario's exact IK.
-        q, R_HO, p_HO, points, normals, gap = self._fit(q, R_HO, p_HO)
-        if gap > FIT_GAP_TOLERANCE:
+        fit = self.fitter.fit(q, R_HO, p_HO)
+        q, R_HO, p_HO, points, normals = fit.q, fit.R_HO, fit.p_HO, fit.points_O, fit.surface_normals_O
+        if np.abs(fit.gaps).max() > FIT_GAP_TOLERANCE:
             return None, "the fingertips do not all reach the surface"
+        if (np.einsum("fi,fi->f", fit.normals_O, normals) < np.cos(CREASE_ANGLE)).any():
+            return None, "a contact sits on an edge or a crease"
         to_O = lambda points_H: (points_H - p_HO) @ R_HO  # noqa: E731
         targets_H = (points - kin.radius[:, None] * normals) @ R_HO.T + p_HO
         q, err = kin.newton_ik(targets_H, q)
@@ -460,7 +394,7 @@ class GraspSearch:
         cos = np.einsum("fi,fi->f", directions_H, self.pad_normals(q))
         if (np.arccos(np.clip(cos, -1, 1)) > kin.pad_half_angles - PAD_ANGLE_MARGIN).any():
             return None, "a contact is off its pad"
-        if len(self.palm_points) and surface.rough_distances(to_O(self.palm_points)).min() < SEARCH_CLEARANCE:
+        if len(self.palm_points) and surface.rough_distances(to_O(self.palm_points)).min() < MIN_CLEARANCE:
             return None, "the palm touches the object"
         links = np.vstack([_link_proxies(c) for c in kin.finger_chains(q)])
         if (surface.rough_distances(to_O(links)) < self.link_clearance).any():

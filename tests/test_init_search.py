@@ -26,36 +26,71 @@ def _search(path, fingers=None, hold=False):
 
 @pytest.mark.parametrize("name, tolerance", [("ellipsoid", 1e-5), ("rock", 1e-3)])
 def test_the_fit_jacobian_matches_finite_differences(name, tolerance):
-    """Every residual row of the fit (fingertip gaps, pad excesses, fingertip spacing, the pads'
-    sum, the hand's SceneGraph spacing) against central differences in (q, δ, p), at a grasp
-    perturbed so that the hinges are active. A mesh's distance is that of its fitted local
-    patch, whose weights move with the query point: its differences agree to ~5e-4."""
+    """Every term of the fit (fingertip gaps; the pads' misalignments and opposition, with the
+    surface's shape operator; the spacings: pad cones, fingertips apart, palm points and link
+    proxies off the object, the hand's SceneGraph part distances) against central differences
+    in (q, δ, p), at a committed grasp with the joints moved so that spacings are active. A
+    mesh's distance is that of its fitted local patch, whose weights move with the query point:
+    its differences agree to ~5e-4."""
     from sgi_drake.evaluation import rpy_matrix
     from sgi_drake.grasp_search import _rotation
 
     s = load_scenario(diagrams_dir() / f"{name}.yaml")
     search = _search(diagrams_dir() / "objects" / f"{name}.yaml")
+    fit = search.fitter
     R_OH = rpy_matrix(*s.wrist_rpy)
     R, p = R_OH.T, -R_OH.T @ np.array(s.wrist_xyz)
     q = np.clip(np.array(s.initial_q) + 0.03, search.q_lower, search.q_upper)
-    r, A, _, _ = search._residuals(q, R, p)
+    model = fit._model(q, R, p)
     n, h = q.size, 1e-7
+
+    def terms(x):
+        m = fit._model(q + x[:n], _rotation(x[n:n + 3]) @ R, p + x[n + 3:])
+        return np.concatenate([m.gaps, m.misalign, m.spacing])
+
+    A = np.vstack([model.J_gap, model.J_misalign, model.J_spacing])
     F = np.zeros_like(A)
     for k in range(n + 6):
         e = np.zeros(n + 6)
         e[k] = h
-        plus = search._residuals(q + e[:n], _rotation(e[n:n + 3]) @ R, p + e[n + 3:])[0]
-        minus = search._residuals(q - e[:n], _rotation(-e[n:n + 3]) @ R, p - e[n + 3:])[0]
-        F[:, k] = (plus - minus) / (2 * h)
-    active = np.abs(r) > 0
-    assert active[: len(search.names)].all() and active.sum() > len(search.names)  # hinges on too
+        F[:, k] = (terms(e) - terms(-e)) / (2 * h)
+    busy = np.abs(A).max(axis=1) > 0
+    # all gaps, misalignments, cones and some of the other spacings carry gradients
+    assert busy[:len(search.names) * 5 + 3].all() and busy.sum() > len(search.names) * 5 + 3 + 3
     scale = np.maximum(1.0, np.abs(F).max(axis=1))
-    hand_rows = slice(len(r) - len(search.hand_groups), len(r))
     error = np.abs(A - F).max(axis=1) / scale
+    hand_rows = slice(len(error) - fit.hand_rows, len(error))
     # SceneGraph's witness points move with the pair's closest features: differences of a
-    # minimum over geometry pairs agree to ~1e-3 there, the rest to rounding.
-    assert error[: hand_rows.start].max() < tolerance, error
-    assert error[hand_rows].max() < 1e-2, error
+    # minimum over geometry pairs agree to ~1e-3 there, the rest to rounding. A mesh's patch
+    # is fitted near the surface: for link and palm points millimetres off it (the other
+    # spacing rows) its distance is not a distance function (gradients up to ~2), so the
+    # mesh is checked on the contact rows: gaps, pads, cones.
+    contact_rows = len(search.names) * 5 + 3
+    checked = slice(0, hand_rows.start if name == "ellipsoid" else contact_rows)
+    assert error[checked].max() < tolerance, error
+    assert name != "ellipsoid" or error[hand_rows].max() < 1e-2, error
+
+
+def test_the_fit_puts_the_pads_on_the_paper_sphere():
+    """The search's own placements of the five fingers on the paper's sphere, whose closest
+    points are known in closed form: every fit's contacts lie on the sphere (|x| = r) with
+    inward directions −x/r; a fit that closes its gaps (< 0.1 mm) and keeps its spacings has
+    every contact inside its pad's cone; and at least a third of the draws pass all the cheap
+    checks (the old least-squares fit passed none of 48 on the paper's cylinder)."""
+    search = _search(SPHERE)
+    fits = []
+    real = search.fitter.fit
+    search.fitter.fit = lambda *a: fits.append(real(*a)) or fits[-1]
+    rng = np.random.default_rng([0, 0])
+    passed = sum(search._screen(i, rng)[0] is not None for i in range(12))
+    radius = search.spec.radius
+    for fit in fits:
+        np.testing.assert_allclose(np.linalg.norm(fit.points_O, axis=1), radius, atol=1e-9)
+        np.testing.assert_allclose(fit.normals_O, -fit.points_O / radius, atol=1e-6)
+        model = search.fitter._model(fit.q, fit.R_HO, fit.p_HO)
+        if np.abs(fit.gaps).max() < 1e-4 and model.spacing.min() > -1e-6:
+            assert (fit.pad_angles <= search.kin.pad_half_angles).all()
+    assert len(fits) == 12 and passed >= 4, passed
 
 
 def test_a_round_depends_on_its_seed_and_number_alone():

@@ -1,0 +1,327 @@
+"""Putting a hand on an object: the joints and the object's pose with every fingertip on the
+surface and its pad facing it (the fit of ``init``'s search, issue #21).
+
+The unknowns are x = (q, δ, p_HO): the independent joints, a rotation of the object in the hand
+frame H (R_HO ← exp([δ]×) R_HO) and its position. At a fingertip centre c (H) the surface's
+closest point x_O and the inward unit direction n from c to it (O; the surface normal there on
+a smooth surface) give the fingertip's gap sd(c) − r and the pad's misalignment m = n̂_pad − n.
+
+Each iteration solves one convex QP in dx, the model linearised at x (Clarabel):
+
+    min  ½‖A_m dx + m‖² + ½‖W_opp (A_o dx + Σn)‖² + ½ μ‖dx / s‖² + ρ (1ᵀσ_g + 1ᵀσ_d)
+    s.t. g + J_g dx = σ_g⁺ − σ_g⁻          every fingertip on the surface,
+         d + J_d dx + σ_d ≥ d_min           fingertips apart, palm and finger links off the object,
+         joint bounds, a trust region, σ ≥ 0,
+
+an exact-penalty (ρ) SQP: the gaps and spacings are constraints, the pads' alignment and
+opposition (Σn = 0: pads facing each other) the objective. The step is kept when it lowers
+the merit ½‖m‖² + ½‖W_opp Σn‖² + ρ(Σ|g| + Σ shortfall); otherwise the trust region shrinks.
+
+Derivatives: the hand's are closed form (``HandKinematics``); a signed distance moves with its
+outward direction; a point of the object (and so its closest point) with [p − p_HO]× δ and −p;
+the inward direction n moves with the surface's shape operator ∂n/∂c, which is taken by
+central differences of ``surface.closest`` (``CURVATURE_STEP``): the only difference quotient,
+of a geometric field, 6 surface queries per fingertip and iteration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .grasp import skew
+
+ITERATIONS = 25  # QPs per fit, at most
+PENALTY = 1.0e4  # ρ [1/m]: a gap or spacing shortfall of 1 mm costs what ~4.5 rad of misalignment does
+OPPOSITION_WEIGHT = 2.0  # W_opp: the pads' inward directions summing to zero
+DAMPING = 1.0e-3  # μ: the step's damping in units of its scale s
+STEP_SCALE = (0.3, 1.0, 0.02)  # s: joints [rad], rotation [rad], translation [m]
+CURVATURE_STEP = 1.0e-5  # m: central differences of the surface's inward direction
+LINK_MARGIN = 5.0e-4  # m: what the fit keeps beyond the links' proxy radii
+CONE_LENGTH = 0.01  # m: a pad-cone row's cosine shortfall in metres (1 = 1 cm of spacing)
+NEAR = 0.006  # m: spacing rows of points farther off the surface than their target + this are idle
+MIN_TRUST = 1.0e-4  # the fit stops when the trust region shrinks below this (in units of s)
+STALL = 1.0e-3  # the fit stops when three kept steps in a row lower the merit by less than this fraction
+CONVERGED_GAP = 1.0e-7  # m: … and the gaps are closed
+
+
+class Degenerate(ArithmeticError):
+    """A fit met a point where its terms or their derivatives are not finite (a rejected draw)."""
+
+
+@dataclass
+class Fit:
+    """A fit's outcome: joints q, the object pose (R_HO, p_HO), the contacts (nc, 3) in O, the
+    inward unit directions (nc, 3) in O from each fingertip centre to its contact and the
+    surface's inward normals there (the same unless on an edge or a crease), the fingertips'
+    gaps [m], the pads' angles to those directions [rad], its iterations."""
+
+    q: np.ndarray
+    R_HO: np.ndarray
+    p_HO: np.ndarray
+    points_O: np.ndarray
+    normals_O: np.ndarray
+    surface_normals_O: np.ndarray
+    gaps: np.ndarray
+    pad_angles: np.ndarray
+    iterations: int
+
+
+@dataclass
+class _Model:
+    """The fit's terms and their Jacobians in x at one point."""
+
+    merit: float
+    gaps: np.ndarray
+    J_gap: np.ndarray
+    misalign: np.ndarray  # (3nc + 3,) the pads' misalignments, then W_opp Σn
+    J_misalign: np.ndarray
+    spacing: np.ndarray  # d − d_min (≥ 0 wanted)
+    J_spacing: np.ndarray
+    points_O: np.ndarray
+    normals_O: np.ndarray
+    surface_normals_O: np.ndarray
+    pads: np.ndarray
+
+
+class ContactFit:
+    """The fit for one hand (``HandKinematics`` ``kin``), surface and search bounds: ``q_lower``,
+    ``q_upper`` the joints' bounds; ``palm_points`` (k, 3) in H; ``link_clearance`` (one per
+    finger-link proxy point, ``_link_proxies`` order) [m]; ``tips_needed`` [m] per fingertip pair
+    (``tip_pairs``); ``clearance`` [m] what the palm points keep from the surface; ``pad_angles``
+    [rad] per finger, the largest angle a contact may make with its pad's normal;
+    ``hand_spacing(q)``, if given, the hand's ``hand_rows`` part-to-part distances [m] and their
+    gradients (rows, n) in q, kept ≥ ``clearance`` (SceneGraph: fingers and palm apart)."""
+
+    def __init__(self, kin, surface, q_lower, q_upper, palm_points, link_clearance, tip_pairs, tips_needed,
+                 clearance: float, pad_angles, hand_spacing=None, hand_rows: int = 0):
+        from pydrake.solvers import ClarabelSolver, MathematicalProgram
+
+        self.kin, self.surface = kin, surface
+        self.q_lower, self.q_upper = np.asarray(q_lower, float), np.asarray(q_upper, float)
+        self.palm_points = np.asarray(palm_points, float).reshape(-1, 3)
+        self.link_target = np.asarray(link_clearance, float) + LINK_MARGIN
+        self.tip_pairs, self.tips_needed = tip_pairs, np.asarray(tips_needed, float)
+        self.clearance = clearance
+        self.nc, self.n = len(kin.fingers), kin.num_joints
+        self.N = self.n + 6
+        self.scale = np.concatenate([np.full(self.n, STEP_SCALE[0]), np.full(3, STEP_SCALE[1]),
+                                     np.full(3, STEP_SCALE[2])])
+        self.link_frames = [[kin.plant.GetFrameByName(name) for name in f.links[1:]] for f in kin.fingers]
+        self.cone_cos = np.cos(np.asarray(pad_angles, float))
+        self.hand_spacing, self.hand_rows = hand_spacing, hand_rows if hand_spacing else 0
+        m = self.nc + len(self.tips_needed) + len(self.palm_points) + len(self.link_target) + self.hand_rows
+        prog = self.prog = MathematicalProgram()
+        dx = self.dx = prog.NewContinuousVariables(self.N, "dx")
+        gp, gm = prog.NewContinuousVariables(self.nc, "gp"), prog.NewContinuousVariables(self.nc, "gm")
+        sd = prog.NewContinuousVariables(m, "sd")
+        slacks = np.concatenate([gp, gm, sd])
+        prog.AddBoundingBoxConstraint(0.0, np.inf, slacks)
+        prog.AddLinearCost(np.full(len(slacks), PENALTY), 0.0, slacks)
+        self._cost = prog.AddQuadraticCost(np.eye(self.N), np.zeros(self.N), dx, is_convex=True)
+        eye = np.eye(self.nc)
+        self._gap_A = np.hstack([np.zeros((self.nc, self.N)), -eye, eye])
+        self._gaps = prog.AddLinearEqualityConstraint(self._gap_A, np.zeros(self.nc),
+                                                      np.concatenate([dx, gp, gm]))
+        self._space_A = np.hstack([np.zeros((m, self.N)), np.eye(m)])
+        self._spaces = prog.AddLinearConstraint(self._space_A, np.full(m, -np.inf), np.full(m, np.inf),
+                                                np.concatenate([dx, sd]))
+        self._box = prog.AddBoundingBoxConstraint(np.full(self.N, -1.0), np.full(self.N, 1.0), dx)
+        self.solver = ClarabelSolver()
+
+    # --- the surface near a point ----------------------------------------------------------
+    def _inward(self, c_O) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+        """The closest point x_O to c_O, the signed distance [m] (> 0 outside), the inward
+        unit direction n_O (from c towards x outside; the outward normal's opposite inside) and
+        the surface's inward normal at x (n_O's equal but on an edge or a crease)."""
+        x, n_in = self.surface.closest(c_O)
+        offset = c_O - x
+        norm = float(np.linalg.norm(offset))
+        sd = norm if offset @ n_in <= 0 else -norm
+        return x, sd, (n_in if norm < 1e-12 else -offset / sd), n_in
+
+    def _shape_operator(self, c_O) -> np.ndarray:
+        """∂n_O/∂c_O (3, 3) by central differences of ``_inward``."""
+        D = np.empty((3, 3))
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = CURVATURE_STEP
+            D[:, k] = (self._inward(c_O + e)[2] - self._inward(c_O - e)[2]) / (2 * CURVATURE_STEP)
+        return D
+
+    def _distance_row(self, p_H, R_HO, p_HO, J_q=None, cols=None) -> tuple[float, np.ndarray]:
+        """A point's signed distance from the surface and its gradient in x (the point fixed in
+        H, or moving with the joints ``cols`` by ``J_q`` (3, len(cols)))."""
+        p_O = (p_H - p_HO) @ R_HO
+        _, sd, n_O, _ = self._inward(p_O)
+        out_H = -(R_HO @ n_O)
+        row = np.zeros(self.N)
+        if J_q is not None:
+            row[cols] = out_H @ J_q
+        row[self.n:self.n + 3] = out_H @ skew(p_H - p_HO)
+        row[self.n + 3:] = -out_H
+        return sd, row
+
+    # --- the model at x --------------------------------------------------------------------
+    def _model(self, q, R_HO, p_HO) -> _Model:
+        kin, n, nc = self.kin, self.n, self.nc
+        jac = kin.jacobians(q)
+        kin.set(q)
+        ctx, H = kin.context, kin.hand_frame
+        gaps, J_gap = np.empty(nc), np.zeros((nc, self.N))
+        mis, J_mis = np.zeros(3 * nc + 3), np.zeros((3 * nc + 3, self.N))
+        points, normals, pads = np.empty((nc, 3)), np.empty((nc, 3)), np.empty((nc, 3))
+        surface_normals = np.empty((nc, 3))
+        cone, J_cone = np.empty(nc), np.zeros((nc, self.N))
+        for f, s in enumerate(kin.slices):
+            c = jac.centers[f]
+            R_HD = kin.distal_frames[f].CalcPose(ctx, H).rotation().matrix()
+            pads[f] = R_HD @ kin.fingers[f].pad_normal
+            c_O = (c - p_HO) @ R_HO
+            x, sd, n_O, surface_normals[f] = self._inward(c_O)
+            points[f], normals[f] = x, n_O
+            n_H = R_HO @ n_O
+            gaps[f] = sd - kin.radius[f]
+            J_gap[f, s] = -n_H @ jac.J_center[f]
+            J_gap[f, n:n + 3] = -n_H @ skew(c - p_HO)
+            J_gap[f, n + 3:] = n_H
+            D_H = R_HO @ self._shape_operator(c_O) @ R_HO.T  # ∂n_H/∂c_H, the object fixed
+            J_n = np.zeros((3, self.N))
+            J_n[:, s] = D_H @ jac.J_center[f]
+            J_n[:, n:n + 3] = -skew(n_H) + D_H @ skew(c - p_HO)
+            J_n[:, n + 3:] = -D_H
+            rows = slice(3 * f, 3 * f + 3)
+            J_pad = -skew(pads[f]) @ jac.axes[f] @ jac.couplings[f]  # ∂n̂_pad/∂q
+            mis[rows] = pads[f] - n_H
+            J_mis[rows] = -J_n
+            J_mis[rows, s] += J_pad
+            cone[f] = CONE_LENGTH * (pads[f] @ n_H - self.cone_cos[f])
+            J_cone[f] = CONE_LENGTH * (pads[f] @ J_n)
+            J_cone[f, s] += CONE_LENGTH * (n_H @ J_pad)
+            mis[3 * nc:] += OPPOSITION_WEIGHT * n_H
+            J_mis[3 * nc:] += OPPOSITION_WEIGHT * J_n
+        spacing, J_spacing = self._spacings(q, R_HO, p_HO, jac)
+        spacing, J_spacing = np.concatenate([cone, spacing]), np.vstack([J_cone, J_spacing])
+        merit = (0.5 * mis @ mis + PENALTY * (np.abs(gaps).sum() + np.maximum(0.0, -spacing).sum()))
+        if not all(np.isfinite(a).all() for a in (merit, J_gap, J_mis, J_spacing)):
+            raise Degenerate("the fit's terms are not finite there")
+        return _Model(float(merit), gaps, J_gap, mis, J_mis, spacing, J_spacing, points, normals,
+                      surface_normals, pads)
+
+    def _spacings(self, q, R_HO, p_HO, jac) -> tuple[np.ndarray, np.ndarray]:
+        """d − d_min for each fingertip pair, palm point and finger-link proxy (idle rows,
+        far from their targets, read NEAR with no gradient) and their gradients in x."""
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        kin = self.kin
+        rows, J = [], []
+        pairs = self.tip_pairs
+        for k, (i, j) in enumerate(zip(*pairs, strict=True)):
+            apart = jac.centers[i] - jac.centers[j]
+            d = float(np.linalg.norm(apart))
+            row = np.zeros(self.N)
+            if d - self.tips_needed[k] < NEAR:
+                u = apart / d
+                row[kin.slices[i]] = u @ jac.J_center[i]
+                row[kin.slices[j]] = -u @ jac.J_center[j]
+            rows.append(min(d - self.tips_needed[k], NEAR))
+            J.append(row)
+        if len(self.palm_points):
+            rough = self.surface.rough_distances((self.palm_points - p_HO) @ R_HO)
+            for p_H, d in zip(self.palm_points, rough, strict=True):
+                if d - self.clearance < NEAR:
+                    sd, row = self._distance_row(p_H, R_HO, p_HO)
+                    rows.append(sd - self.clearance)
+                    J.append(row)
+                else:
+                    rows.append(NEAR)
+                    J.append(np.zeros(self.N))
+        plant, ctx, H = kin.plant, kin.context, kin.hand_frame
+        k = 0
+        for f, (frames, s) in enumerate(zip(self.link_frames, kin.slices, strict=True)):
+            origins = np.array([fr.CalcPose(ctx, H).translation() for fr in frames] + [jac.centers[f]])
+            proxies = np.vstack([origins[:-1], (origins[:-2] + origins[1:-1]) / 2,
+                                 (origins[-2:-1] + origins[-1:]) / 2])
+            # _link_proxies' order: origins and midpoints interleaved, then the distal midpoint.
+            order = np.empty(len(proxies), int)
+            m_in = len(origins) - 1
+            order[0:2 * m_in - 1:2] = np.arange(m_in)
+            order[1:2 * m_in - 1:2] = m_in + np.arange(m_in - 1)
+            order[-1] = len(proxies) - 1
+            proxies = proxies[order]
+            rough = self.surface.rough_distances((proxies - p_HO) @ R_HO)
+            J_origins = None
+            for p_H, d, idx in zip(proxies, rough, order, strict=True):
+                target = self.link_target[k]
+                k += 1
+                if d - target >= NEAR:
+                    rows.append(NEAR)
+                    J.append(np.zeros(self.N))
+                    continue
+                if J_origins is None:
+                    J_origins = [plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kQDot, fr,
+                                                                          np.zeros(3), H, H)
+                                 [:, kin.plant_index[f]] @ kin.couplings[f] for fr in frames]
+                    J_origins.append(jac.J_center[f])
+                if idx < m_in:
+                    J_p = J_origins[idx]
+                elif idx < 2 * m_in - 1:
+                    J_p = (J_origins[idx - m_in] + J_origins[idx - m_in + 1]) / 2
+                else:
+                    J_p = (J_origins[-2] + J_origins[-1]) / 2
+                sd, row = self._distance_row(p_H, R_HO, p_HO, J_p, s)
+                rows.append(sd - target)
+                J.append(row)
+        if self.hand_spacing is not None:
+            distance, gradient = self.hand_spacing(q)
+            rows.extend(distance - self.clearance)
+            J.extend(np.hstack([gradient, np.zeros((len(distance), 6))]))
+        return np.array(rows), np.array(J)
+
+    # --- the iteration ---------------------------------------------------------------------
+    def _step(self, model: _Model, q, radius: float) -> np.ndarray | None:
+        """The QP's step dx within ``radius`` times the step scale (None if Clarabel fails)."""
+        N, A, scale = self.N, model.J_misalign, self.scale
+        H = A.T @ A + DAMPING * np.diag(1 / scale ** 2)
+        self._cost.evaluator().UpdateCoefficients(H, A.T @ model.misalign)
+        self._gap_A[:, :N] = model.J_gap
+        self._gaps.evaluator().UpdateCoefficients(self._gap_A, -model.gaps)
+        self._space_A[:, :N] = model.J_spacing
+        m = len(model.spacing)
+        self._spaces.evaluator().UpdateCoefficients(self._space_A, -model.spacing, np.full(m, np.inf))
+        lower, upper = -radius * scale, radius * scale
+        lower[:self.n] = np.maximum(lower[:self.n], self.q_lower - q)
+        upper[:self.n] = np.minimum(upper[:self.n], self.q_upper - q)
+        self._box.evaluator().set_bounds(np.minimum(lower, 0.0), np.maximum(upper, 0.0))
+        result = self.solver.Solve(self.prog)
+        if not result.is_success():
+            return None
+        return result.GetSolution(self.dx)
+
+    def fit(self, q, R_HO, p_HO) -> Fit:
+        """The fit from joints q and the object pose X_HO = (R_HO, p_HO) (see the module)."""
+        from scipy.spatial.transform import Rotation
+
+        q = np.clip(np.asarray(q, float), self.q_lower, self.q_upper)
+        model = self._model(q, R_HO, p_HO)
+        radius, stalls, iterations = 1.0, 0, 0
+        while iterations < ITERATIONS and radius >= MIN_TRUST:
+            iterations += 1
+            dx = self._step(model, q, radius)
+            if dx is None:
+                break
+            q_new = np.clip(q + dx[:self.n], self.q_lower, self.q_upper)
+            R_new = Rotation.from_rotvec(dx[self.n:self.n + 3]).as_matrix() @ R_HO
+            trial = self._model(q_new, R_new, p_HO + dx[self.n + 3:])
+            if trial.merit >= model.merit:
+                radius *= 0.3
+                continue
+            stalls = stalls + 1 if trial.merit > (1 - STALL) * model.merit else 0
+            q, R_HO, p_HO, model = q_new, R_new, p_HO + dx[self.n + 3:], trial
+            radius = min(2 * radius, 1.0)
+            if stalls >= 3 and np.abs(model.gaps).max() < CONVERGED_GAP:
+                break
+        cos = np.einsum("fi,fi->f", model.normals_O @ R_HO.T, model.pads)
+        return Fit(q, R_HO, p_HO, model.points_O, model.normals_O, model.surface_normals_O, model.gaps,
+                   np.arccos(np.clip(cos, -1.0, 1.0)), iterations)
