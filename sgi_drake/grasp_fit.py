@@ -10,7 +10,9 @@ Each iteration solves one convex QP in dx, the model linearised at x (Clarabel):
 
     min  ½‖A_m dx + m‖² + ½‖W_opp (A_o dx + Σn)‖² + ½ μ‖dx / s‖² + ρ (1ᵀσ_g + 1ᵀσ_d)
     s.t. g + J_g dx = σ_g⁺ − σ_g⁻          every fingertip on the surface,
-         d + J_d dx + σ_d ≥ d_min           fingertips apart, palm and finger links off the object,
+         d + J_d dx + σ_d ≥ d_min           each pad's cone (its cosine, in CONE_LENGTH units),
+                                            fingertips apart, palm points and finger links off
+                                            the object, the hand's parts apart (SceneGraph),
          joint bounds, a trust region, σ ≥ 0,
 
 an exact-penalty (ρ) SQP: the gaps and spacings are constraints, the pads' alignment and

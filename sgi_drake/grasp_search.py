@@ -60,7 +60,9 @@ FIT_CONE_MARGIN = np.radians(2.0)  # … and the fit aims this much farther insi
 SAMPLES_PER_ROUND = 48  # hand placements closed per round
 MAX_VERIFIED = 6  # survivors given the full checks per round
 # A candidate's GFO at μ/1.25 may need at most this many times the object's weight in Σ fn²'s
-# root: grasps that need more hold only on paper (the simulated hold check drops or creeps them).
+# root: grasps that need far more hold only on paper (the simulated hold check drops or creeps
+# them). 1× (#21's first search) refused most side grasps of the paper's cylinder, whose
+# committed grasp needs 1.8× at μ; 2.5× admits them, and the hold check still has the last word.
 MAX_FORCE_RATIO = 2.5
 ENOUGH_SURVIVORS = 3  # a round stops placing once this many passed the cheap checks
 AIM_ITERATIONS = 6  # Newton steps aiming the pads at one centre
@@ -188,6 +190,7 @@ class GraspSearch:
         from .collision import CollisionChecker
         from .gfo import GfoSolver
         from .grasp import external_wrench
+        from .grasp_fit import ContactFit
         from .hands.kinematics import HandKinematics
         from .hold import FRICTION_MARGIN
         from .objects.spec import build_object
@@ -229,12 +232,9 @@ class GraspSearch:
         self.pool_radii, self.long_axis = self._surface_pool()
         self.tip_pairs = np.triu_indices(len(self.names), 1)
         self.tips_needed = kin.radius[self.tip_pairs[0]] + kin.radius[self.tip_pairs[1]] + SEARCH_CLEARANCE
-        from .grasp_fit import ContactFit
-
         parts = ["palm", *(f.name for f in hand.fingers)]
         self.hand_groups = {tuple(sorted((a, b))): k for k, (a, b) in
                             enumerate((a, b) for i, a in enumerate(parts) for b in parts[i + 1:])}
-
         self.fitter = ContactFit(kin, obj.surface, self.q_lower, self.q_upper, self.palm_points,
                                  self.link_clearance, self.tip_pairs, self.tips_needed,
                                  SEARCH_CLEARANCE,

@@ -177,6 +177,28 @@ def test_coarse_box_gives_flat_charts_ending_at_the_edges():
     assert chart.radius <= 0.04
 
 
+def test_a_coarse_meshs_corner_gives_the_closest_facets_plane():
+    """robosuite's milk carton (123 vertices): above a corner of its top no quadric can be
+    fitted (the nearest facet is seen edge-on and its few vertices' normals average across
+    the creases), which was a ValueError ending init's draws; the chart is then the closest
+    facet's plane: flat, its origin on the mesh (trimesh's distance), its normal the inward
+    normal of a facet through that point."""
+    from sgi_drake.objects.spec import build_object
+    from sgi_drake.scenario import load_object_file
+
+    spec, _, _ = load_object_file(Path(__file__).parent / "data" / "robosuite" / "milk.yaml")
+    surface = build_object(spec).surface
+    mesh = surface.mesh
+    chart = surface.local_chart(np.array([-0.026824381014200274, -0.0487629047478077, 0.10076100465929186]))
+    x, R = chart.frame(0.0, 0.0)
+    assert np.max(np.abs(chart.coeffs)) == 0.0 and chart.radius > 0
+    assert trimesh.proximity.closest_point(mesh, [x])[1][0] < 1e-9
+    triangles = mesh.vertices[mesh.faces]
+    through = [f for f in range(len(mesh.faces))
+               if np.linalg.norm(trimesh.triangles.closest_point(triangles[f:f + 1], [x])[0] - x) < 1e-9]
+    assert any(np.allclose(R[:, 2], -mesh.face_normals[f], atol=1e-12) for f in through), R[:, 2]
+
+
 def test_mass_properties_of_the_cylinder_match_the_solid_cylinder():
     mesh = tessellated_cylinder(CYLINDER_R, CYLINDER_H, triangles=20_000)
     mass = 0.7

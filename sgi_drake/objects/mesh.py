@@ -343,6 +343,7 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
     for k in range(3):
         fallback[k] = V[F[face, k]]
     fallback[3] = -FN[face]
+    foot = origin.copy()
     # The neighbours' distances from that surface point, not from p (which may be off the
     # surface): the k nearest to p around its foot are the disc nearest the foot.
     d_o = np.empty(count)
@@ -385,8 +386,9 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
         B = _basis(n, hint, has_hint)
         coeffs, rms, used, rejected, ok = _quadric_fit(origin, B, sel, V, N, radius, cos_feature, fallback,
                                                        slope_weight)
-        if not ok:
-            return origin, B, coeffs, radius, rms, _NO_FIT
+        if not ok:  # no quadric (a coarse mesh's corner seen edge-on): the closest facet, flat
+            B = _basis(fallback[3], hint, has_hint)
+            return foot, B, np.zeros(6), _facet_reach(fallback, foot), 0.0, _OK
         # A patch turning more than max_turn [rad] over its radius (a fillet, a small
         # feature), or fitted with an RMS residual over max_rms × radius (the curvature
         # changes within it; a quadric's error grows as radius³), is shrunk (once) down to
@@ -420,16 +422,23 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
     if rejected < radius:  # a crease inside the patch: the chart ends at it
         radius = max(rejected, 0.1 * radius)
     if used < 6:  # the facet's plane: valid about as far as the facet reaches
-        reach = 0.0
-        for k in range(3):
-            a = fallback[k]
-            b = fallback[(k + 1) % 3]
-            ab = b - a
-            t = min(max(_dot(origin - a, ab) / max(_dot(ab, ab), 1e-300), 0.0), 1.0)
-            x = a + t * ab - origin
-            reach = max(reach, np.sqrt(_dot(x, x)))
-        radius = max(min(radius, reach), 1e-12)
+        radius = min(radius, _facet_reach(fallback, origin))
     return origin, B, coeffs, radius, rms, _OK
+
+
+@_jit
+def _facet_reach(fallback, origin) -> float:
+    """How far [m] from ``origin`` the facet (``fallback``'s corners) reaches: the largest
+    distance to its edges' nearest points (at least 1e-12)."""
+    reach = 0.0
+    for k in range(3):
+        a = fallback[k]
+        b = fallback[(k + 1) % 3]
+        ab = b - a
+        t = min(max(_dot(origin - a, ab) / max(_dot(ab, ab), 1e-300), 0.0), 1.0)
+        x = a + t * ab - origin
+        reach = max(reach, np.sqrt(_dot(x, x)))
+    return max(reach, 1e-12)
 
 
 class MeshSurface:
