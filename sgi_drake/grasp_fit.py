@@ -213,7 +213,8 @@ class ContactFit:
 
     def _spacings(self, q, R_HO, p_HO, jac) -> tuple[np.ndarray, np.ndarray]:
         """d − d_min for each fingertip pair, palm point and finger-link proxy (idle rows,
-        far from their targets, read NEAR with no gradient) and their gradients in x."""
+        far from their targets, read NEAR with no gradient), then each pair of the hand's parts
+        (``hand_spacing``), and their gradients in x."""
         from pydrake.multibody.tree import JacobianWrtVariable
 
         kin = self.kin
