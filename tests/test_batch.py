@@ -171,7 +171,8 @@ def test_jobs_past_the_timeout_are_failed_rows_and_ctrl_c_stops_with_130(tmp_pat
     assert len(rows) == 3 and all(
         r["status"] == "failed" and r["error"].startswith("timeout") for r in rows.values()
     )
-    # Ctrl-C: exit 130, whole parts, and the rest for --resume.
+    # Ctrl-C: exit 130, whole parts, and the rest for --resume. (30 jobs of ~0.5 s: the signal
+    # must arrive before the last, even when this process wakes seconds late on a loaded machine.)
     out = tmp_path / "interrupted"
     batch = subprocess.Popen(
         [
@@ -179,7 +180,7 @@ def test_jobs_past_the_timeout_are_failed_rows_and_ctrl_c_stops_with_130(tmp_pat
             "-m",
             "sgi_drake.cli",
             "batch",
-            _manifest(tmp_path, count=6, name="i.yaml"),
+            _manifest(tmp_path, count=30, name="i.yaml"),
             "--out",
             out,
             "--workers",
@@ -203,6 +204,7 @@ def test_jobs_past_the_timeout_are_failed_rows_and_ctrl_c_stops_with_130(tmp_pat
     for part in (out / "parts").glob("*.json"):
         json.loads(part.read_text())
     assert set(_rows(out)) == parts and (out / "summary.md").is_file()  # the merge ran whole
+    assert 1 <= len(parts) < 30  # stopped part-way
 
 
 @pytest.mark.parametrize("name, jobs", [("minimal", 8), ("sphere_three_finger", 660)])
