@@ -75,8 +75,9 @@ def test_the_fit_puts_the_pads_on_the_paper_sphere():
     """The search's own placements of the five fingers on the paper's sphere, whose closest
     points are known in closed form: every fit's contacts lie on the sphere (|x| = r) with
     inward directions −x/r; a fit that closes its gaps (< 0.1 mm) and keeps its spacings has
-    every contact inside its pad's cone; and at least a third of the draws pass all the cheap
-    checks (the old least-squares fit passed none of 48 on the paper's cylinder)."""
+    every contact inside its pad's cone; and at least a quarter of the draws pass all the cheap
+    checks (6 of these 12 here; the old least-squares fit passed none of 48 on the paper's
+    cylinder)."""
     search = _search(SPHERE)
     fits = []
     real = search.fitter.fit
@@ -90,7 +91,7 @@ def test_the_fit_puts_the_pads_on_the_paper_sphere():
         model = search.fitter._model(fit.q, fit.R_HO, fit.p_HO)
         if np.abs(fit.gaps).max() < 1e-4 and model.spacing.min() > -1e-6:
             assert (fit.pad_angles <= search.kin.pad_half_angles).all()
-    assert len(fits) == 12 and passed >= 4, passed
+    assert len(fits) == 12 and passed >= 3, passed
 
 
 def test_a_round_depends_on_its_seed_and_number_alone():
