@@ -45,8 +45,6 @@ from .mesh_file import (  # noqa: F401  (the reading's names, public here too)
 # ----------------------------------------------------------------------------- local charts
 _jit = njit(cache=True, error_model="numpy")
 
-_OK, _NO_FIT = 0, 1
-
 
 @_jit
 def _dot(a, b):
@@ -314,7 +312,7 @@ def _principal_curvature(c):
 @_jit
 def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, r_min, max_turn, max_rms,
                  cos_feature, slope_weight, n_fits):
-    """The fit behind MeshSurface.fit: (origin, basis, coeffs, radius, rms, status)."""
+    """The fit behind MeshSurface.fit: (origin, basis, coeffs, radius, rms)."""
     count = 0
     while count < idx.size and np.isfinite(dist[count]):
         count += 1
@@ -388,7 +386,7 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
                                                        slope_weight)
         if not ok:  # no quadric (a coarse mesh's corner seen edge-on): the closest facet, flat
             B = _basis(fallback[3], hint, has_hint)
-            return foot, B, np.zeros(6), _facet_reach(fallback, foot), 0.0, _OK
+            return foot, B, np.zeros(6), _facet_reach(fallback, foot), 0.0
         # A patch turning more than max_turn [rad] over its radius (a fillet, a small
         # feature), or fitted with an RMS residual over max_rms × radius (the curvature
         # changes within it; a quadric's error grows as radius³), is shrunk (once) down to
@@ -423,7 +421,7 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
         radius = max(rejected, 0.1 * radius)
     if used < 6:  # the facet's plane: valid about as far as the facet reaches
         radius = min(radius, _facet_reach(fallback, origin))
-    return origin, B, coeffs, radius, rms, _OK
+    return origin, B, coeffs, radius, rms
 
 
 @_jit
@@ -505,12 +503,10 @@ class MeshSurface:
         dist, idx = self.tree.query(p, k=self.k_max)
         dist = np.atleast_1d(dist)
         idx = np.atleast_1d(idx).astype(np.int64, copy=False)
-        origin, basis, coeffs, radius, rms, status = _local_chart(
+        origin, basis, coeffs, radius, rms = _local_chart(
             p, hint, has_hint, idx, dist, self.vertices, self.normals, self.faces, self.vertex_faces,
             self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
             self.cos_feature, self.slope_weight, self.fits)
-        if status != _OK:
-            raise ValueError(f"{_name(self.mesh)}: cannot fit a surface patch near {p.tolist()} m")
         return HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)
 
     def local_chart(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> HeightFieldChart:
