@@ -48,6 +48,26 @@ STALL = 1.0e-3  # the fit stops when three kept steps in a row lower the merit b
 CONVERGED_GAP = 1.0e-7  # m: … and the gaps are closed
 
 
+def link_proxy_weights(points: int) -> np.ndarray:
+    """W (2(m − 1), m): W @ chain[1:] are a finger's proxy points, for its chain (link origins
+    palm → tip, then the fingertip centre) of m + 1 points: the origins past the first with
+    the midpoints between them, interleaved, then the midpoint of the distal link. A proxy's
+    Jacobian is W's row times the chain points' Jacobians (each proxy is fixed in one link)."""
+    inner = points - 1
+    W = np.zeros((2 * inner, points))
+    for k in range(inner):
+        W[2 * k, k] = 1.0
+        if k + 1 < inner:
+            W[2 * k + 1, [k, k + 1]] = 0.5
+    W[-1, [-2, -1]] = 0.5
+    return W
+
+
+def link_proxies(chain: np.ndarray) -> np.ndarray:
+    """A finger's proxy points (``link_proxy_weights``) from its chain (m + 1, 3)."""
+    return link_proxy_weights(len(chain) - 1) @ chain[1:]
+
+
 class Degenerate(ArithmeticError):
     """A fit met a point where its terms or their derivatives are not finite (a rejected draw)."""
 
@@ -90,7 +110,7 @@ class _Model:
 class ContactFit:
     """The fit for one hand (``HandKinematics`` ``kin``), surface and search bounds: ``q_lower``,
     ``q_upper`` the joints' bounds; ``palm_points`` (k, 3) in H; ``link_clearance`` (one per
-    finger-link proxy point, ``_link_proxies`` order) [m]; ``tips_needed`` [m] per fingertip pair
+    finger-link proxy point, ``link_proxies`` order) [m]; ``tips_needed`` [m] per fingertip pair
     (``tip_pairs``); ``clearance`` [m] what the palm points keep from the surface; ``pad_angles``
     [rad] per finger, the largest angle a contact may make with its pad's normal;
     ``hand_spacing(q)``, if given, the hand's ``hand_rows`` part-to-part distances [m] and their
@@ -111,6 +131,7 @@ class ContactFit:
         self.scale = np.concatenate([np.full(self.n, STEP_SCALE[0]), np.full(3, STEP_SCALE[1]),
                                      np.full(3, STEP_SCALE[2])])
         self.link_frames = [[kin.plant.GetFrameByName(name) for name in f.links[1:]] for f in kin.fingers]
+        self.proxy_weights = [link_proxy_weights(len(frames) + 1) for frames in self.link_frames]
         self.cone_cos = np.cos(np.asarray(pad_angles, float))
         self.hand_spacing, self.hand_rows = hand_spacing, hand_rows if hand_spacing else 0
         m = self.nc + len(self.tips_needed) + len(self.palm_points) + len(self.link_target) + self.hand_rows
@@ -155,21 +176,23 @@ class ContactFit:
     def _distance_row(self, p_H, R_HO, p_HO, J_q=None, cols=None) -> tuple[float, np.ndarray]:
         """A point's signed distance from the surface and its gradient in x (the point fixed in
         H, or moving with the joints ``cols`` by ``J_q`` (3, len(cols)))."""
-        p_O = (p_H - p_HO) @ R_HO
-        _, sd, n_O, _ = self._inward(p_O)
-        out_H = -(R_HO @ n_O)
+        _, sd, n_O, _ = self._inward((p_H - p_HO) @ R_HO)
+        return sd, self._distance_gradient(p_H, R_HO @ n_O, p_HO, J_q, cols)
+
+    def _distance_gradient(self, p_H, n_H, p_HO, J_q=None, cols=None) -> np.ndarray:
+        """The gradient in x of the signed distance of a point p_H whose inward direction is
+        n_H (H): the outward one −n_H times the point's motion."""
         row = np.zeros(self.N)
         if J_q is not None:
-            row[cols] = out_H @ J_q
-        row[self.n:self.n + 3] = out_H @ skew(p_H - p_HO)
-        row[self.n + 3:] = -out_H
-        return sd, row
+            row[cols] = -n_H @ J_q
+        row[self.n:self.n + 3] = -n_H @ skew(p_H - p_HO)
+        row[self.n + 3:] = n_H
+        return row
 
     # --- the model at x --------------------------------------------------------------------
     def _model(self, q, R_HO, p_HO) -> _Model:
         kin, n, nc = self.kin, self.n, self.nc
-        jac = kin.jacobians(q)
-        kin.set(q)
+        jac = kin.jacobians(q)  # sets q
         ctx, H = kin.context, kin.hand_frame
         gaps, J_gap = np.empty(nc), np.zeros((nc, self.N))
         mis, J_mis = np.zeros(3 * nc + 3), np.zeros((3 * nc + 3, self.N))
@@ -185,9 +208,7 @@ class ContactFit:
             points[f], normals[f] = x, n_O
             n_H = R_HO @ n_O
             gaps[f] = sd - kin.radius[f]
-            J_gap[f, s] = -n_H @ jac.J_center[f]
-            J_gap[f, n:n + 3] = -n_H @ skew(c - p_HO)
-            J_gap[f, n + 3:] = n_H
+            J_gap[f] = self._distance_gradient(c, n_H, p_HO, jac.J_center[f], s)
             D_H = R_HO @ self._shape_operator(c_O) @ R_HO.T  # ∂n_H/∂c_H, the object fixed
             J_n = np.zeros((3, self.N))
             J_n[:, s] = D_H @ jac.J_center[f]
@@ -242,38 +263,24 @@ class ContactFit:
                     J.append(np.zeros(self.N))
         plant, ctx, H = kin.plant, kin.context, kin.hand_frame
         k = 0
-        for f, (frames, s) in enumerate(zip(self.link_frames, kin.slices, strict=True)):
-            origins = np.array([fr.CalcPose(ctx, H).translation() for fr in frames] + [jac.centers[f]])
-            proxies = np.vstack([origins[:-1], (origins[:-2] + origins[1:-1]) / 2,
-                                 (origins[-2:-1] + origins[-1:]) / 2])
-            # _link_proxies' order: origins and midpoints interleaved, then the distal midpoint.
-            order = np.empty(len(proxies), int)
-            m_in = len(origins) - 1
-            order[0:2 * m_in - 1:2] = np.arange(m_in)
-            order[1:2 * m_in - 1:2] = m_in + np.arange(m_in - 1)
-            order[-1] = len(proxies) - 1
-            proxies = proxies[order]
+        fingers = zip(self.link_frames, self.proxy_weights, kin.slices, strict=True)
+        for f, (frames, W, s) in enumerate(fingers):
+            chain = np.array([fr.CalcPose(ctx, H).translation() for fr in frames] + [jac.centers[f]])
+            proxies = W @ chain
             rough = self.surface.rough_distances((proxies - p_HO) @ R_HO)
-            J_origins = None
-            for p_H, d, idx in zip(proxies, rough, order, strict=True):
+            J_chain = None  # (points, 3, n_f), computed once a proxy is near
+            for weights, p_H, d in zip(W, proxies, rough, strict=True):
                 target = self.link_target[k]
                 k += 1
                 if d - target >= NEAR:
                     rows.append(NEAR)
                     J.append(np.zeros(self.N))
                     continue
-                if J_origins is None:
-                    J_origins = [plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kQDot, fr,
-                                                                          np.zeros(3), H, H)
-                                 [:, kin.plant_index[f]] @ kin.couplings[f] for fr in frames]
-                    J_origins.append(jac.J_center[f])
-                if idx < m_in:
-                    J_p = J_origins[idx]
-                elif idx < 2 * m_in - 1:
-                    J_p = (J_origins[idx - m_in] + J_origins[idx - m_in + 1]) / 2
-                else:
-                    J_p = (J_origins[-2] + J_origins[-1]) / 2
-                sd, row = self._distance_row(p_H, R_HO, p_HO, J_p, s)
+                if J_chain is None:
+                    J_chain = np.array([plant.CalcJacobianTranslationalVelocity(
+                        ctx, JacobianWrtVariable.kQDot, fr, np.zeros(3), H, H)[:, kin.plant_index[f]]
+                        @ kin.couplings[f] for fr in frames] + [jac.J_center[f]])
+                sd, row = self._distance_row(p_H, R_HO, p_HO, np.tensordot(weights, J_chain, axes=1), s)
                 rows.append(sd - target)
                 J.append(row)
         if self.hand_spacing is not None:
@@ -316,12 +323,13 @@ class ContactFit:
                 break
             q_new = np.clip(q + dx[:self.n], self.q_lower, self.q_upper)
             R_new = Rotation.from_rotvec(dx[self.n:self.n + 3]).as_matrix() @ R_HO
-            trial = self._model(q_new, R_new, p_HO + dx[self.n + 3:])
+            p_new = p_HO + dx[self.n + 3:]
+            trial = self._model(q_new, R_new, p_new)
             if trial.merit >= model.merit:
                 radius *= 0.3
                 continue
             stalls = stalls + 1 if trial.merit > (1 - STALL) * model.merit else 0
-            q, R_HO, p_HO, model = q_new, R_new, p_HO + dx[self.n + 3:], trial
+            q, R_HO, p_HO, model = q_new, R_new, p_new, trial
             radius = min(2 * radius, 1.0)
             if stalls >= 3 and np.abs(model.gaps).max() < CONVERGED_GAP:
                 break

@@ -50,6 +50,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .grasp_fit import link_proxies
+
 JOINT_MARGIN = 0.13  # rad: the search's joint bounds (what a found grasp keeps is ACCEPT_MARGIN)
 ACCEPT_MARGIN = 0.10  # rad: what a found grasp keeps from every joint limit
 MIN_FLEXION = 0.15  # rad: flexion joints stay flexed (a straight finger is singular)
@@ -144,17 +146,6 @@ def _palm_grid(outline) -> np.ndarray:
     return points
 
 
-def _link_proxies(chain: np.ndarray) -> np.ndarray:
-    """A finger's proxy points from its chain (link origins palm → tip, then the fingertip
-    centre): the origins past the first with the midpoints between them, then the midpoint of
-    the distal link (as ``link_clearance`` orders them)."""
-    inner = chain[1:-1]
-    mids = (inner[:-1] + inner[1:]) / 2
-    points = np.empty((2 * len(inner) - 1, 3))
-    points[0::2], points[1::2] = inner, mids
-    return np.vstack([points, (chain[-2] + chain[-1]) / 2])
-
-
 # Errors of a surface query or of the full checks that reject a draw (a mesh's patch that
 # cannot be fitted, a chart that cannot reach, an IK that fails), never crash the search.
 def _draw_errors() -> tuple:
@@ -221,7 +212,7 @@ class GraspSearch:
         radii = []
         for f in kin.fingers:
             link = hand.search_link_radius or f.radius + 0.001
-            origins = len(f.links) - 1  # past the first: _link_proxies' points are 2·origins
+            origins = len(f.links) - 1  # past the first: link_proxies gives 2·origins points
             radii += [link] * (2 * origins - 2) + [f.radius, f.radius]
         self.link_clearance = np.array(radii)
         # Each fingertip centre and pad normal in its distal link's frame D (fixed).
@@ -366,7 +357,7 @@ class GraspSearch:
             R_HO = _rotation_between(self.long_axis, a_H) @ spin
         # Back the object out of the hand until no fingertip, palm point or finger link overlaps it.
         centres = kin.centers(q)
-        links = np.vstack([_link_proxies(c) for c in kin.finger_chains(q)])
+        links = np.vstack([link_proxies(c) for c in kin.finger_chains(q)])
         hand_points = np.vstack([centres, self.palm_points, links])
         needed = np.concatenate([kin.radius, np.full(len(self.palm_points), SEARCH_CLEARANCE),
                                  self.link_clearance])
@@ -396,7 +387,7 @@ class GraspSearch:
             return None, "a contact is off its pad"
         if len(self.palm_points) and surface.rough_distances(to_O(self.palm_points)).min() < MIN_CLEARANCE:
             return None, "the palm touches the object"
-        links = np.vstack([_link_proxies(c) for c in kin.finger_chains(q)])
+        links = np.vstack([link_proxies(c) for c in kin.finger_chains(q)])
         if (surface.rough_distances(to_O(links)) < self.link_clearance).any():
             return None, "a finger's link touches the object"
         apart = np.linalg.norm(centers_H[:, None] - centers_H[None], axis=2)
