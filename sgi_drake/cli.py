@@ -545,6 +545,7 @@ def cmd_hold(args) -> int:
     from .hold import (
         TIME_STEP,
         HoldInputError,
+        InfeasibleDirection,
         check_arguments,
         grasp_evaluation,
         hold_check,
@@ -589,7 +590,11 @@ def cmd_hold(args) -> int:
         print(json.dumps(out))
         return EXIT_OK
     for r in reports:
-        _print_hold(scenario, r, args.gravity_directions is not None)
+        if isinstance(r, InfeasibleDirection):
+            print(f"{scenario.name}, {r.grasp} grasp (gravity {[round(g, 3) for g in r.gravity]} m/s²): "
+                  f"NOT held ({r.reason}; not simulated)")
+        else:
+            _print_hold(scenario, r, args.gravity_directions is not None)
     if args.gravity_directions is not None:
         held = sum(r.held for r in reports)
         print(f"{scenario.name}, {args.grasp} grasp: held in {held} of {len(reports)} gravity directions")

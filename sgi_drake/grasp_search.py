@@ -550,7 +550,7 @@ def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]
     if hold:
         from .hold import hold_check
 
-        held = hold_check(scenario, ev, grasp="initial")
+        held = hold_check(scenario, ev, grasp="initial", stop_when_decided=True)
         numbers["hold"] = held
         if not held.held:
             return "the hold check does not hold it (simulated, 2 s and the 60 s creep projection)", numbers

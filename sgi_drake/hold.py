@@ -80,6 +80,7 @@ MAX_FRICTION_MARGIN = 100.0
 TIME_STEP_RANGE = (1e-5, 5e-3)  # s
 GRAVITY_DIRECTIONS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
 GRASPS = ("initial", "final")
+VALIDATION_DURATION = 0.5  # s: the hold of the 6-direction validation (benchmarks/hold.md)
 
 
 class HoldInputError(ValueError):
@@ -169,6 +170,7 @@ class HoldReport:
     tip_radius_m: float = 0.0  # the fingertip spheres' (largest) radius, for contact_model
     commanded_torque_ratio: float = 0.0  # max_j |(Jᵀ f_cmd)_j| / τ_max,j (> 1: beyond the actuators)
     mass_properties: dict = field(default_factory=dict)  # GraspedObject.mass_properties of the design
+    stopped_at_s: float | None = None  # stop_when_decided: the hold time it stopped at, out of bounds
 
     def to_json(self) -> dict:
         out = {k: v for k, v in self.__dict__.items() if k not in ("history", "tip_radius_m")}
@@ -193,92 +195,44 @@ def load_fraction(t: float) -> float:
     return _quintic((t - CLOSE_TIME) / LOAD_TIME)[0]
 
 
-def make_hold_controller_class():
-    """Defined lazily so that importing sgi_drake does not import pydrake."""
-    from pydrake.common.value import AbstractValue
-    from pydrake.multibody.math import SpatialForce
-    from pydrake.multibody.plant import ExternallyAppliedSpatialForce
-    from pydrake.systems.framework import BasicVector, LeafSystem
+def _ramp(start: float, length: float, a, b):
+    """a → b (arrays of one shape) on the rest-to-rest quintic over [start, start + length], as
+    a matrix PiecewisePolynomial (a vector becomes a column): a before, b after (a
+    PiecewisePolynomial holds its end values beyond its breaks)."""
+    from pydrake.polynomial import Polynomial
+    from pydrake.trajectories import PiecewisePolynomial
 
-    class HoldController(LeafSystem):
-        """The hold check's schedule (module notes) for one grasp.
+    a = np.asarray(a, float).reshape(np.shape(a)[0], -1)
+    b = np.asarray(b, float).reshape(a.shape)
 
-        Input port ``object_state`` (13: the object's quaternion, p_WO, ω_WO, v_WO).
-        Output ports ``finger_desired_state`` (2n: q, v of the n independent finger joints
-        in use, 30 for the DLR/HIT II), ``finger_torques`` (n [N·m]: s(t)·Jᵀf_cmd + weight
-        compensation) and ``object_support`` (the fixture's wrench at the object's COM, a
-        list of one ExternallyAppliedSpatialForce, in W).
-        """
+    def matrix(coefficients) -> np.ndarray:  # coefficients (k, *a.shape) of 1, τ, τ², …
+        out = np.empty(a.shape, dtype=object)
+        for index in np.ndindex(a.shape):
+            out[index] = Polynomial(np.array([c[index] for c in coefficients]))
+        return out
 
-        def __init__(self, q_open, q_touch, tau_grasp, tau_gravity, object_body, mass: float,
-                     gravity_W, inertia: float):
-            super().__init__()
-            self._q_open = np.asarray(q_open, float)
-            self._q_touch = np.asarray(q_touch, float)
-            self._tau_grasp = np.asarray(tau_grasp, float)
-            self._tau_gravity = np.asarray(tau_gravity, float)
-            self._body_index = object_body.index()
-            self._weight_W = mass * np.asarray(gravity_W, float)
-            omega = 2 * math.pi * FIXTURE_HZ
-            self._fixture = (mass * omega**2, 2 * mass * omega, inertia * omega**2, 2 * inertia * omega)
-            time_only = {self.time_ticket()}
-            self._object_state_port = self.DeclareVectorInputPort("object_state", 13)
-            self._desired_port = self.DeclareVectorOutputPort(
-                "finger_desired_state", BasicVector(2 * self._q_touch.size), self._calc_desired,
-                prerequisites_of_calc=time_only)
-            self._torque_port = self.DeclareVectorOutputPort(
-                "finger_torques", BasicVector(self._q_touch.size), self._calc_torques,
-                prerequisites_of_calc=time_only)
-            self._support_port = self.DeclareAbstractOutputPort(
-                "object_support", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
-                self._calc_support,
-                prerequisites_of_calc={self.time_ticket(), self._object_state_port.ticket()})
-
-        def get_object_state_input_port(self):
-            return self._object_state_port
-
-        def get_finger_desired_state_output_port(self):
-            return self._desired_port
-
-        def get_finger_torques_output_port(self):
-            return self._torque_port
-
-        def get_object_support_output_port(self):
-            return self._support_port
-
-        def _calc_desired(self, context, output):
-            s, ds = _quintic(context.get_time() / CLOSE_TIME)
-            dq = self._q_touch - self._q_open
-            output.SetFromVector(np.concatenate([self._q_open + s * dq, (ds / CLOSE_TIME) * dq]))
-
-        def _calc_torques(self, context, output):
-            output.SetFromVector(load_fraction(context.get_time()) * self._tau_grasp + self._tau_gravity)
-
-        def _calc_support(self, context, output):
-            fade = 1.0 - load_fraction(context.get_time())
-            force = ExternallyAppliedSpatialForce()
-            force.body_index = self._body_index
-            force.p_BoBq_B = np.zeros(3)
-            if fade > 0.0:
-                x = self._object_state_port.Eval(context)
-                k, d, k_rot, d_rot = self._fixture
-                torque = -k_rot * _rotation_vector(x[:4]) - d_rot * x[7:10]
-                push = -self._weight_W - k * x[4:7] - d * x[10:13]
-                force.F_Bq_W = SpatialForce(fade * torque, fade * push)
-            else:
-                force.F_Bq_W = SpatialForce(np.zeros(3), np.zeros(3))
-            output.set_value([force])
-
-    return HoldController
+    zero = np.zeros_like(a)
+    step = b - a
+    quintic = [a, zero, zero, 10 * step / length**3, -15 * step / length**4, 6 * step / length**5]
+    segments, breaks = [matrix([a]), matrix(quintic), matrix([b])], [0.0, start, start + length,
+                                                                     start + length + 1.0]
+    if start <= 0.0:
+        segments, breaks = segments[1:], breaks[1:]
+    return PiecewisePolynomial(segments, breaks)
 
 
-def _rotation_vector(quaternion_wxyz: np.ndarray) -> np.ndarray:
-    """Axis·angle (angle in (−π, π]) of a unit quaternion [w, x, y, z]."""
-    w, v = quaternion_wxyz[0], np.asarray(quaternion_wxyz[1:4])
-    if w < 0:
-        w, v = -w, -v
-    s = np.linalg.norm(v)
-    return np.zeros(3) if s == 0 else (2.0 * math.atan2(s, w) / s) * v
+def _fixture_gains(mass: float, inertia: float) -> np.ndarray:
+    """K (6, 13): the fixture's wrench at the object's origin, [torque; force] in W, is
+    −K·x − m·g for the object's state x = [quaternion wxyz, p_WO, ω_WO, v_WO], a 20 Hz
+    critically damped spring–damper to the grasp pose. The rotation's spring acts on
+    2·(x, y, z) of the quaternion: the rotation vector up to third order in the angle."""
+    omega = 2 * math.pi * FIXTURE_HZ
+    K = np.zeros((6, 13))
+    K[0:3, 1:4] = 2 * inertia * omega**2 * np.eye(3)
+    K[0:3, 7:10] = 2 * inertia * omega * np.eye(3)
+    K[3:6, 4:7] = mass * omega**2 * np.eye(3)
+    K[3:6, 10:13] = 2 * mass * omega * np.eye(3)
+    return K
 
 
 def _set_contact_properties(plant, scene_graph, hand, friction: float, fingers) -> None:
@@ -378,19 +332,63 @@ def commanded_forces(scenario, evaluation, friction_margin: float = FRICTION_MAR
 
 @dataclass
 class HoldRig:
-    """The hold check's Diagram and the pieces ``hold_check`` reads."""
+    """The hold check's Diagram, built once per grasp and re-aimed per gravity direction
+    (``aim``), and the pieces ``hold_check`` reads.
+
+    The schedule of the module notes is made of Drake primitives, no Python in the loop:
+    ``desired`` (a TrajectorySource of the fingers' desired actuator positions and their
+    rates), ``torques`` (a TrajectorySource of the actuators' feedforward s(t)·Jᵀf_cmd plus
+    weight compensation) and the fixture, the object's generalized force (1 − s(t))·(−K·x
+    − m·g): a TrajectoryAffineSystem of the object's state plus the TrajectorySource
+    ``weight``."""
 
     diagram: object
     plant: object
     hand: object
     body: object
-    controller: object
     visualizer: object
     q_open: np.ndarray
-    tau_grasp: np.ndarray
     p_WT_touch: np.ndarray  # (nc, 3) fingertip centres at q_touch, in W = O
-    fingers: tuple = ()  # the ``Finger``s in use
-    rest: tuple = ((), ())  # (unused fingers, their position indices in the plant)
+    fingers: tuple  # the ``Finger``s in use
+    rest: tuple  # (unused fingers, their position indices in the plant)
+    evaluation: object
+    mass: float  # the simulated object's [kg]
+    friction: float  # the simulated object's
+    actuation: object  # hands.kinematics.Actuation
+    torques: object  # TrajectorySource
+    weight: object  # TrajectorySource
+    velocity_start: int  # the object's first generalized velocity in the plant's v
+    tau_grasp: np.ndarray = field(default_factory=lambda: np.zeros(0))  # Jᵀf_cmd (n,) [N·m], as aimed
+    gravity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # in W = O [m/s²], as aimed
+
+    def aim(self, gravity_W, forces_W) -> None:
+        """Gravity ``gravity_W`` (3, in W = O [m/s²]) and the commanded forces ``forces_W``
+        (nc, 3, on the object in W [N]) for the next simulation."""
+        from .evaluation import joint_torques
+
+        plant = self.plant
+        self.gravity = np.asarray(gravity_W, float)
+        plant.mutable_gravity_field().set_gravity_vector(self.gravity)
+        context = plant.CreateDefaultContext()
+        set_positions(self, context, self.evaluation.q)
+        # Independent-joint torques holding the fingers' weight: Cᵀ τ_plant (J2 drives J3).
+        weights = plant.CalcGravityGeneralizedForces(context)
+        tau_gravity = -self.actuation.gravity_torques(self.fingers, weights)
+        self.tau_grasp = joint_torques(self.evaluation, forces_W)
+        T = self.actuation.torques
+        self.torques.UpdateTrajectory(_ramp(CLOSE_TIME, LOAD_TIME, T @ tau_gravity,
+                                            T @ (tau_gravity + self.tau_grasp)))
+        w = np.zeros(plant.num_velocities())
+        w[self.velocity_start + 3 : self.velocity_start + 6] = -self.mass * self.gravity
+        self.weight.UpdateTrajectory(_ramp(CLOSE_TIME, LOAD_TIME, w, np.zeros_like(w)))
+
+
+def set_positions(rig: HoldRig, plant_context, q) -> None:
+    """The fingers in use at independent joint angles ``q``, the others at rest."""
+    from .hands.kinematics import finger_position_indices, set_finger_positions
+
+    set_finger_positions(rig.plant, plant_context, q, rig.fingers,
+                         finger_position_indices(rig.plant, rig.fingers, rig.hand), rig.rest)
 
 
 def _open_configuration(kin, t_H, d_H, q_touch) -> np.ndarray:
@@ -420,16 +418,18 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
                        meshcat=None, time_step: float = TIME_STEP, gravity=None) -> HoldRig:
     """The hold check's Diagram for the grasp ``evaluation`` commanding ``forces_W`` (nc, 3),
     with the simulated object's ``friction`` and ``mass`` (see the module notes), the plant's
-    step ``time_step`` [s] and ``gravity`` (3, in W = O; default the scenario's)."""
+    step ``time_step`` [s] and ``gravity`` (3, in W = O; default the scenario's); re-aim it
+    with ``HoldRig.aim``."""
     from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
     from pydrake.math import RigidTransform, RotationMatrix
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.multibody.tree import PdControllerGains
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import AffineSystem, MatrixGain
+    from pydrake.systems.primitives import Adder, TrajectoryAffineSystem, TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
 
-    from .evaluation import fingertip_targets, joint_torques, rpy_matrix
-    from .hands.kinematics import actuation, finger_position_indices, set_finger_positions
+    from .evaluation import fingertip_targets, rpy_matrix
+    from .hands.kinematics import actuation
     from .systems import add_visualizer
 
     ev = evaluation
@@ -438,8 +438,6 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     config = MultibodyPlantConfig(time_step=time_step, contact_model="point",
                                   discrete_contact_approximation="sap")
     plant, scene_graph = AddMultibodyPlant(config, builder)
-    gravity = np.asarray(scenario.gravity if gravity is None else gravity, float)
-    plant.mutable_gravity_field().set_gravity_vector(gravity)
     parser = make_parser(plant)
     kin = scenario.problem().kinematics
     hand = add_hand(plant, parser, hand=kin.hand)
@@ -461,40 +459,50 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
 
     t_H, d_H = fingertip_targets(ev.charts, ev.p, kin.radius, (ev.p_OC, ev.R_OC))
     q_open = _open_configuration(kin, t_H, d_H, ev.q)
-    tau_grasp = joint_torques(ev, forces_W)
-    context = plant.CreateDefaultContext()
-    unused = [f for f in kin.hand.fingers if f not in kin.fingers]
-    rest = (unused, finger_position_indices(plant, unused, hand))
-    set_finger_positions(plant, context, ev.q, kin.fingers,
-                         finger_position_indices(plant, kin.fingers, hand), rest)
-    # Independent-joint torques holding the fingers' weight: Cᵀ τ_plant (J2 drives J3).
-    tau_gravity = -act.gravity_torques(kin.fingers, plant.CalcGravityGeneralizedForces(context))
+    x_open, x_touch = (act.positions @ q + act.offsets for q in (q_open, ev.q))
+    desired = builder.AddSystem(TrajectorySource(_ramp(0.0, CLOSE_TIME, x_open, x_touch),
+                                                 output_derivative_order=1))
+    desired.set_name("finger_desired_state")
+    n_act, nv = act.offsets.size, plant.num_velocities()
+    torques = builder.AddSystem(TrajectorySource(PiecewisePolynomial(np.zeros((n_act, 1)))))
+    torques.set_name("finger_torques")
+    weight = builder.AddSystem(TrajectorySource(PiecewisePolynomial(np.zeros((nv, 1)))))
+    weight.set_name("fixture_weight")
+    v0 = body.floating_velocities_start_in_v()
     inertia = body.default_rotational_inertia().CalcPrincipalMomentsOfInertia().max() * mass / spec.mass
-    controller = builder.AddSystem(make_hold_controller_class()(
-        q_open, ev.q, tau_grasp, tau_gravity, body, mass, gravity, inertia))
-    controller.set_name("hold")
-    to_actuators = builder.AddSystem(MatrixGain(act.torques))
-    to_desired = builder.AddSystem(AffineSystem(
-        A=np.zeros((0, 0)), B=np.zeros((0, 2 * ev.q.size)), f0=np.zeros(0),
-        C=np.zeros((2 * act.offsets.size, 0)), D=np.kron(np.eye(2), act.positions),
-        y0=np.concatenate([act.offsets, np.zeros(act.offsets.size)])))
-    builder.Connect(controller.get_finger_torques_output_port(), to_actuators.get_input_port())
-    builder.Connect(to_actuators.get_output_port(), plant.get_actuation_input_port(hand))
-    builder.Connect(controller.get_finger_desired_state_output_port(), to_desired.get_input_port())
-    builder.Connect(to_desired.get_output_port(), plant.get_desired_state_input_port(hand))
-    builder.Connect(controller.get_object_support_output_port(), plant.get_applied_spatial_force_input_port())
-    builder.Connect(plant.get_state_output_port(obj), controller.get_object_state_input_port())
+    K = np.zeros((nv, 13))
+    K[v0 : v0 + 6] = -_fixture_gains(mass, inertia)
+    fixture = builder.AddSystem(TrajectoryAffineSystem(
+        PiecewisePolynomial(np.zeros((0, 0))), PiecewisePolynomial(np.zeros((0, 13))),
+        PiecewisePolynomial(np.zeros((0, 1))), PiecewisePolynomial(np.zeros((nv, 0))),
+        _ramp(CLOSE_TIME, LOAD_TIME, K, np.zeros_like(K)), PiecewisePolynomial(np.zeros((nv, 1)))))
+    fixture.set_name("fixture_spring")
+    support = builder.AddSystem(Adder(2, nv))
+    support.set_name("object_support")
+    builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(hand))
+    builder.Connect(torques.get_output_port(), plant.get_actuation_input_port(hand))
+    builder.Connect(plant.get_state_output_port(obj), fixture.get_input_port())
+    builder.Connect(fixture.get_output_port(), support.get_input_port(0))
+    builder.Connect(weight.get_output_port(), support.get_input_port(1))
+    builder.Connect(support.get_output_port(), plant.get_applied_generalized_force_input_port())
     visualizer = add_visualizer(builder, scene_graph, meshcat)
     diagram = builder.Build()
     diagram.set_name("hold_check")
-    return HoldRig(diagram, plant, hand, body, controller, visualizer, q_open, tau_grasp,
-                   t_H @ R_WH.T + ev.p[-6:-3], kin.fingers, rest)
+    unused = [f for f in kin.hand.fingers if f not in kin.fingers]
+    from .hands.kinematics import finger_position_indices
+
+    rig = HoldRig(diagram, plant, hand, body, visualizer, q_open, t_H @ R_WH.T + ev.p[-6:-3], kin.fingers,
+                  (unused, finger_position_indices(plant, unused, hand)), ev, mass, friction, act, torques,
+                  weight, v0)
+    rig.aim(scenario.gravity if gravity is None else gravity, forces_W)
+    return rig
 
 
 def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float = 2.0,
                friction: float | None = None, mass: float | None = None,
                friction_margin: float = FRICTION_MARGIN, meshcat=None, html_path=None,
-               time_step: float = TIME_STEP, gravity=None) -> HoldReport:
+               time_step: float = TIME_STEP, gravity=None, rig: HoldRig | None = None,
+               stop_when_decided: bool = False) -> HoldReport:
     """Simulate the hand holding ``scenario``'s object in ``evaluation`` (default: the
     ``grasp``'s) for ``duration`` s after the hand-over; see the module notes.
 
@@ -504,13 +512,10 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     recorded, with ``html_path`` saved as one self-contained HTML file (atomically).
     ``time_step`` is the plant's step [s]; ``gravity`` (3, in O) replaces the scenario's, the
     commanded forces re-planned for it (the 6-direction test, ``hold_check_directions``).
+    ``rig``: a HoldRig of this grasp, friction, mass and step to re-aim instead of building
+    one. ``stop_when_decided``: stop once the object leaves the bounds (the verdict, not
+    held, is then known; the report's drifts and forces are those until then).
     """
-    from pydrake.math import RigidTransform
-    from pydrake.systems.analysis import Simulator
-
-    from .hands.kinematics import finger_position_indices, set_finger_positions
-    from .systems import save_recording, start_recording
-
     check_arguments(grasp, duration, friction, mass, friction_margin, time_step)
     ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
     spec = scenario.object
@@ -520,13 +525,33 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     f_cmd = commanded_forces(scenario, ev, friction_margin, gravity).forces_world
 
     wall = time.perf_counter()
-    rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass, meshcat, time_step, gravity)
+    if rig is None:
+        rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass, meshcat, time_step, gravity)
+    else:
+        if rig.evaluation is not ev or (rig.friction, rig.mass, rig.plant.time_step()) != (friction, mass,
+                                                                                          time_step):
+            raise HoldInputError("rig", "built for another grasp, friction, mass or time step")
+        if meshcat is not None:
+            raise HoldInputError("meshcat", "a rig is recorded only when built with it")
+        rig.aim(gravity, f_cmd)
+    return _run(rig, scenario, grasp, f_cmd, duration, friction, friction_margin, wall, meshcat, html_path,
+                stop_when_decided)
+
+
+def _run(rig: HoldRig, scenario, grasp: str, f_cmd, duration: float, friction: float, friction_margin: float,
+         wall: float, meshcat=None, html_path=None, stop_when_decided: bool = False) -> HoldReport:
+    """Simulate ``rig`` as aimed (see hold_check); ``wall``: the perf_counter the check started at."""
+    from pydrake.math import RigidTransform
+    from pydrake.systems.analysis import Simulator
+
+    from .systems import save_recording, start_recording
+
+    ev, spec, mass, gravity = rig.evaluation, scenario.object, rig.mass, rig.gravity
     plant, body = rig.plant, rig.body
     simulator = Simulator(rig.diagram)
     context = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(context)
-    set_finger_positions(plant, plant_context, rig.q_open, rig.fingers,
-                         finger_position_indices(plant, rig.fingers, rig.hand), rig.rest)
+    set_positions(rig, plant_context, rig.q_open)
     plant.SetFreeBodyPose(plant_context, body, RigidTransform())
     if mass != spec.mass:
         body.SetMass(plant_context, mass)  # (unit inertia kept: the inertia scales with it)
@@ -549,6 +574,7 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     samples = max(1, int(round(duration / SAMPLE_PERIOD)))
     settled_from = int(math.floor((1 - SETTLED_FRACTION) * samples))
     history, forces, others, efforts, slip, left_at, dropped_at = [], [], [], [], 0.0, None, None
+    stopped_at = None
     for k in range(samples + 1):
         if k:
             simulator.AdvanceTo(t_hold + k * duration / samples)
@@ -570,7 +596,10 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
         if drift > DROPPED_M:
             dropped_at = t
             break  # dropped: the rest would only measure a fall
-    if not forces:  # dropped before the settled window: report the last sample
+        if stop_when_decided and left_at is not None:
+            stopped_at = t
+            break
+    if not forces:  # stopped before the settled window: report the last sample
         forces, others, efforts = [last[0]], [last[1]], [last[2]]
     wall = time.perf_counter() - wall
     if rig.visualizer is not None:
@@ -578,15 +607,9 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
         save_recording(meshcat, rig.visualizer, html_path)
     contact = np.mean(forces, axis=0)
     force_error = float(np.abs(contact - f_cmd).max())
-    drift_max = max(h[1] for h in history)
-    angle_max = max(h[2] for h in history)
-    creep, creep_angle = creep_rates(history)
-    in_bounds = bool(drift_max <= HOLD_TRANSLATION_M and angle_max <= HOLD_ROTATION_DEG)
-    # Would it still be in bounds at HORIZON at the creep it ends with?
-    ahead = max(0.0, HORIZON_S - history[-1][0])
-    projected = (history[-1][1] + max(creep, 0.0) * ahead, history[-1][2] + max(creep_angle, 0.0) * ahead)
-    held = bool(in_bounds and dropped_at is None and projected[0] <= HOLD_TRANSLATION_M
-                and projected[1] <= HOLD_ROTATION_DEG)
+    v = verdict(history, dropped_at is not None)
+    drift_max, angle_max, creep, creep_angle = v.drift_m, v.rotation_deg, v.creep_m_per_s, v.creep_deg_per_s
+    in_bounds, projected, held = v.in_bounds, (v.projected_drift_m, v.projected_rotation_deg), v.held
     return HoldReport(
         grasp=grasp, held=held, translation_drift_m=drift_max, rotation_drift_deg=angle_max,
         joint_effort=float(np.mean(efforts)),
@@ -597,14 +620,44 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
         held_for_s=duration if left_at is None else left_at, dropped_at_s=dropped_at,
         duration_s=float(duration), friction=friction,
         design_friction=spec.friction / friction_margin, friction_margin=float(friction_margin),
-        mass=mass, design_mass=spec.mass, time_step_s=float(time_step), wall_time_s=wall,
+        mass=mass, design_mass=spec.mass, time_step_s=float(rig.plant.time_step()), wall_time_s=wall,
         in_bounds=in_bounds, creep_rate_m_per_s=creep, creep_rate_deg_per_s=creep_angle,
         projected_drift_m=projected[0], projected_rotation_deg=projected[1], horizon_s=HORIZON_S,
-        gravity=gravity.tolist(), history=history,
+        gravity=np.asarray(gravity, float).tolist(), history=history,
         tip_radius_m=float(np.max([f.radius for f in rig.fingers])),
         commanded_torque_ratio=(float(np.max(np.abs(rig.tau_grasp) / ev.effort, initial=0.0))
                                 if ev.effort is not None else 0.0),
-        mass_properties=build_object(spec).mass_properties)
+        mass_properties=build_object(spec).mass_properties, stopped_at_s=stopped_at)
+
+
+@dataclass
+class Verdict:
+    """The verdict of a hold's history: ``held`` = ``in_bounds`` (≤ 2 mm and ≤ 2° for the
+    whole hold), not dropped, and the creep measured over the hold's second half keeps it in
+    bounds until HORIZON_S (``projected_*``). Drifts [m], rotations [deg], rates per s."""
+
+    held: bool
+    in_bounds: bool
+    drift_m: float
+    rotation_deg: float
+    creep_m_per_s: float
+    creep_deg_per_s: float
+    projected_drift_m: float
+    projected_rotation_deg: float
+
+
+def verdict(history, dropped: bool = False) -> Verdict:
+    """The Verdict of ``history`` [(t [s], drift [m], rotation [deg]), …] from the hold's start;
+    ``dropped``: the object was 5 cm away at its end. A prefix of a history is the history of a
+    shorter hold (the same samples): the verdict a shorter check would give."""
+    drift, angle = max(h[1] for h in history), max(h[2] for h in history)
+    creep, creep_angle = creep_rates(history)
+    in_bounds = bool(drift <= HOLD_TRANSLATION_M and angle <= HOLD_ROTATION_DEG)
+    ahead = max(0.0, HORIZON_S - history[-1][0])  # where the creep it ends with takes it at HORIZON_S
+    projected = (history[-1][1] + max(creep, 0.0) * ahead, history[-1][2] + max(creep_angle, 0.0) * ahead)
+    held = bool(in_bounds and not dropped and projected[0] <= HOLD_TRANSLATION_M
+                and projected[1] <= HOLD_ROTATION_DEG)
+    return Verdict(held, in_bounds, drift, angle, creep, creep_angle, *projected)
 
 
 def creep_rates(history) -> tuple[float, float]:
@@ -618,13 +671,50 @@ def creep_rates(history) -> tuple[float, float]:
     return float(slope[0]), float(slope[1])
 
 
+@dataclass
+class InfeasibleDirection:
+    """A gravity direction no grasp forces at the contacts resist with friction μ/margin: not
+    held, nothing simulated. ``gravity`` in O [m/s²]; ``reason`` says why (the GFO's status)."""
+
+    grasp: str
+    gravity: list
+    reason: str
+    held: bool = False
+
+    def to_json(self) -> dict:
+        return {"grasp": self.grasp, "gravity": self.gravity, "held": False, "feasible": False,
+                "reason": self.reason}
+
+
 def hold_check_directions(scenario, evaluation=None, grasp: str = "final", directions: int = 6,
-                          **kwargs) -> list[HoldReport]:
+                          gravities=None, **kwargs) -> list[HoldReport | InfeasibleDirection]:
     """The field's gravity test (DexGraspNet): gravity of the scenario's magnitude along
-    +x, −x, +y, −y, +z, −z of O in turn (``directions`` of them), each with its own
-    re-planned commanded forces; one HoldReport per direction."""
+    +x, −x, +y, −y, +z, −z of O in turn (``directions`` of them; or the list ``gravities``, in
+    O [m/s²]), each with its own re-planned commanded forces, one Diagram for all: a
+    HoldReport per direction, or an InfeasibleDirection where no forces can hold it.
+    ``kwargs``: hold_check's (not ``gravity``, ``rig``, ``meshcat``)."""
+    from .evaluation import GfoInfeasibleError
+
     check_arguments(grasp, gravity_directions=directions)
+    check_arguments(grasp, **{k: v for k, v in kwargs.items() if k in ("duration", "friction", "mass",
+                                                                        "friction_margin", "time_step")})
     ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
-    g = float(np.linalg.norm(scenario.gravity))
-    return [hold_check(scenario, ev, grasp, gravity=g * np.asarray(d, float), **kwargs)
-            for d in GRAVITY_DIRECTIONS[:directions]]
+    if gravities is None:
+        g = float(np.linalg.norm(scenario.gravity))
+        gravities = [g * np.asarray(d, float) for d in GRAVITY_DIRECTIONS[:directions]]
+    margin = kwargs.get("friction_margin", FRICTION_MARGIN)
+    reports, rig = [], None
+    for gravity in gravities:
+        gravity = np.asarray(gravity, float)
+        try:
+            f_cmd = commanded_forces(scenario, ev, margin, gravity).forces_world
+        except GfoInfeasibleError as err:
+            reports.append(InfeasibleDirection(grasp, gravity.tolist(), str(err)))
+            continue
+        if rig is None:
+            spec = scenario.object
+            friction, mass = (float(kwargs.get(k) or getattr(spec, k)) for k in ("friction", "mass"))
+            rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass,
+                                     time_step=kwargs.get("time_step", TIME_STEP), gravity=gravity)
+        reports.append(hold_check(scenario, ev, grasp, gravity=gravity, rig=rig, **kwargs))
+    return reports

@@ -136,10 +136,9 @@ def _run(job: dict, row: dict) -> None:
 
     import yaml
 
-    from ..evaluation import GfoInfeasibleError
     from ..grasp_search import NoGraspFound, find_initial_grasp
     from ..hands.description import hand_path
-    from ..hold import GRAVITY_DIRECTIONS, hold_check
+    from ..hold import GRAVITY_DIRECTIONS, VALIDATION_DURATION, InfeasibleDirection, hold_check_directions
     from ..objects.spec import ObjectSpec, build_object
     from ..scenario import _build, load_scenario
     from ..sgi import run_sgi
@@ -194,15 +193,14 @@ def _run(job: dict, row: dict) -> None:
             if job["gravity_directions"]
             else [np.asarray(scenario.gravity, float)]
         )
-        for gravity in gravities:  # the field's gravity test, each direction with its own forces
-            try:
-                report = hold_check(scenario, result.final, "final", gravity=gravity)
-                held, drift, angle = bool(report.held), report.translation_drift_m, report.rotation_drift_deg
-            except GfoInfeasibleError:  # no forces at these contacts hold it against this gravity
-                held, drift, angle = False, float("nan"), float("nan")
-            row["hold_held"].append(held)
+        # The field's gravity test, each direction with its own forces, one Diagram for all.
+        reports = hold_check_directions(scenario, result.final, "final", gravities=gravities,
+                                        duration=VALIDATION_DURATION, stop_when_decided=True)
+        for gravity, report in zip(gravities, reports, strict=True):
+            feasible = not isinstance(report, InfeasibleDirection)  # no forces at the contacts resist it
+            row["hold_held"].append(bool(report.held))
             row["hold_gravity"].append(gravity.tolist())
-            row["hold_drift_m"].append(float(drift))
-            row["hold_rotation_deg"].append(float(angle))
+            row["hold_drift_m"].append(float(report.translation_drift_m) if feasible else float("nan"))
+            row["hold_rotation_deg"].append(float(report.rotation_drift_deg) if feasible else float("nan"))
         row["time_hold_s"] = time.perf_counter() - t
         row["held"] = all(row["hold_held"])

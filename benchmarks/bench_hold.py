@@ -1,0 +1,162 @@
+"""The hold check's verdicts and cost (#23): how short a hold gives the verdicts of the 2 s
+one, and what a 6-direction check costs.
+
+    python benchmarks/bench_hold.py [--grasps benchmarks/hold_grasps.json] [--workers 2]
+                                    [--limit N] [--update]
+
+Every grasp of the set (``hold_grasp_set.py``: init's search without its hold check) is held
+in the 6 gravity directions of ``hold --gravity-directions 6`` with the reference hold of
+2 s (the CLI's default), stopping only once a direction is out of bounds (then not held,
+whatever the length). A prefix of a hold's history is exactly the history a shorter hold
+records (the same fixed-step simulation, the same samples), so ``hold.verdict`` of each
+prefix is the verdict of a check with that ``duration``; the table compares them with the 2 s
+verdicts. Then the cost: one 6-direction check per grasp of a few, at the shorter duration the
+library uses, in wall seconds of one core and as a ratio to a cvxpy GFO re-solve timed in the
+same run (the project's yardstick). Writes results/bench/hold.{json,md}; ``--update`` also
+benchmarks/hold.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_init import ROOT, write_results, yardstick  # noqa: E402
+from hold_grasp_set import SETS  # noqa: E402
+
+REFERENCE_S = 2.0
+PREFIXES_S = (0.1, 0.2, 0.3, 0.5, 1.0)
+
+
+def _scenario(entry: dict):
+    """The Scenario of a grasp-set entry (its mesh file relative to the set's object file)."""
+    import yaml
+
+    from sgi_drake.scenario import load_scenario
+
+    path = {row: p for row, p, *_ in SETS}[entry["set"]]
+    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
+        yaml.safe_dump(entry["scenario"], f, sort_keys=False)
+    scenario = load_scenario(f.name)
+    Path(f.name).unlink()
+    scenario.object._base = str(path.parent)
+    return scenario
+
+
+def hold_grasp(entry: dict, duration: float = REFERENCE_S) -> dict:
+    """The 6 directions of one grasp: per direction feasible, dropped, the history, wall s."""
+    from sgi_drake.evaluation import evaluate
+    from sgi_drake.hold import InfeasibleDirection, hold_check_directions
+
+    scenario = _scenario(entry)
+    ev = evaluate(scenario)
+    t0 = time.perf_counter()
+    reports = hold_check_directions(scenario, ev, "initial", 6, duration=duration, stop_when_decided=True)
+    wall = time.perf_counter() - t0
+    out = []
+    for r in reports:
+        if isinstance(r, InfeasibleDirection):
+            out.append({"feasible": False, "reason": r.reason})
+            continue
+        out.append({"feasible": True, "held": r.held, "dropped": r.dropped_at_s is not None,
+                    "stopped_at_s": r.stopped_at_s, "wall_s": r.wall_time_s,
+                    "history": [[round(t, 4), d, a] for t, d, a in r.history]})
+    return {"set": entry["set"], "directions": out, "wall_s": wall}
+
+
+def prefix_verdicts(direction: dict) -> dict:
+    """The verdict of every prefix length (and the reference) of one direction's history."""
+    from sgi_drake.hold import verdict
+
+    if not direction["feasible"]:
+        return {str(T): False for T in (*PREFIXES_S, REFERENCE_S)}
+    h = direction["history"]
+    out = {}
+    for T in (*PREFIXES_S, REFERENCE_S):
+        prefix = [s for s in h if s[0] <= T + 1e-9]
+        # Stopped (out of bounds) or dropped before T: every longer hold is not held either.
+        ended = h[-1][0] < T - 1e-9
+        out[str(T)] = False if ended else verdict(prefix).held
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--grasps", type=Path, default=ROOT / "benchmarks" / "hold_grasps.json")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--limit", type=int, default=None)
+    parser.add_argument("--timing-grasps", type=int, default=6)
+    parser.add_argument("--update", action="store_true")
+    args = parser.parse_args()
+    entries = json.loads(args.grasps.read_text())[: args.limit]
+    t0 = time.perf_counter()
+    rows = []
+    with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool:
+        for k, row in enumerate(pool.map(hold_grasp, entries)):
+            rows.append(row)
+            shown = [d.get("held", "infeasible") for d in row["directions"]]
+            print(f"{k + 1}/{len(entries)} {row['set']}: {shown} {row['wall_s']:.1f} s", flush=True)
+    study_s = time.perf_counter() - t0
+    for row in rows:
+        for d in row["directions"]:
+            d["verdicts"] = prefix_verdicts(d)
+    # The cost of the library's 6-direction check, alone on one core.
+    from sgi_drake.hold import VALIDATION_DURATION
+
+    unit = yardstick()
+    timing = [hold_grasp(e, VALIDATION_DURATION)["wall_s"] for e in entries[: args.timing_grasps]]
+    results = {"yardstick_cvxpy_gfo_s": unit, "grasps": len(rows), "reference_s": REFERENCE_S,
+               "validation_duration_s": VALIDATION_DURATION, "study_wall_s": study_s,
+               "six_direction_wall_s": timing, "rows": [{k: v for k, v in r.items() if k != "directions"}
+                                                       | {"directions": [{k: v for k, v in d.items()
+                                                                          if k != "history"}
+                                                                         for d in r["directions"]]}
+                                                       for r in rows]}
+    write_results("hold", results, _table(results, rows, unit), args.update)
+
+
+def _table(results: dict, rows: list, unit: float) -> str:
+    directions = [d for r in rows for d in r["directions"]]
+    reference = [d["verdicts"][str(REFERENCE_S)] for d in directions]
+    lines = ["# The hold check: verdicts of shorter holds, and the 6-direction cost "
+             "(`python benchmarks/bench_hold.py`)", "",
+             f"{results['grasps']} grasps × 6 gravity directions = {len(directions)} checks "
+             f"({sum(not d['feasible'] for d in directions)} with no holding forces at μ/1.25: not held, "
+             f"not simulated); held at the {REFERENCE_S:g} s reference: {sum(reference)}.", "",
+             "| hold [s] | held | agree with 2 s | held only here | held only at 2 s |",
+             "|---|---|---|---|---|"]
+    for T in (*PREFIXES_S, REFERENCE_S):
+        v = [d["verdicts"][str(T)] for d in directions]
+        lines.append(f"| {T:g} | {sum(v)} | {sum(a == b for a, b in zip(v, reference, strict=True))} "
+                     f"| {sum(a and not b for a, b in zip(v, reference, strict=True))} "
+                     f"| {sum(b and not a for a, b in zip(v, reference, strict=True))} |")
+    per_set: dict = {}
+    for r in rows:
+        s = per_set.setdefault(r["set"], [0, 0, 0])
+        s[0] += 1
+        s[1] += sum(d["verdicts"][str(REFERENCE_S)] for d in r["directions"])
+        s[2] += all(d["verdicts"][str(REFERENCE_S)] for d in r["directions"])
+    lines += ["", "| grasp set | grasps | directions held (2 s) | grasps held in all 6 |",
+              "|---|---|---|---|"]
+    lines += [f"| {name} | {n} | {held} of {6 * n} | {every} |"
+              for name, (n, held, every) in per_set.items()]
+    t = np.array(results["six_direction_wall_s"])
+    lines += ["", f"A 6-direction check with the library's {results['validation_duration_s']:g} s hold "
+              f"(`hold_check_directions`, one Diagram for all directions, stopped once out of bounds), one "
+              f"core, {len(t)} grasps: median {np.median(t):.2f} s "
+              f"({np.median(t) / unit:.0f}× the yardstick, "
+              f"a cvxpy GFO re-solve of {unit * 1e3:.2f} ms in this run), max {t.max():.2f} s."]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
