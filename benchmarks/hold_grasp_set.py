@@ -41,8 +41,9 @@ def main() -> None:
     for row, path, hand, fingers, count in SETS:
         spec, block, gravity = load_object_file(path)
         t0 = time.perf_counter()
-        found, tally = gs.find_initial_grasps(spec, block, 0, gravity, count=max(1, round(count * args.scale)),
-                                              attempts=20 * count, time_limit=3600, hand=hand,
+        count = max(1, round(count * args.scale))
+        found, tally = gs.find_initial_grasps(spec, block, 0, gravity, count=count, attempts=20 * count,
+                                              time_limit=3600, hand=hand,
                                               fingers=fingers.split(",") if fingers else None, hold=False)
         print(f"{row}: {len(found)} grasps in {time.perf_counter() - t0:.1f} s ({tally[:160]})", flush=True)
         grasps += [{"set": row, "scenario": data} for _, data in found]

@@ -801,7 +801,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _is_grasp_error(err: Exception) -> bool:
     """An infeasible GFO or a failed IK at a scenario's own grasp (bad input, exit 2)."""
-    evaluation, kinematics = sys.modules.get("sgi_drake.evaluation"), sys.modules.get("sgi_drake.kinematics")
+    evaluation = sys.modules.get("sgi_drake.evaluation")
+    kinematics = sys.modules.get("sgi_drake.hands.kinematics")
     return ((evaluation is not None and isinstance(err, evaluation.GfoInfeasibleError))
             or (kinematics is not None and isinstance(err, kinematics.IkError)))
 

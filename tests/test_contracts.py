@@ -181,6 +181,17 @@ def test_initial_q_outside_the_limits(tmp_path):
     _refused(proc, "initial_q[4]", "outside the joint's limits")
 
 
+@pytest.mark.parametrize("command", ["run", "sensitivity", "hold", "simulate"])
+def test_an_unreachable_initial_grasp_is_bad_input(tmp_path, command):
+    """The wrist 0.8 m away: every command names the finger and the distance, exit 2 (#26)."""
+    import yaml
+
+    data = yaml.safe_load(CYLINDER.read_text())
+    data["wrist_xyz"][0] += 0.8
+    proc = run_cli(command, _scenario(tmp_path, yaml.safe_dump(data)))
+    _refused(proc, "thumb: fingertip cannot reach its contact point (remaining distance 7")
+
+
 def test_initial_grasp_breaking_the_margins(tmp_path):
     proc = run_cli("run", _scenario(tmp_path, _edited(sgi__joint_margin=0.3)), "--out", tmp_path / "o")
     _refused(proc, "joint_margin")
