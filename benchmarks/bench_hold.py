@@ -95,14 +95,22 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--limit", type=int, default=None)
     parser.add_argument("--timing-grasps", type=int, default=6)
+    parser.add_argument("--rows", type=Path, default=ROOT / "results" / "bench" / "hold_rows.jsonl",
+                        help="every grasp's histories, one JSON line each, written as they come")
+    parser.add_argument("--resume", action="store_true", help="keep the rows --rows has, run the rest")
     parser.add_argument("--update", action="store_true")
     args = parser.parse_args()
     entries = json.loads(args.grasps.read_text())[: args.limit]
+    args.rows.parent.mkdir(parents=True, exist_ok=True)
+    rows = ([json.loads(line) for line in args.rows.read_text().splitlines()]
+            if args.resume and args.rows.exists() else [])
     t0 = time.perf_counter()
-    rows = []
-    with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool:
-        for k, row in enumerate(pool.map(hold_grasp, entries)):
+    with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool, \
+            open(args.rows, "a" if rows else "w") as out:
+        for k, row in enumerate(pool.map(hold_grasp, entries[len(rows):]), start=len(rows)):
             rows.append(row)
+            out.write(json.dumps(row) + "\n")
+            out.flush()
             shown = [d.get("held", "infeasible") for d in row["directions"]]
             print(f"{k + 1}/{len(entries)} {row['set']}: {shown} {row['wall_s']:.1f} s", flush=True)
     study_s = time.perf_counter() - t0

@@ -289,6 +289,8 @@ def cmd_init(args) -> int:
         raise InputError(f"--count: must be between 1 and 10000, got {args.count}")
     if not 1 <= args.workers <= 256:
         raise InputError(f"--workers: must be between 1 and 256, got {args.workers}")
+    if not 0 <= args.gravity_directions <= 6:
+        raise InputError(f"--gravity-directions: expected 0 to 6, got {args.gravity_directions}")
     count = args.count or 1
     out = Path(args.out)
     if args.count is None:
@@ -318,9 +320,11 @@ def cmd_init(args) -> int:
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     found, tally = find_initial_grasps(spec, block, args.seed, gravity, count=count, attempts=args.attempts,
                                        time_limit=args.time_limit, name=name, progress=progress,
-                                       hand=args.hand, fingers=fingers, workers=args.workers)
+                                       hand=args.hand, fingers=fingers, workers=args.workers,
+                                       gravity_directions=args.gravity_directions)
     options = ((f" --hand {args.hand}" if args.hand else "")
                + (f" --fingers {args.fingers}" if fingers else "")
+               + (f" --gravity-directions {args.gravity_directions}" if args.gravity_directions else "")
                + (f" --count {args.count}" if args.count else ""))
     for path, (grasp, data) in zip(outputs, found, strict=False):
         if os.path.isabs(data.get("hand", "")):  # a hand YAML: relative to the written scenario
@@ -749,6 +753,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="a packaged hand (dlr_hit_ii, the default) or a hand description YAML")
     init.add_argument("--fingers", metavar="A,B,C", default=None,
                       help="the fingers to grasp with, comma-separated (default: all the hand's)")
+    init.add_argument("--gravity-directions", type=int, default=0, metavar="N",
+                      help="also ask that the contacts can hold the object against gravity along each of "
+                      "the first N of +x, -x, +y, -y, +z, -z of O (the GFO, as `hold --gravity-directions "
+                      "N` tests it; default 0: the object file's gravity only)")
     init.add_argument("--quiet", action="store_true")
     init.set_defaults(func=cmd_init)
 

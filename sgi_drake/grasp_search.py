@@ -164,6 +164,12 @@ def _rotation_between(a, b) -> np.ndarray:
     return Rotation.align_vectors([b], [a])[0].as_matrix()
 
 
+def _direction_name(d) -> str:
+    """"+x", "−z", … of a unit axis (3,)."""
+    axis = int(np.argmax(np.abs(d)))
+    return ("+" if d[axis] > 0 else "−") + "xyz"[axis]
+
+
 def _rotation(rotvec) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
@@ -175,15 +181,18 @@ class GraspSearch:
 
     ``spec``: the object's ``ObjectSpec``; ``hand``: a ``Hand``; ``fingers``: names (default
     all); ``gravity`` (3,) in O [m/s²]; ``hold``: whether the full checks end with the
-    simulated hold check."""
+    simulated hold check; ``gravity_directions`` N > 0: the cheap checks also ask the GFO to
+    hold the object against gravity of the same magnitude along the first N of the hold
+    check's directions (+x, −x, +y, −y, +z, −z of O), as the validation will."""
 
-    def __init__(self, spec, hand, fingers=None, gravity=(0.0, 0.0, -9.81), hold: bool = True):
+    def __init__(self, spec, hand, fingers=None, gravity=(0.0, 0.0, -9.81), hold: bool = True,
+                 gravity_directions: int = 0):
         from .collision import CollisionChecker
         from .gfo import GfoSolver
         from .grasp import external_wrench
         from .grasp_fit import ContactFit
         from .hands.kinematics import HandKinematics
-        from .hold import FRICTION_MARGIN
+        from .hold import FRICTION_MARGIN, GRAVITY_DIRECTIONS
         from .objects.spec import build_object
 
         self.spec, self.hand, self.hold = spec, hand, hold
@@ -195,6 +204,9 @@ class GraspSearch:
         self.checker = CollisionChecker(obj, hand=hand, fingers=fingers)
         self.w_ext = external_wrench(spec.mass, self.gravity)
         self.weight = spec.mass * float(np.linalg.norm(self.gravity))
+        g = float(np.linalg.norm(self.gravity))
+        self.other_loads = [(d, external_wrench(spec.mass, g * np.asarray(d, float)))
+                            for d in GRAVITY_DIRECTIONS[:gravity_directions]]
         self.gfo = GfoSolver(len(self.names), spec.friction / FRICTION_MARGIN)
         self.q_lower = kin.lower + JOINT_MARGIN
         self.q_upper = kin.upper - JOINT_MARGIN
@@ -394,12 +406,27 @@ class GraspSearch:
         needed = kin.radius[:, None] + kin.radius[None] + MIN_CLEARANCE
         if (apart + np.eye(len(apart)) * 1e9 < needed).any():
             return None, "two fingertips touch each other"
-        result = self.gfo.solve(grasp_matrix(points, frames_from_normals(normals)), self.w_ext)
+        F, why = self.loads_held(grasp_matrix(points, frames_from_normals(normals)))
+        if why is not None:
+            return None, why
+        return _Candidate(index, F, points, q, R_HO, p_HO), None
+
+    def loads_held(self, G) -> tuple[float, str | None]:
+        """The GFO at the contacts of grasp matrix ``G`` (6, 3nc) with friction μ/1.25: F [N]
+        against the planned gravity, and None, or why the contacts fail it or one of the other
+        gravity directions asked (infeasible, or more than MAX_FORCE_RATIO× the weight)."""
+        result = self.gfo.solve(G, self.w_ext)
         if not result.optimal:
-            return None, "the contacts cannot hold the object with friction μ/1.25 (GFO)"
+            return np.nan, "the contacts cannot hold the object with friction μ/1.25 (GFO)"
         if result.F > MAX_FORCE_RATIO * self.weight:
-            return None, f"the contacts need more than {MAX_FORCE_RATIO:g}× the object's weight (GFO, μ/1.25)"
-        return _Candidate(index, float(result.F), points, q, R_HO, p_HO), None
+            return result.F, (f"the contacts need more than {MAX_FORCE_RATIO:g}× the object's weight "
+                              "(GFO, μ/1.25)")
+        for d, w_ext in self.other_loads:  # ~50 µs each: a direction the validation will test
+            other = self.gfo.solve(G, w_ext)
+            if not other.optimal or other.F > MAX_FORCE_RATIO * self.weight:
+                return result.F, ("the contacts cannot hold the object against gravity along "
+                                  f"{_direction_name(d)} (GFO, μ/1.25, ≤ {MAX_FORCE_RATIO:g}× its weight)")
+        return float(result.F), None
 
     # --- one round ------------------------------------------------------------------------
     def run_round(self, seed: int, attempt: int, name: str = "grasp", t0: float | None = None) -> RoundResult:
@@ -561,11 +588,11 @@ def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]
 _WORKER: dict = {}  # a pool worker's GraspSearch (built once by _worker_start)
 
 
-def _worker_start(spec, hand, fingers, gravity, hold) -> None:
+def _worker_start(*setup) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver stops the pool itself
-    _WORKER["search"] = GraspSearch(spec, hand, fingers, gravity, hold)
+    _WORKER["search"] = GraspSearch(*setup)
 
 
 def _worker_round(seed: int, attempt: int, name: str) -> RoundResult:
@@ -606,7 +633,8 @@ def _rounds(search: GraspSearch | None, setup: tuple, seed: int, attempts: int, 
 def find_initial_grasps(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0.0, -9.81), count: int = 1,
                         attempts: int = 40, time_limit: float = 120.0, name: str = "grasp", progress=None,
                         hand: str | None = None, fingers=None, models: dict | None = None, workers: int = 1,
-                        hold: bool = True) -> tuple[list[tuple[InitialGrasp, dict]], str]:
+                        hold: bool = True, gravity_directions: int = 0
+                        ) -> tuple[list[tuple[InitialGrasp, dict]], str]:
     """Up to ``count`` distinct grasps of the object ``spec`` (ObjectSpec; ``obj_spec_data`` its
     YAML block) for ``seed`` with ``hand`` (a packaged hand's name or a hand YAML path; default
     the DLR/HIT II) and ``fingers`` (names; default all), each with the complete scenario (a
@@ -614,15 +642,18 @@ def find_initial_grasps(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 
     ``attempts`` rounds and about ``time_limit`` s. ``progress(line)`` hears one line per round.
     ``workers`` > 1 runs rounds on that many spawned processes (the same grasps). ``models``, a
     dict kept by the caller, holds the search's models between calls (a batch worker builds
-    them once). ``hold=False`` leaves out the simulated hold check (not for ``init``)."""
+    them once). ``hold=False`` leaves out the simulated hold check (not for ``init``);
+    ``gravity_directions`` N > 0 asks that the contacts can hold the object against gravity
+    along each of the hold check's first N directions too (GraspSearch)."""
     from .hands import load_hand
 
     t0 = time.perf_counter()
     hand_model = load_hand(hand)
-    setup = (spec, hand_model, list(fingers or []) or None, tuple(float(g) for g in gravity), hold)
+    setup = (spec, hand_model, list(fingers or []) or None, tuple(float(g) for g in gravity), hold,
+             int(gravity_directions))
     models = {} if models is None else models
     key = (hand_model.source, tuple(fingers or ()), spec.geometry_key(), setup[3], hold, spec.mass,
-           spec.friction)
+           spec.friction, setup[5])
     search = models.get(key)
     if search is None and workers <= 1:
         search = models[key] = GraspSearch(*setup)
@@ -673,11 +704,11 @@ def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0
                        attempts: int = 40, time_limit: float = 120.0, name: str = "grasp",
                        progress=None, hand: str | None = None, fingers=None,
                        models: dict | None = None, workers: int = 1,
-                       hold: bool = True) -> tuple[InitialGrasp, dict]:
+                       hold: bool = True, gravity_directions: int = 0) -> tuple[InitialGrasp, dict]:
     """The first grasp ``find_initial_grasps`` finds (see there) and its scenario (a dict).
     Raises NoGraspFound, counting the reasons, when no round finds one within the budget."""
     found, tally = find_initial_grasps(spec, obj_spec_data, seed, gravity, 1, attempts, time_limit, name,
-                                       progress, hand, fingers, models, workers, hold)
+                                       progress, hand, fingers, models, workers, hold, gravity_directions)
     if not found:
         raise NoGraspFound(f"no feasible grasp in {tally}")
     return found[0]

@@ -6,33 +6,9 @@ The models ship in ``models/`` (a ROS-style package named ``sgi_drake``), so
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 
-
-def models_dir() -> Path:
-    """The folder holding ``package.xml`` of the ``sgi_drake`` model package."""
-    from .resources import data_dir
-
-    override = os.environ.get("SGI_DRAKE_MODELS")
-    path = Path(override) if override else data_dir("models")
-    if not (path / "package.xml").is_file():
-        raise FileNotFoundError(
-            f"sgi_drake models not found: {path / 'package.xml'} is missing "
-            "(reinstall sgi-drake, or set SGI_DRAKE_MODELS to a models/ folder)"
-        )
-    return path
-
-
-def make_parser(plant):
-    """A ``Parser`` for ``plant`` that resolves ``package://sgi_drake`` locally."""
-    from pydrake.multibody.parsing import Parser
-
-    parser = Parser(plant)
-    parser.package_map().Add("sgi_drake", str(models_dir()))
-    return parser
+from .resources import make_parser, models_dir  # noqa: F401 (their old home: sgi_drake.models.X)
 
 
 def add_hand(plant, parser=None, name: str | None = None, hand=None):

@@ -6,7 +6,6 @@ value raises ``ScenarioError`` naming the file and the key.
 
 from __future__ import annotations
 
-import functools
 import math
 import re
 from dataclasses import MISSING, dataclass, field, fields
@@ -16,6 +15,7 @@ import numpy as np
 
 from .hands import HandError, load_hand
 from .objects.spec import ObjectError, ObjectSpec, build_object, check_object
+from .yaml_io import MAX_YAML_BYTES, YamlError, read_yaml
 
 # The default hand's parameter count (5 contacts × 2 + the wrist's 6); a scenario's own is
 # ``Scenario.num_parameters``.
@@ -28,7 +28,7 @@ class ScenarioError(ValueError):
 
 
 # A scenario is a few kB; anything larger is not one (and YAML would take its time).
-MAX_SCENARIO_BYTES = 1_000_000
+MAX_SCENARIO_BYTES = MAX_YAML_BYTES
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
@@ -320,49 +320,12 @@ def _validate(s: Scenario) -> None:
     _require(g.collision_margin >= -0.005, "sgi.collision_margin", "must be >= -0.005 m")
 
 
-@functools.cache
-def _yaml_loader():
-    import yaml
-
-    class NoAliasLoader(yaml.SafeLoader):
-        """SafeLoader without aliases: ``*name`` can expand a few bytes into gigabytes."""
-
-        def compose_node(self, parent, index):
-            if self.check_event(yaml.AliasEvent):
-                mark = self.peek_event().start_mark
-                raise ScenarioError(f"line {mark.line + 1}: YAML aliases (*name) are not allowed "
-                                    "in a scenario")
-            return super().compose_node(parent, index)
-
-    return NoAliasLoader
-
-
 def _read_yaml(path: Path):
-    import yaml
-
+    """yaml_io.read_yaml, its errors as ScenarioError."""
     try:
-        if path.is_dir():
-            raise ScenarioError(f"{path}: is a directory, not a YAML file")
-        with open(path, "rb") as stream:
-            raw = stream.read(MAX_SCENARIO_BYTES + 1)
-    except OSError as err:
-        raise ScenarioError(f"{path}: cannot read: {err.strerror}") from None
-    if len(raw) > MAX_SCENARIO_BYTES:
-        raise ScenarioError(f"{path}: larger than {MAX_SCENARIO_BYTES // 1000} kB: not a scenario file")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as err:
-        raise ScenarioError(f"{path}: not UTF-8 text (byte 0x{raw[err.start]:02x} at offset "
-                            f"{err.start})") from None
-    try:
-        return yaml.load(text, Loader=_yaml_loader())  # noqa: S506 (a SafeLoader)
-    except ScenarioError as err:
-        raise ScenarioError(f"{path}: {err}") from None
-    except yaml.YAMLError as err:
-        message = " ".join(str(err).split())
-        raise ScenarioError(f"{path}: malformed YAML: {message[:200]}") from None
-    except RecursionError:
-        raise ScenarioError(f"{path}: malformed YAML: nested too deeply") from None
+        return read_yaml(path)
+    except YamlError as err:
+        raise ScenarioError(str(err)) from None
 
 
 def load_object_file(path: str | Path) -> tuple[ObjectSpec, dict, list[float]]:

@@ -195,6 +195,41 @@ def test_count_refuses_a_file_as_its_folder(tmp_path):
     proc = run_cli("init", SPHERE, "--count", 2, "--out", target, "--quiet")
     assert proc.returncode == 2 and "with --count, --out is a folder" in proc.stderr
     for option, value, fragment in (("--count", 0, "--count: must be between 1 and 10000"),
-                                    ("--workers", 0, "--workers: must be between 1 and 256")):
+                                    ("--workers", 0, "--workers: must be between 1 and 256"),
+                                    ("--gravity-directions", 7, "--gravity-directions: expected 0 to 6")):
         proc = run_cli("init", SPHERE, option, value, "--out", tmp_path / "d", "--quiet")
         assert proc.returncode == 2 and fragment in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_gravity_directions_screen_contact_sets_as_the_validation_will(tmp_path):
+    """#23: with gravity_directions=6 the cheap checks refuse a contact set that no forces at
+    μ/1.25 hold against gravity along one of ±x, ±y, ±z (the committed three-finger sphere
+    grasp: cvxpy finds it infeasible in 5 of 6), and every grasp found so is feasible in all
+    six for cvxpy, an independent solver."""
+    import yaml
+    from conftest import cvxpy_gfo
+
+    from sgi_drake.evaluation import evaluate
+    from sgi_drake.grasp import external_wrench
+    from sgi_drake.grasp_search import GraspSearch, find_initial_grasps
+    from sgi_drake.hold import GRAVITY_DIRECTIONS
+
+    def feasible_in(G) -> list[bool]:
+        return [cvxpy_gfo(G, external_wrench(0.2, 9.81 * np.asarray(d, float)), np.full(3, 0.8 / 1.25))[0]
+                in ("optimal", "optimal_inaccurate") for d in GRAVITY_DIRECTIONS]
+
+    committed = evaluate(load_scenario(diagrams_dir() / "sphere_three.yaml"))
+    assert sum(feasible_in(committed.G)) == 1
+    spec, block, gravity = load_object_file(SPHERE)
+    six = GraspSearch(spec, load_hand(None), THREE, gravity, hold=False, gravity_directions=6)
+    F, why = six.loads_held(committed.G)
+    assert why is not None and "against gravity along +x" in why and F > 0
+    planned = GraspSearch(spec, load_hand(None), THREE, gravity, hold=False)
+    assert planned.loads_held(committed.G)[1] is None
+    found, _ = find_initial_grasps(spec, block, 0, gravity, count=2, attempts=20, fingers=THREE, hold=False,
+                                   gravity_directions=6)
+    assert len(found) == 2
+    for k, (_, data) in enumerate(found):
+        path = tmp_path / f"g{k}.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        assert all(feasible_in(evaluate(load_scenario(path)).G))

@@ -166,6 +166,7 @@ def _run(job: dict, row: dict) -> None:
             fingers=list(job["fingers"]) or None,
             models=_MODELS,
             hold=job.get("init_hold", True),
+            gravity_directions=(job["gravity_directions"] or 0) if job["hold"] else 0,  # as validated
         )
     except NoGraspFound as err:
         row["time_init_s"] = time.perf_counter() - t

@@ -15,7 +15,9 @@ Schema (paths relative to the manifest; keys marked * are required)::
     grasps_per_object: 4        # initial grasps from `init` with seeds seed, seed+1, …
     seed: 0
     mode: corrected             # or paper
-    validate: {hold: true, gravity_directions: 6}   # the hold check of the final grasp
+    validate: {hold: true, gravity_directions: 6}   # the hold check of the final grasp, in each
+                                # of 6 gravity directions (0: the object's gravity only); init then
+                                # asks for contacts the GFO can hold in all of them
     init: {attempts: 200, time_limit: 900, hold: true}   # `sgi-drake init`'s budget per grasp;
                                 # hold: false leaves out init's own simulated hold check of each
                                 # candidate (validate still checks the final grasp)

@@ -125,7 +125,7 @@ class Hand:
 
 def packaged_hands() -> dict[str, Path]:
     """{name: description file} of the hands shipped in the models folder."""
-    from ..models import models_dir
+    from ..resources import models_dir
 
     out = {}
     for path in sorted(models_dir().rglob(f"*{HAND_SUFFIX}")):
@@ -158,11 +158,11 @@ def load_hand(ref: str | None = None, base: str | Path | None = None) -> Hand:
 
 @functools.lru_cache(maxsize=16)
 def _load(path: str, content: bytes) -> Hand:
-    from ..scenario import ScenarioError, _read_yaml
+    from ..yaml_io import YamlError, read_yaml
 
     try:
-        data = _read_yaml(Path(path))
-    except ScenarioError as err:
+        data = read_yaml(Path(path))
+    except YamlError as err:
         raise HandError(str(err)) from None
     try:
         return _check(data, Path(path))
@@ -268,7 +268,7 @@ def _model_plant(model: str, frames: tuple = ()):
     """The model alone in a MultibodyPlant (finalized), to check names and read limits."""
     from pydrake.multibody.plant import MultibodyPlant
 
-    from ..models import make_parser
+    from ..resources import make_parser
 
     plant = MultibodyPlant(time_step=0.0)
     try:
