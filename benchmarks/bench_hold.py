@@ -149,14 +149,26 @@ def _table(results: dict, rows: list, unit: float) -> str:
                      f"| {sum(b and not a for a, b in zip(v, reference, strict=True))} |")
     per_set: dict = {}
     for r in rows:
-        s = per_set.setdefault(r["set"], [0, 0, 0])
+        s = per_set.setdefault(r["set"], [0, 0, 0, 0, 0, 0])
         s[0] += 1
         s[1] += sum(d["verdicts"][str(REFERENCE_S)] for d in r["directions"])
         s[2] += all(d["verdicts"][str(REFERENCE_S)] for d in r["directions"])
-    lines += ["", "| grasp set | grasps | directions held (2 s) | grasps held in all 6 |",
-              "|---|---|---|---|"]
-    lines += [f"| {name} | {n} | {held} of {6 * n} | {every} |"
-              for name, (n, held, every) in per_set.items()]
+        for d in r["directions"]:
+            if not d["feasible"]:
+                s[3] += 1
+            elif d["history"][-1][0] < REFERENCE_S - 1e-9 or d["dropped"]:
+                s[4] += 1
+            elif not d["verdicts"][str(REFERENCE_S)]:
+                s[5] += 1
+    lines += ["", "Why a direction is not held: no forces at the contacts resist that gravity at μ/1.25 "
+              "(the GFO is infeasible: not force closure for that wrench), the object leaves the "
+              "2 mm / 2° bounds (or drops) within the 2 s, or it stays in bounds but its creep over the "
+              "second second "
+              "reaches them before 60 s.", "",
+              "| grasp set | grasps | directions held (2 s) | grasps held in all 6 | not held: no forces "
+              "| left the bounds | creep |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| {name} | {n} | {held} of {6 * n} | {every} | {gfo} | {left} | {creep} |"
+              for name, (n, held, every, gfo, left, creep) in per_set.items()]
     t = np.array(results["six_direction_wall_s"])
     lines += ["", f"A 6-direction check with the library's {results['validation_duration_s']:g} s hold "
               f"(`hold_check_directions`, one Diagram for all directions, stopped once out of bounds), one "

@@ -80,7 +80,9 @@ MAX_FRICTION_MARGIN = 100.0
 TIME_STEP_RANGE = (1e-5, 5e-3)  # s
 GRAVITY_DIRECTIONS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
 GRASPS = ("initial", "final")
-VALIDATION_DURATION = 0.5  # s: the hold of the 6-direction validation (benchmarks/hold.md)
+# s: the batch's validation hold, the CLI's default; shorter holds give other verdicts
+# (benchmarks/hold.md: SAP's creep of these grasps often sets in after the first second).
+VALIDATION_DURATION = 2.0
 
 
 class HoldInputError(ValueError):

@@ -119,6 +119,54 @@ def test_hand_over_schedule():
     assert all(b >= a for a, b in zip(s, s[1:], strict=False))
 
 
+def test_the_schedule_in_drake_primitives_is_the_quintic_hand_over(cylinder):
+    """The rig's TrajectorySources and fixture, evaluated in the Diagram, against the module
+    notes' formulas: the fingers' desired state on the quintic from q_open to q_touch, the
+    feedforward faded in by load_fraction, the fixture (a 20 Hz critically damped spring to the
+    grasp pose plus the weight, at the object's origin) faded out by it."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.multibody.math import SpatialVelocity
+
+    from sgi_drake.hold import CLOSE_TIME, build_hold_diagram, commanded_forces
+
+    ev = grasp_evaluation(cylinder, "initial")
+    rig = build_hold_diagram(cylinder, ev, commanded_forces(cylinder, ev).forces_world, 0.8, 0.2)
+    act, plant = rig.actuation, rig.plant
+    context = rig.diagram.CreateDefaultContext()
+    pc = plant.GetMyMutableContextFromRoot(context)
+    X_WO = RigidTransform(RollPitchYaw(0.01, -0.02, 0.015), [1e-3, -2e-3, 5e-4])
+    plant.SetFreeBodyPose(pc, rig.body, X_WO)
+    plant.SetFreeBodySpatialVelocity(pc, rig.body, SpatialVelocity([0.1, 0.2, -0.1], [0.01, 0.0, -0.02]))
+    dq = ev.q - rig.q_open
+    omega = 2 * np.pi * 20.0
+    inertia = rig.body.default_rotational_inertia().CalcPrincipalMomentsOfInertia().max()
+    x = plant.GetPositionsAndVelocities(pc, rig.body.model_instance())
+    rotvec = X_WO.rotation().ToAngleAxis().angle() * X_WO.rotation().ToAngleAxis().axis()
+    spring = np.concatenate([-inertia * omega**2 * rotvec - 2 * inertia * omega * x[7:10],
+                             -0.2 * (np.asarray(cylinder.gravity) + omega**2 * x[4:7]
+                                     + 2 * omega * x[10:13])])
+    v0 = rig.body.floating_velocities_start_in_v()
+    torques = []
+    for t in (0.0, 0.04, 0.1, CLOSE_TIME, 0.2, 0.26, 0.3, 1.0):
+        context.SetTime(t)
+        u = min(max(t / CLOSE_TIME, 0), 1)
+        s, ds = u**3 * (10 - 15 * u + 6 * u * u), 30 * u * u * (1 - u) ** 2
+        desired = plant.get_desired_state_input_port(rig.hand).Eval(pc)
+        expected = np.concatenate([act.positions @ (rig.q_open + s * dq) + act.offsets,
+                                   act.positions @ (ds / CLOSE_TIME * dq)])
+        assert np.allclose(desired, expected, atol=1e-12), t
+        torques.append(plant.get_actuation_input_port(rig.hand).Eval(pc))
+        wrench = plant.get_applied_generalized_force_input_port().Eval(pc)
+        fade = 1 - load_fraction(t)
+        # (rtol: the fixture's rotation spring acts on 2·q_xyz, the rotation vector to third order)
+        assert np.allclose(wrench[v0 : v0 + 6], fade * spring, rtol=1e-4, atol=1e-9), t
+        assert not np.any(np.delete(wrench, range(v0, v0 + 6)))
+    feedforward = torques[-1] - torques[0]
+    assert np.allclose(feedforward, act.torques @ rig.tau_grasp, atol=1e-12)
+    for t, tau in zip((0.0, 0.04, 0.1, CLOSE_TIME, 0.2, 0.26, 0.3, 1.0), torques, strict=True):
+        assert np.allclose(tau - torques[0], load_fraction(t) * feedforward, atol=1e-12), t
+
+
 @pytest.mark.parametrize("kwargs, field", [
     ({"grasp": "middle"}, "grasp"),
     ({"duration": 0.0}, "duration"),
