@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .hands.kinematics import finger_position_indices, set_finger_positions
+from .hands.kinematics import finger_position_indices, resting_fingers, set_finger_positions
 from .models import add_hand, add_object, make_parser
 
 # A fingertip may overlap the object it touches by this much (numerical contact) [m].
@@ -76,8 +76,7 @@ class CollisionChecker:
         self._tip_of = {f.tip_link: f.name for f in self.fingers}
         self.query_distance = query_distance
         self._index = finger_position_indices(plant, self.fingers)
-        unused = [f for f in self.hand.fingers if f not in self.fingers]
-        self._rest = (unused, finger_position_indices(plant, unused))
+        self._rest = resting_fingers(plant, self.hand, self.fingers)
 
     def set_state(self, q: np.ndarray, X_HO) -> None:
         set_finger_positions(self.plant, self.plant_context, q, self.fingers, self._index, self._rest)

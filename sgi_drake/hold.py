@@ -431,7 +431,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     from pydrake.trajectories import PiecewisePolynomial
 
     from .evaluation import fingertip_targets, rpy_matrix
-    from .hands.kinematics import actuation
+    from .hands.kinematics import actuation, resting_fingers
     from .systems import add_visualizer
 
     ev = evaluation
@@ -490,11 +490,8 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     visualizer = add_visualizer(builder, scene_graph, meshcat)
     diagram = builder.Build()
     diagram.set_name("hold_check")
-    unused = [f for f in kin.hand.fingers if f not in kin.fingers]
-    from .hands.kinematics import finger_position_indices
-
     rig = HoldRig(diagram, plant, hand, body, visualizer, q_open, t_H @ R_WH.T + ev.p[-6:-3], kin.fingers,
-                  (unused, finger_position_indices(plant, unused, hand)), ev, mass, friction, act, torques,
+                  resting_fingers(plant, kin.hand, kin.fingers, hand), ev, mass, friction, act, torques,
                   weight, v0)
     rig.aim(scenario.gravity if gravity is None else gravity, forces_W)
     return rig

@@ -144,6 +144,7 @@ class Sgi:
         self.delta = scenario.sgi.delta
         self.joint_margin = scenario.sgi.joint_margin
         self.collision_margin = scenario.sgi.collision_margin
+        self.reach = self.problem.kinematics.reach()
 
     # --- checks -----------------------------------------------------------------------
     def clearance(self, p, q) -> float:
@@ -151,12 +152,13 @@ class Sgi:
 
     def _clearance_after(self, ev: Evaluation, ev_new: Evaluation, dp) -> float:
         """The clearance at ev_new, or a lower bound when a motion bound vouches for it: no
-        point of the hand moves more than d = ‖Δp_xyz‖ + 0.3 m·Σ|Δrpy| + 0.12 m·Σ|Δq|
-        (0.3 m bounds the hand's reach from the wrist, 0.12 m a finger's), so the clearance
-        falls by at most 2d. The SceneGraph query runs when the bound comes within 2 mm of
-        the margin."""
-        d = (np.linalg.norm(dp[-6:-3]) + 0.3 * np.abs(dp[-3:]).sum()
-             + 0.12 * np.abs(ev_new.q - ev.q).sum())
+        point of the hand moves more than d = ‖Δp_xyz‖ + R_hand·Σ|Δrpy| + R_finger·Σ|Δq|
+        (the hand's reach from the wrist and a finger's from its joints, HandKinematics.reach;
+        the DLR/HIT II's description says 0.3 m and 0.12 m), so the clearance falls by at most
+        2d. The SceneGraph query runs when the bound comes within 2 mm of the margin."""
+        hand, finger = self.reach
+        d = (np.linalg.norm(dp[-6:-3]) + hand * np.abs(dp[-3:]).sum()
+             + finger * np.abs(ev_new.q - ev.q).sum())
         bound = self.records[-1].min_collision_distance - 2 * d
         if bound > self.collision_margin + 0.002:
             return bound

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .hands.kinematics import actuation, finger_position_indices, set_finger_positions
+from .hands.kinematics import actuation, finger_position_indices, resting_fingers, set_finger_positions
 from .models import add_hand, add_object, make_parser
 
 WRIST_JOINTS = ("wrist_x", "wrist_y", "wrist_z", "wrist_yaw", "wrist_pitch", "wrist_roll")
@@ -257,10 +257,9 @@ def set_initial_state(sgi_hand: SgiHand, context) -> None:
         else:
             joint.set_angle(plant_context, value)
     kin = controller.problem.kinematics
-    unused = [f for f in kin.hand.fingers if f not in kin.fingers]
     set_finger_positions(plant, plant_context, ev.q, kin.fingers,
                          finger_position_indices(plant, kin.fingers, sgi_hand.hand),
-                         (unused, finger_position_indices(plant, unused, sgi_hand.hand)))
+                         resting_fingers(plant, kin.hand, kin.fingers, sgi_hand.hand))
 
 
 def sgi_monitor(sgi_hand: SgiHand):

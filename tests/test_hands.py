@@ -3,6 +3,7 @@ code it replaced, bad descriptions, redundant fingers, and finger subsets."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -107,6 +108,8 @@ def _both(*edits):
     (_set(["fingers", "index", "grip"], 1), "fingers.index.grip: unknown key"),
     (_set(["model"], "/nonexistent/hand.urdf"), "model: no such model file"),
     (_set(["fingers"], None), "fingers: missing"),
+    (_set(["reach"], {"hand": 0.3}), "reach.finger: missing"),
+    (_set(["reach"], {"hand": 0.3, "finger": -1}), "reach: expected lengths > 0"),
 ])
 def test_bad_hand_descriptions_name_the_key(tmp_path, edit, fragment):
     path = _description(tmp_path, edit)
@@ -220,3 +223,38 @@ def test_a_three_finger_dlr_grasp_of_the_sphere_runs_and_holds():
         held = hold_check(scenario, ev, grasp=grasp)
         assert held.held, (grasp, held)
         assert np.asarray(held.contact_forces).shape == (3, 3)
+
+
+@pytest.mark.parametrize("name", ["dlr_hit_ii", "shadow"])
+def test_the_reach_bounds_every_motion_of_the_hand(name):
+    """SGI's motion bound, d = ‖Δp_xyz‖ + hand·Σ|Δrpy| + finger·Σ|Δq| (HandKinematics.reach),
+    against real motions: random joint steps move no fingertip centre or joint farther than
+    finger·Σ|Δq|, and no such point is farther than hand from the palm frame's origin. The
+    DLR/HIT II's description gives 0.3 m and 0.12 m, its chains' own bound 0.24 m and 0.1215 m
+    (the thickness margin included)."""
+    from sgi_drake.hands.kinematics import HandKinematics
+
+    if name == "shadow":
+        pytest.importorskip("gymnasium_robotics")
+    hand = load_hand(name)
+    kin = HandKinematics(hand)
+    R_hand, R_finger = kin.reach()
+    if name == "dlr_hit_ii":
+        assert (R_hand, R_finger) == (0.3, 0.12)
+        computed = HandKinematics(dataclasses.replace(hand, reach=None)).reach()
+        assert computed[0] <= 0.3 and abs(computed[1] - 0.12) < 0.005, computed
+    rng = np.random.default_rng(7)
+    plant, ctx, H = kin.plant, kin.context, kin.hand_frame
+
+    def points(q):
+        kin.set(q)
+        frames = [plant.GetJointByName(j).frame_on_child() for f in kin.fingers for j in f.joints]
+        frames += kin.center_frames
+        return np.array([fr.CalcPose(ctx, H).translation() for fr in frames])
+
+    for _ in range(40):
+        q = kin.lower + rng.uniform(0, 1, kin.num_joints) * (kin.upper - kin.lower)
+        dq = rng.normal(0, 0.02, kin.num_joints)
+        moved = np.linalg.norm(points(q + dq) - points(q), axis=1).max()
+        assert moved <= R_finger * np.abs(dq).sum(), (moved, R_finger * np.abs(dq).sum())
+        assert np.linalg.norm(points(q), axis=1).max() <= R_hand

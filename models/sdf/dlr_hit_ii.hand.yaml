@@ -43,6 +43,11 @@ fingers:
     ik_start: [0.0, 0.6, 0.6]
 # The palm's palmar face in H, for figures (spec §6).
 palm_outline: [[0.033, -0.056, 0], [0.033, 0.048, 0], [0.033, 0.048, 0.095], [0.033, -0.056, 0.095]]
+# Bounds for SGI's motion bound [m]: no point of the hand is farther than 0.3 m from the palm
+# frame's origin, none of a finger farther than 0.12 m from its joints' axes (SGI's values
+# since the paper runs; the chains' own bound, with 15 mm for the links' thickness, is 0.241 m
+# and 0.1215 m, tests/test_hands.py).
+reach: {hand: 0.3, finger: 0.12}
 # Hints for `sgi-drake init`'s first stage (before the collision check): points of the palm's
 # palmar face kept clear of the object, and the links' radius (the finger joints' proxies).
 search:

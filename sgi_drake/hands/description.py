@@ -35,6 +35,10 @@ Schema (keys marked * are required)::
                                 # palm points (H) kept clear of the object and the finger
                                 # links' radius (default: a grid inside palm_outline, and each
                                 # finger's fingertip radius + 1 mm)
+    reach: {hand: m, finger: m}   # bounds for SGI's motion bound: no point of the hand farther
+                                # than hand from the palm frame's origin, none of a finger
+                                # farther than finger from its joints' axes (default: from
+                                # the kinematic chains, HandKinematics.reach)
 """
 
 from __future__ import annotations
@@ -98,6 +102,10 @@ class Hand:
     frames: tuple = ()  # (name, body, xyz): frames the description adds to the model
     search_palm_points: np.ndarray | None = None  # init's palm proxies in H (None: from palm_outline)
     search_link_radius: float | None = None  # init's finger-link proxy radius [m] (None: tip radius + 1 mm)
+    # (hand, finger) [m]: no point of the hand farther than ``hand`` from the palm frame's
+    # origin, none of a finger farther than ``finger`` from its joints' axes (SGI's motion
+    # bound); None: from the kinematic chains (HandKinematics.reach).
+    reach: tuple | None = None
 
     @property
     def finger_names(self) -> tuple:
@@ -194,7 +202,8 @@ def _string(value, key: str) -> str:
     return value
 
 
-_TOP = ("name", "model", "provider", "frames", "palm_frame", "fingertip", "fingers", "palm_outline", "search")
+_TOP = ("name", "model", "provider", "frames", "palm_frame", "fingertip", "fingers", "palm_outline", "search",
+        "reach")
 PROVIDERS = {"shadow": "sgi_drake.hands.shadow"}
 _TIP = ("radius", "pad_normal", "pad_half_angle_deg")
 _FINGER = ("joints", "tip_frame", "tip_link", "couplings", "effort_limits", "ik_start", "rest") + _TIP
@@ -249,6 +258,11 @@ def _check(data, path: Path) -> Hand:
         palm_points = np.array([_numbers(p, f"search.palm_points[{i}]", 3)
                                 for i, p in enumerate(search["palm_points"])]).reshape(-1, 3)
     link_radius = _number(search["link_radius"], "search.link_radius") if "link_radius" in search else None
+    reach = data.get("reach")
+    if reach is not None:
+        _keys(reach, ("hand", "finger"), ("hand", "finger"), "reach")
+        reach = tuple(_number(reach[k], f"reach.{k}") for k in ("hand", "finger"))
+        _need(all(r > 0 for r in reach), "reach", "expected lengths > 0 [m]")
     plant = _model_plant(str(model), tuple(extra))
     _need(plant.HasFrameNamed(_string(data["palm_frame"], "palm_frame")), "palm_frame",
           f"no frame {data['palm_frame']!r} in {model.name}")
@@ -260,7 +274,7 @@ def _check(data, path: Path) -> Hand:
                   f"joint {joint!r} is also a joint of {owner.get(joint)}")
             owner[joint] = finger.name
     return Hand(name, str(model.resolve()), data["palm_frame"], built, outline, str(path), tuple(extra),
-                palm_points, link_radius)
+                palm_points, link_radius, reach)
 
 
 @functools.lru_cache(maxsize=8)

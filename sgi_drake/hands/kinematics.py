@@ -21,6 +21,8 @@ import numpy as np
 
 from ..grasp import cross
 
+REACH_MARGIN = 0.015  # m: the links' half thickness and more, in HandKinematics.reach
+
 
 class IkError(RuntimeError):
     """A fingertip cannot reach its target: names the finger and the remaining distance."""
@@ -68,6 +70,13 @@ def _position_indices(plant, finger, instance=None) -> np.ndarray:
 def finger_position_indices(plant, fingers, instance=None) -> list:
     """Per finger, the indices into the plant's positions of its plant joints (palm → tip)."""
     return [_position_indices(plant, f, instance) for f in fingers]
+
+
+def resting_fingers(plant, hand, fingers, instance=None) -> tuple[list, list]:
+    """(the fingers of ``hand`` not in ``fingers``, their plant position indices): the ``rest``
+    argument of ``fill_positions`` / ``set_finger_positions``, which holds them at rest."""
+    unused = [f for f in hand.fingers if f not in fingers]
+    return unused, finger_position_indices(plant, unused, instance)
 
 
 def fill_positions(positions: np.ndarray, q: np.ndarray, fingers, indices, rest=()) -> np.ndarray:
@@ -125,8 +134,7 @@ class HandKinematics:
         self.radii = np.array([f.radius for f in self.fingers])
         self.radius = self.radii  # (nc,) the fingertip spheres [m]
         self.joint_names = [f"{f.name}.j{k}" for f in self.fingers for k in range(f.num_joints)]
-        unused = [f for f in self.hand.fingers if f not in self.fingers]
-        self.rest = (unused, finger_position_indices(plant, unused))
+        self.rest = resting_fingers(plant, self.hand, self.fingers)
         self._q_set = None
 
     # --- configurations -------------------------------------------------------------
@@ -304,6 +312,31 @@ class HandKinematics:
             pts.append(center.CalcPose(ctx, H).translation())
             chains.append(np.array(pts))
         return chains
+
+    def reach(self) -> tuple[float, float]:
+        """(hand, finger) [m], bounds for SGI's motion bound (a point of the hand moves at most
+        ‖Δp_xyz‖ + hand·Σ|Δrpy| + finger·Σ|Δq|): the description's ``reach``, or from the
+        chains. There a plant joint's lever r_j is the length of the chain from its axis
+        (the joint's frame) through the next joints to the fingertip centre, plus the
+        fingertip's radius and REACH_MARGIN (the links' thickness); ``finger`` is the largest
+        Σ_j |coupling_jk|·r_j of an independent joint k, ``hand`` the farthest lever end from
+        the palm frame's origin (every finger, and the palm outline's corners)."""
+        if self.hand.reach is not None:
+            return self.hand.reach
+        plant, ctx, H = self.plant, self.context, self.hand_frame
+        self.set((self.lower + self.upper) / 2)  # unused fingers at rest
+        finger = hand = 0.0
+        for f in self.hand.fingers:
+            chain = [plant.GetJointByName(j).frame_on_child().CalcPose(ctx, H).translation()
+                     for j in f.joints]
+            chain.append(plant.GetFrameByName(f.tip_frame).CalcPose(ctx, H).translation())
+            segments = np.linalg.norm(np.diff(chain, axis=0), axis=1)
+            levers = np.cumsum(segments[::-1])[::-1] + f.radius + REACH_MARGIN  # (m,) per plant joint
+            finger = max(finger, float((np.abs(f.coupling).T @ levers).max()))
+            hand = max(hand, float(np.linalg.norm(chain[0])) + float(levers[0]))
+        if self.hand.palm_outline is not None:
+            hand = max(hand, float(np.linalg.norm(self.hand.palm_outline, axis=1).max()) + REACH_MARGIN)
+        return hand, finger
 
     def palm_outline(self) -> np.ndarray | None:
         """The palm's outline as a closed polyline in H (the description's), or None."""
