@@ -27,7 +27,7 @@ fingers: [thumb, index, middle]
 grasps_per_object: {jobs}
 seed: 0
 mode: corrected
-validate: {{hold: true, gravity_directions: 0}}
+validate: {{hold: true, gravity_directions: {directions}}}
 sgi: {{max_iterations: 50}}
 init: {{attempts: 20, time_limit: 300}}
 """
@@ -68,17 +68,23 @@ def run(engine: str, workers: int, manifest: Path, folder: Path) -> dict:
         "overhead_per_job_s": (workers * wall - job_time) / n,
         "overhead_fraction": (workers * wall - job_time) / job_time,
         "rows": {r["job_id"]: (r["status"], r.get("final_z")) for r in rows},
+        "split_s": {k: sum(r.get(f"time_{k}_s") or 0.0 for r in rows) / n for k in ("init", "sgi", "hold")},
+        "hold_directions_checked": sum(len(r.get("hold_held") or []) for r in rows),
+        "validated_per_core_hour": sum(bool(r["held"]) for r in rows) / (workers * wall) * 3600,
     }
 
 
-def markdown(results: list, jobs: int) -> str:
-    one = next(r for r in results if r["engine"] == "local" and r["workers"] == 1)
+def markdown(results: list, jobs: int, directions: int = 0) -> str:
+    one = next((r for r in results if r["engine"] == "local" and r["workers"] == 1), results[0])
+    checks = (f"the hold check in {directions} gravity directions, init asking for contacts that can hold "
+              "in all of them" if directions else "one hold check")
     lines = [
-        "# Batch engines",
+        "# Batch engines" if not directions else f"# A batch validated in {directions} gravity directions",
         "",
-        f"`python benchmarks/bench_batch.py --jobs {jobs}` on this machine (2 cores): {jobs} jobs of "
-        "three-finger sphere grasps (init with up to 20 draws, 50 SGI iterations, one hold check); Ray's own "
-        "start (ray.init) is not in the wall time.",
+        f"`python benchmarks/bench_batch.py --jobs {jobs}"
+        + (f" --directions {directions} --engines local-2" if directions else "")
+        + f"` on this machine (2 cores): {jobs} jobs of three-finger sphere grasps (init with up to 20 "
+        f"draws, 50 SGI iterations, {checks}); Ray's own start (ray.init) is not in the wall time.",
         "",
         "| engine | workers | wall s | jobs/s | speed-up | ok | held | mean job s | overhead per job s | "
         "overhead / job time |",
@@ -90,6 +96,10 @@ def markdown(results: list, jobs: int) -> str:
             f"{r['jobs_per_s'] / one['jobs_per_s']:.2f}× | {r['ok']} | {r['held']} | {r['mean_job_s']:.2f} | "
             f"{r['overhead_per_job_s']:.2f} | {100 * r['overhead_fraction']:.1f} % |"
         )
+    lines += ["", "A job's mean time split: " + "; ".join(
+        f"{r['engine']}-{r['workers']}: init {r['split_s']['init']:.1f} s, SGI {r['split_s']['sgi']:.1f} s, "
+        f"hold {r['split_s']['hold']:.1f} s ({r['hold_directions_checked']} directions checked in all); "
+        f"{r['validated_per_core_hour']:.0f} validated grasps per core-hour" for r in results) + "."]
     same = all(r["rows"] == one["rows"] for r in results)
     lines += [
         "",
@@ -118,20 +128,27 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=16)
     parser.add_argument("--no-ray", action="store_true")
-    parser.add_argument("--update", action="store_true", help="write benchmarks/batch.md")
+    parser.add_argument("--directions", type=int, default=0, help="validate.gravity_directions (default 0)")
+    parser.add_argument("--engines", default=None, help="e.g. local-1,local-2,ray-2 (default all three)")
+    parser.add_argument("--update", action="store_true", help="write benchmarks/batch.md (batch_six.md "
+                        "with --directions)")
     args = parser.parse_args(argv)
     folder = Path(tempfile.mkdtemp(prefix="sgi-bench-batch-"))
     manifest = folder / "manifest.yaml"
-    manifest.write_text(MANIFEST.format(sphere=ROOT / "diagrams" / "sphere.yaml", jobs=args.jobs))
+    manifest.write_text(MANIFEST.format(sphere=ROOT / "diagrams" / "sphere.yaml", jobs=args.jobs,
+                                        directions=args.directions))
     engines = [("local", 1), ("local", 2)] + ([] if args.no_ray else [("ray", 2)])
+    if args.engines:
+        engines = [(e.split("-")[0], int(e.split("-")[1])) for e in args.engines.split(",")]
     results = [run(engine, workers, manifest, folder) for engine, workers in engines]
-    text = markdown(results, args.jobs)
+    text = markdown(results, args.jobs, args.directions)
+    stem = "batch_six" if args.directions else "batch"
     if args.update:
         from sgi_drake.report import atomic_write
 
-        atomic_write(ROOT / "benchmarks" / "batch.md", text)
+        atomic_write(ROOT / "benchmarks" / f"{stem}.md", text)
         atomic_write(
-            ROOT / "benchmarks" / "batch.json",
+            ROOT / "benchmarks" / f"{stem}.json",
             json.dumps([{k: v for k, v in r.items() if k != "rows"} for r in results], indent=2) + "\n",
         )
     print(text)
