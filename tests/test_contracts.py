@@ -123,6 +123,25 @@ def test_hold_json_validates_one_report_and_gravity_directions(tmp_path):
     validate(demo_style, "hold")
 
 
+def test_hold_directions_without_holding_forces_are_not_held_not_exit_2():
+    """#23: the committed three-finger sphere grasp has no forces that hold it against ±x, ±y
+    or +z at μ/1.25: those directions are "not held" with the GFO's reason, in the JSON (its
+    schema) and the table, and the check exits 0."""
+    three = ROOT / "diagrams" / "sphere_three.yaml"
+    proc = run_cli("hold", three, "--grasp", "initial", "--duration", "0.1", "--gravity-directions", "6",
+                   "--json", timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    validate(out, "hold")
+    infeasible = [d for d in out["directions"] if d.get("feasible") is False]
+    assert len(infeasible) == 5 and not out["held"]
+    assert all("not force closure" in d["reason"] and d["held"] is False for d in infeasible)
+    assert [d["gravity"] for d in out["directions"] if "history" in d] == [[0, 0, -9.81]]
+    table = run_cli("hold", three, "--grasp", "initial", "--duration", "0.1", "--gravity-directions", "6",
+                    timeout=600)
+    assert table.returncode == 0 and table.stdout.count("not simulated") == 5, table.stdout
+
+
 # --- bad input: exit 2, one line, no traceback, before any work -----------------------------
 def _scenario(tmp_path, text: str | bytes, name: str = "s.yaml") -> Path:
     path = tmp_path / name
