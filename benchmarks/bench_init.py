@@ -78,7 +78,7 @@ def in_process(path: Path, hand, fingers, grasps: int, attempts: int) -> dict:
     hold_times: list[float] = []
     real_verify = gs.verify
 
-    def timed_verify(scenario, hold=True, checker=None):  # the hold check's share, measured
+    def timed_verify(scenario, hold=True, checker=None, kinematics=None):  # the hold check's share
         from sgi_drake import hold as hold_module
 
         real_hold = hold_module.hold_check
@@ -92,7 +92,7 @@ def in_process(path: Path, hand, fingers, grasps: int, attempts: int) -> dict:
 
         hold_module.hold_check = timed_hold
         try:
-            return real_verify(scenario, hold=hold, checker=checker)
+            return real_verify(scenario, hold=hold, checker=checker, kinematics=kinematics)
         finally:
             hold_module.hold_check = real_hold
 

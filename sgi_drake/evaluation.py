@@ -156,10 +156,11 @@ def torque_map(J_contact, R_OH, R_OC) -> np.ndarray:
 
 
 class GraspProblem:
-    """The numerical model of a scenario: one GFO program, the hand kinematics and the
-    last joint angles (IK warm start)."""
+    """The numerical model of a scenario: one GFO program, the hand kinematics (``kinematics``,
+    a HandKinematics of the scenario's hand and fingers to share, or a new one) and the last
+    joint angles (IK warm start)."""
 
-    def __init__(self, scenario):
+    def __init__(self, scenario, kinematics: HandKinematics | None = None):
         self.scenario = scenario
         self.object = scenario.object_model()
         self.surface = self.object.global_chart  # None for objects with local charts only
@@ -172,7 +173,10 @@ class GraspProblem:
         self.friction = np.full(self.num_contacts, scenario.object.friction)
         self.w_ext = external_wrench(scenario.object.mass, scenario.gravity)
         self.gfo = GfoSolver(self.num_contacts, self.friction)
-        self.kinematics = HandKinematics(self.hand, self.fingers)
+        if kinematics is not None and (kinematics.hand.source != self.hand.source
+                                       or [f.name for f in kinematics.fingers] != list(self.fingers)):
+            raise ValueError("kinematics: of another hand or other fingers than the scenario's")
+        self.kinematics = kinematics or HandKinematics(self.hand, self.fingers)
         self.torque_limits = bool(scenario.torque_limits)
         if self.torque_limits:
             from .gfo_torque import TorqueLimitedGfo

@@ -455,7 +455,7 @@ class GraspSearch:
             scenario = self._scenario(candidate, name)
             out.verified += 1
             try:
-                why, numbers = verify(scenario, hold=self.hold, checker=self.checker)
+                why, numbers = verify(scenario, hold=self.hold, checker=self.checker, kinematics=self.kin)
             except errors as err:
                 why, numbers = f"a full check failed ({type(err).__name__}: {err})", {}
             if why:
@@ -526,15 +526,16 @@ def _on_an_edge(charts, fingers) -> str | None:
     return None
 
 
-def verify(scenario, hold: bool = True, checker=None) -> tuple[str | None, dict]:
+def verify(scenario, hold: bool = True, checker=None, kinematics=None) -> tuple[str | None, dict]:
     """Check a scenario's initial grasp as ``init`` promises: (why it fails or None, numbers).
     With ``hold`` the last check is the simulated hold check of the grasp; ``checker`` is a
-    ``CollisionChecker`` of the scenario's object to reuse (default: a new one)."""
+    ``CollisionChecker`` of the scenario's object and ``kinematics`` a HandKinematics of its
+    hand and fingers to reuse (default: new ones)."""
     from .evaluation import GfoInfeasibleError
     from .hands.kinematics import IkError
     from .sgi import object_pose_in_hand
 
-    problem = scenario.problem()
+    problem = scenario.problem(kinematics)
     try:
         ev = problem.evaluate(scenario.initial_parameters, np.array(scenario.initial_q))
     except GfoInfeasibleError as err:

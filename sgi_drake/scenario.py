@@ -173,12 +173,13 @@ class Scenario:
         u, v = self.surface.coordinate_names if self.chart == "global" else ("du", "dv")
         return [f"{f}.{c}" for f in self.finger_names for c in (u, v)] + list(WRIST_NAMES)
 
-    def problem(self):
-        """The cached numerical model (GFO program, kinematics) of this scenario."""
+    def problem(self, kinematics=None):
+        """The cached numerical model (GFO program, kinematics) of this scenario; built the
+        first time, on ``kinematics`` (a HandKinematics of its hand and fingers) when given."""
         if self._problem is None:
             from .evaluation import GraspProblem
 
-            self._problem = GraspProblem(self)
+            self._problem = GraspProblem(self, kinematics)
         return self._problem
 
 
