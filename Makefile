@@ -9,7 +9,7 @@ BIN := $(VENV)/bin
 RUNTIME := $(VENV)/.installed-runtime
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench bench-update clean
+.PHONY: demo test docs lint bench bench-update clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,11 @@ TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(BIN)/ruff check sgi_drake tests benchmarks models
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+
+# The API reference and the docs/ pages as HTML: build/docs/index.html (warnings are errors;
+# tests/test_docs.py builds it too).
+docs: $(STAMP)
+	$(BIN)/python -m sphinx -E -W --keep-going -q -b html docs build/docs
 
 # Writes results/bench/; `make bench-update` rewrites the committed benchmarks/results.md.
 bench: $(STAMP)

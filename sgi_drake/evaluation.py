@@ -105,7 +105,7 @@ class Evaluation:
 
     @property
     def torque_ratio(self) -> float:
-        """max_j |τ_j| / τ_max,j: at most 1 when the GFO forces respect every effort limit."""
+        """``max_j |τ_j| / τ_max,j``: at most 1 when the GFO forces respect every effort limit."""
         if self.effort is None:
             return 0.0
         return float(np.max(np.abs(self.torques) / self.effort, initial=0.0))

@@ -92,7 +92,7 @@ def add_grasp_force_optimization(prog, G: np.ndarray, w_ext: np.ndarray, frictio
     ``grasp.external_wrench``; ``friction`` one coefficient or one per contact. With
     ``torque_map`` T (k, 3nc), the joint torques τ = T f of the forces (``evaluation.
     torque_map``: Jᵀ R_HO R_OC per contact), and ``torque_limits`` τ_max (k,) [N·m], adds
-    |τ_j| ≤ τ_max,j: linear in f, so the program stays an SOCP.
+    ``|τ_j| ≤ τ_max,j``: linear in f, so the program stays an SOCP.
     """
     nc = G.shape[1] // 3
     friction = np.broadcast_to(np.asarray(friction, dtype=float), (nc,))
@@ -243,7 +243,7 @@ class Certificate:
 
     ``equilibrium`` ‖G f + w_ext‖∞ / ‖w_ext‖∞; ``cone`` max_i (‖ft_i‖ − μ fn_i)⁺ / F;
     ``dual`` the dual infeasibility max(‖(Gᵀλ)_t,i‖ − μ_i, −μ_i, ‖(Gᵀλ)_n − μ·μ_i‖₂ − 1);
-    ``gap`` |F − λᵀw_ext| / F, the duality gap (the dual function is λᵀw_ext on the
+    ``gap`` ``|F − λᵀw_ext| / F``, the duality gap (the dual function is λᵀw_ext on the
     dual feasible set, so F* ≥ λᵀw_ext). All four ≤ ``CERTIFY_TOL`` prove that F is
     within about that fraction of the optimum, whatever the active set.
     Computed in the scaled problem (forces by the load, lengths by the grasp's size).

@@ -8,6 +8,7 @@ the surface, so a position error adds no squeeze — and gets the feedforward τ
 plus compensation of its own weight: the squeeze is the GFO's.
 
 Phases, each rest to rest:
+
 1. close (0.15 s): the fingers move on a quintic from 2 mm off the surface (along each
    contact normal) to q_touch. A fixture (a 20 Hz critically damped spring–damper to the
    grasp pose plus the object's weight, at its COM) keeps the object in place.

@@ -280,7 +280,7 @@ class Sgi:
         the surface's own metric), the wrist translates by PAPER_STEP_M and turns by
         PAPER_STEP_M over its reach (the farthest contact from the wrist), so every part of the
         hand moves about the same small distance. Then the whole step is shrunk, if need be,
-        so that the predicted joint motion |(dq/dp)·dp| stays within PAPER_JOINT_FRACTION of
+        so that the predicted joint motion ``|(dq/dp)·dp|`` stays within PAPER_JOINT_FRACTION of
         each joint's range."""
         _, p_OH, _ = split_parameters(ev.p)
         frames = s.frames

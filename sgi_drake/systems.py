@@ -9,6 +9,7 @@ world W is the object frame O; the wrist joints are [x, y, z, yaw, pitch, roll] 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,8 +36,10 @@ def wrist_positions(p: np.ndarray) -> np.ndarray:
     return np.array([x, y, z, yaw, pitch, roll])
 
 
+@functools.cache
 def make_sgi_controller_class():
-    """Defined lazily so that importing sgi_drake does not import pydrake."""
+    """The ``SgiController`` LeafSystem class (also ``sgi_drake.systems.SgiController``),
+    defined on first use so that importing sgi_drake does not import pydrake."""
     from pydrake.common.value import Value
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.systems.framework import BasicVector, LeafSystem
@@ -149,6 +152,12 @@ def make_sgi_controller_class():
             return self._sgi.problem
 
     return SgiController
+
+
+def __getattr__(name: str):
+    if name == "SgiController":  # pydrake is imported here, not with the module
+        return make_sgi_controller_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 Every entry is checked before any work: a missing file, an object that does not load, an
 unknown hand or finger, a bad number → ``ManifestError`` naming the entry (exit 2). The
-manifest becomes a list of ``Job``s, plain data (paths, numbers) that pickle to any worker.
+manifest becomes a list of ``Job`` objects, plain data (paths, numbers) that pickle to any worker.
 
 Schema (paths relative to the manifest; keys marked * are required)::
 

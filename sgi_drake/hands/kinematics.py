@@ -319,7 +319,7 @@ class HandKinematics:
         chains. There a plant joint's lever r_j is the length of the chain from its axis
         (the joint's frame) through the next joints to the fingertip centre, plus the
         fingertip's radius and REACH_MARGIN (the links' thickness); ``finger`` is the largest
-        Σ_j |coupling_jk|·r_j of an independent joint k, ``hand`` the farthest lever end from
+        ``Σ_j |coupling_jk|·r_j`` of an independent joint k, ``hand`` the farthest lever end from
         the palm frame's origin (every finger, and the palm outline's corners)."""
         if self.hand.reach is not None:
             return self.hand.reach
@@ -360,7 +360,7 @@ class HandKinematics:
 
 def manipulability(J_contact: list) -> float:
     """M = √det(J Jᵀ) (eq. 4) for the block-diagonal hand Jacobian: Π_f √det(J_f J_fᵀ),
-    which is Π_f |det J_f| for square (3×3) J_f (computed so)."""
+    which is ``Π_f |det J_f|`` for square (3×3) J_f (computed so)."""
     out = 1.0
     for J in J_contact:
         out *= abs(np.linalg.det(J)) if J.shape[0] == J.shape[1] else np.sqrt(np.linalg.det(J @ J.T))

@@ -6,7 +6,8 @@ geometry that ``add_to(plant)`` registers for proximity and illustration, all fr
 numbers, so SceneGraph, Meshcat and the hold check see the very object the GFO and the IK
 see. The object frame O has its origin at the centre of mass.
 
-Kinds and their keys (lengths in m, mass in kg):
+Kinds and their keys (lengths in m, mass in kg)::
+
   cylinder: radius, height (axis z)        sphere: radius
   ellipsoid: radii [a, b, c] (x, y, z)     capsule: radius, length (of the axis segment, z)
   box: size [x, y, z], edge_radius (≥ 0; rounded edges and corners)
