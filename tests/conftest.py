@@ -15,6 +15,15 @@ def run_cli(*args, stdin: str | None = None, timeout: float = 120):
                           capture_output=True, text=True, timeout=timeout)
 
 
+def interruptible() -> None:
+    """``preexec_fn`` of a child the test will interrupt: SIGINT back to its default. A child
+    inherits an ignored SIGINT (from a test worker or runner that ignores it), and Python, and
+    sgi-drake after it, then keep Ctrl-C ignored as nohup asks: such a child would run on."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def random_convex_grasp(rng: np.random.Generator, num_contacts: int):
     """Contacts on a random ellipsoid (a convex shape), inward normals, random load."""
     from sgi_drake.grasp import Grasp

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import run_cli
+from conftest import interruptible, run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SPHERE = ROOT / "diagrams" / "sphere.yaml"
@@ -190,6 +190,7 @@ def test_jobs_past_the_timeout_are_failed_rows_and_ctrl_c_stops_with_130(tmp_pat
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=interruptible,
     )
     deadline = time.time() + 300
     while time.time() < deadline and not list((out / "parts").glob("*.json")):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import jsonschema
 import pytest
-from conftest import run_cli
+from conftest import interruptible, run_cli
 
 from sgi_drake.resources import schemas_dir
 
@@ -278,7 +278,8 @@ def test_a_signal_at_any_moment_leaves_the_old_or_the_new_run_whole(tmp_path, de
     out = tmp_path / "cyl"
     old = _old_run(out)
     proc = subprocess.Popen([sys.executable, "-m", "sgi_drake.cli", "run", str(CYLINDER), "--out", str(out),
-                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=interruptible)
     time.sleep(delay)
     proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=120)

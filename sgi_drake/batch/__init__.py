@@ -109,22 +109,24 @@ def run_batch(
         # A second Ctrl-C must not cut the merge short: the dataset is written whole.
         held_off = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if held_off else None
-        rows = read_parts(out, ids)
-        stats = {
-            "manifest": str(manifest_path),
-            "engine": engine,
-            "workers": workers,
-            "jobs": len(jobs),
-            "resumed": len(jobs) - len(pending),
-            "ran": counts["ran"],
-            "ok_this_run": counts["ok"],
-            "held_this_run": counts["held"],
-            "wall_time_s": wall,
-            "rows": len(rows),
-        }
-        if rows:
-            write_dataset(out, rows)
-            write_summary(out, rows, stats)
-        if held_off:
-            signal.signal(signal.SIGINT, previous)
+        try:
+            rows = read_parts(out, ids)
+            stats = {
+                "manifest": str(manifest_path),
+                "engine": engine,
+                "workers": workers,
+                "jobs": len(jobs),
+                "resumed": len(jobs) - len(pending),
+                "ran": counts["ran"],
+                "ok_this_run": counts["ok"],
+                "held_this_run": counts["held"],
+                "wall_time_s": wall,
+                "rows": len(rows),
+            }
+            if rows:
+                write_dataset(out, rows)
+                write_summary(out, rows, stats)
+        finally:  # the caller's Ctrl-C back, also when the merge raised
+            if held_off:
+                signal.signal(signal.SIGINT, previous)
     return stats
