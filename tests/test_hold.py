@@ -96,6 +96,19 @@ def test_weak_grasp_drops(cylinder, final_grasp, weakness):
     assert not r.forces_agree
 
 
+def test_stop_when_decided_gives_the_whole_checks_verdict(cylinder, final_grasp):
+    """stop_when_decided stops at the first sample out of bounds, where the whole check's
+    verdict (not held) is already certain; until then both simulate the same thing."""
+    whole = hold_check(cylinder, final_grasp, "final", friction=0.9 * cylinder.object.friction / 1.25,
+                       duration=1.0)
+    stopped = hold_check(cylinder, final_grasp, "final", friction=0.9 * cylinder.object.friction / 1.25,
+                         duration=1.0, stop_when_decided=True)
+    assert not whole.held and not stopped.held and whole.stopped_at_s is None
+    assert stopped.stopped_at_s == whole.held_for_s == stopped.held_for_s < 1.0
+    assert stopped.history == whole.history[: len(stopped.history)]
+    assert stopped.history[-1][1] > HOLD_TRANSLATION_M or stopped.history[-1][2] > HOLD_ROTATION_DEG
+
+
 @pytest.mark.parametrize("ratio, holds", [(1.1, True), (0.9, False)])
 def test_simulated_friction_threshold_brackets_the_design(cylinder, final_grasp, ratio, holds):
     """f_cmd is planned for μ_design = μ/1.25: the contact simulation holds the object a
