@@ -44,12 +44,15 @@ def _scenario(entry: dict):
     from sgi_drake.scenario import load_scenario
 
     path = {row: p for row, p, *_ in SETS}[entry["set"]]
+    data = json.loads(json.dumps(entry["scenario"]))
+    if "file" in data["object"]:  # relative to the set's object file
+        data["object"]["file"] = str((path.parent / data["object"]["file"]).resolve())
     with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
-        yaml.safe_dump(entry["scenario"], f, sort_keys=False)
-    scenario = load_scenario(f.name)
-    Path(f.name).unlink()
-    scenario.object._base = str(path.parent)
-    return scenario
+        yaml.safe_dump(data, f, sort_keys=False)
+    try:
+        return load_scenario(f.name)
+    finally:
+        Path(f.name).unlink()
 
 
 def hold_grasp(entry: dict, duration: float = REFERENCE_S) -> dict:
