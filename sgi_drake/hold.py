@@ -19,7 +19,7 @@ Phases, each rest to rest:
 Commanded forces: f_cmd is the GFO optimum at the grasp's contacts for the scenario's mass
 with friction μ/``friction_margin`` (default 1.25). The optimum at μ itself puts every
 loaded contact on its friction cone's boundary: zero margin. Simulated, such a grasp slips
-at once and drops (all four scenario grasps do, README); with the safety factor it holds.
+at once and drops (all four scenario grasps do, docs/hold.md); with the safety factor it holds.
 
 Contact model: point contact (the GFO's hard-finger model: a point force in the friction
 cone), Drake's SAP solver (the J3 = J2 coupler constraint needs SAP), time step 0.25 ms. The
