@@ -13,7 +13,10 @@ prefix is the verdict of a check with that ``duration``; the table compares them
 verdicts. Then the cost: one 6-direction check per grasp of a few, at the shorter duration the
 library uses, in wall seconds of one core and as a ratio to a cvxpy GFO re-solve timed in the
 same run (the project's yardstick). Writes results/bench/hold.{json,md}; ``--update`` also
-benchmarks/hold.{json,md}.
+benchmarks/hold.{json,md}. The committed study's histories are benchmarks/hold_rows.jsonl.gz
+(every direction's 2 s history, 10 ms apart): ``gunzip -c benchmarks/hold_rows.jsonl.gz >
+results/bench/hold_rows.jsonl`` and ``--resume`` re-make the tables without simulating (for
+trying another verdict rule on them, ``hold.verdict``).
 """
 
 from __future__ import annotations
