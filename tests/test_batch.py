@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import interruptible, run_cli
 
@@ -214,3 +215,19 @@ def test_the_committed_manifests_load(name, jobs):
 
     manifest = load_manifest(ROOT / "diagrams" / "batch" / f"{name}.yaml")
     assert len(manifest.jobs) == jobs and len({j.job_id for j in manifest.jobs}) == jobs
+
+
+def test_diversity_is_the_mean_pairwise_contact_distance_and_the_joint_spread():
+    """summary.md's diversity per object (#23), against a closed form: three grasps whose
+    contacts sit 0, 3 mm along x and 4 mm along y from the first (pairwise 3, 4 and 5 mm), and
+    one joint at 0, 0.1, 0.2 rad (standard deviation √(2/3)·0.1) beside one that never moves."""
+    from sgi_drake.batch.dataset import diversity
+
+    base = np.array([[0.01, 0.0, 0.0], [0.0, 0.02, 0.0], [0.0, 0.0, 0.03]])
+    shifts = [np.zeros(3), np.array([3e-3, 0, 0]), np.array([0, 4e-3, 0])]
+    rows = [{"final_contact_points": (base + d).ravel().tolist(), "final_q": [0.1 * k, 0.5]}
+            for k, d in enumerate(shifts)]
+    apart, spread = diversity(rows)
+    assert apart == pytest.approx(4e-3, abs=1e-15)
+    assert spread == pytest.approx(np.sqrt(2 / 3) * 0.1 / 2, abs=1e-15)
+    assert diversity(rows[:1]) is None

@@ -135,6 +135,21 @@ def _rate(num: int, den: int) -> str:
     return f"{num}/{den} ({100 * num / den:.0f} %)" if den else "0/0"
 
 
+def diversity(rows: list[dict]) -> tuple[float, float] | None:
+    """How different one object's final grasps are: (the mean over pairs of grasps of their
+    fingers' mean contact distance [m], in O; the joints' mean standard deviation across the
+    grasps [rad], DexGraspNet's joint-angle spread), or None with fewer than two grasps."""
+    import numpy as np
+
+    if len(rows) < 2:
+        return None
+    points = np.array([np.reshape(r["final_contact_points"], (-1, 3)) for r in rows])
+    apart = np.linalg.norm(points[:, None] - points[None], axis=3).mean(axis=2)  # (g, g)
+    pairs = np.triu_indices(len(rows), 1)
+    q = np.array([r["final_q"] for r in rows])
+    return float(apart[pairs].mean()), float(q.std(axis=0).mean())
+
+
 def write_summary(out: Path, rows: list[dict], stats: dict) -> None:
     """summary.md and its plots (z reduction, F against the weight, hold success per object)."""
     import matplotlib
@@ -177,7 +192,8 @@ def write_summary(out: Path, rows: list[dict], stats: dict) -> None:
                                                                          "time_hold_s"))
             + " s |",
         ]
-    lines += ["", "| object | jobs | ok | held | median z reduction |", "|---|---|---|---|---|"]
+    lines += ["", "| object | jobs | ok | held | median z reduction "
+              "| diversity: contacts apart, joint spread |", "|---|---|---|---|---|---|"]
     objects = sorted({r["object"] for r in rows})
     for name in objects:
         mine = [r for r in rows if r["object"] == name]
@@ -189,9 +205,15 @@ def write_summary(out: Path, rows: list[dict], stats: dict) -> None:
             if mine_ok
             else "–"
         )
+        spread = diversity(mine_ok)
+        shown = "–" if spread is None else f"{spread[0] * 1e3:.1f} mm, {np.degrees(spread[1]):.1f}°"
         lines.append(
-            f"| {name} | {len(mine)} | {len(mine_ok)} | {_rate(len(mine_held), len(mine_checked))} | {red} |"
+            f"| {name} | {len(mine)} | {len(mine_ok)} | {_rate(len(mine_held), len(mine_checked))} | {red} "
+            f"| {shown} |"
         )
+    lines += ["", "Diversity, per object over its ok grasps (final): the mean over pairs of grasps of the "
+              "distance between the same finger's contacts, averaged over the fingers (in O), and the "
+              "joints' standard deviation across the grasps, averaged over the joints."]
     failures: dict = {}
     for r in rows:
         if r["status"] != "ok":
