@@ -353,6 +353,7 @@ class HoldRig:
     q_open: np.ndarray
     p_WT_touch: np.ndarray  # (nc, 3) fingertip centres at q_touch, in W = O
     fingers: tuple  # the ``Finger``s in use
+    indices: list  # their position indices in the plant
     rest: tuple  # (unused fingers, their position indices in the plant)
     evaluation: object
     mass: float  # the simulated object's [kg]
@@ -388,10 +389,9 @@ class HoldRig:
 
 def set_positions(rig: HoldRig, plant_context, q) -> None:
     """The fingers in use at independent joint angles ``q``, the others at rest."""
-    from .hands.kinematics import finger_position_indices, set_finger_positions
+    from .hands.kinematics import set_finger_positions
 
-    set_finger_positions(rig.plant, plant_context, q, rig.fingers,
-                         finger_position_indices(rig.plant, rig.fingers, rig.hand), rig.rest)
+    set_finger_positions(rig.plant, plant_context, q, rig.fingers, rig.indices, rig.rest)
 
 
 def _open_configuration(kin, t_H, d_H, q_touch) -> np.ndarray:
@@ -432,7 +432,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     from pydrake.trajectories import PiecewisePolynomial
 
     from .evaluation import fingertip_targets, rpy_matrix
-    from .hands.kinematics import actuation, resting_fingers
+    from .hands.kinematics import actuation, finger_position_indices, resting_fingers
     from .systems import add_visualizer
 
     ev = evaluation
@@ -492,6 +492,7 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     diagram = builder.Build()
     diagram.set_name("hold_check")
     rig = HoldRig(diagram, plant, hand, body, visualizer, q_open, t_H @ R_WH.T + ev.p[-6:-3], kin.fingers,
+                  finger_position_indices(plant, kin.fingers, hand),
                   resting_fingers(plant, kin.hand, kin.fingers, hand), ev, mass, friction, act, torques,
                   weight, v0)
     rig.aim(scenario.gravity if gravity is None else gravity, forces_W)
@@ -692,16 +693,22 @@ def hold_check_directions(scenario, evaluation=None, grasp: str = "final", direc
     +x, −x, +y, −y, +z, −z of O in turn (``directions`` of them; or the list ``gravities``, in
     O [m/s²]), each with its own re-planned commanded forces, one Diagram for all: a
     HoldReport per direction, or an InfeasibleDirection where no forces can hold it.
-    ``kwargs``: hold_check's (not ``gravity``, ``rig``, ``meshcat``)."""
+    ``kwargs``: hold_check's ``duration``, ``friction``, ``mass``, ``friction_margin``,
+    ``time_step`` and ``stop_when_decided``."""
     from .evaluation import GfoInfeasibleError
 
+    allowed = {"duration", "friction", "mass", "friction_margin", "time_step", "stop_when_decided"}
+    unknown = set(kwargs) - allowed
+    if unknown:
+        raise TypeError(f"hold_check_directions: unexpected arguments {sorted(unknown)}")
     check_arguments(grasp, gravity_directions=directions)
-    check_arguments(grasp, **{k: v for k, v in kwargs.items() if k in ("duration", "friction", "mass",
-                                                                        "friction_margin", "time_step")})
+    check_arguments(grasp, **{k: v for k, v in kwargs.items() if k != "stop_when_decided"})
     ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
     if gravities is None:
         g = float(np.linalg.norm(scenario.gravity))
         gravities = [g * np.asarray(d, float) for d in GRAVITY_DIRECTIONS[:directions]]
+    spec = scenario.object
+    friction, mass = (float(kwargs.get(k) or getattr(spec, k)) for k in ("friction", "mass"))
     margin = kwargs.get("friction_margin", FRICTION_MARGIN)
     reports, rig = [], None
     for gravity in gravities:
@@ -711,10 +718,12 @@ def hold_check_directions(scenario, evaluation=None, grasp: str = "final", direc
         except GfoInfeasibleError as err:
             reports.append(InfeasibleDirection(grasp, gravity.tolist(), str(err)))
             continue
+        wall = time.perf_counter()
         if rig is None:
-            spec = scenario.object
-            friction, mass = (float(kwargs.get(k) or getattr(spec, k)) for k in ("friction", "mass"))
             rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass,
                                      time_step=kwargs.get("time_step", TIME_STEP), gravity=gravity)
-        reports.append(hold_check(scenario, ev, grasp, gravity=gravity, rig=rig, **kwargs))
+        else:
+            rig.aim(gravity, f_cmd)
+        reports.append(_run(rig, scenario, grasp, f_cmd, kwargs.get("duration", 2.0), friction, margin, wall,
+                            stop_when_decided=kwargs.get("stop_when_decided", False)))
     return reports
