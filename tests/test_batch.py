@@ -162,14 +162,16 @@ def test_a_killed_batch_loses_only_the_jobs_in_flight_and_resume_completes_it(tm
 
 
 def test_jobs_past_the_timeout_are_failed_rows_and_ctrl_c_stops_with_130(tmp_path):
-    manifest = _manifest(tmp_path, count=3)
+    # One job per worker: each is its worker's first, which builds the search's models (seconds),
+    # so it always outlasts the timeout (a later job can end sooner: a draw finding nothing).
+    manifest = _manifest(tmp_path, count=2)
     out = tmp_path / "timeout"
     proc = run_cli(
         "batch", manifest, "--out", out, "--workers", 2, "--job-timeout", 0.5, "--quiet", timeout=300
     )
     assert proc.returncode == 0, proc.stderr
     rows = _rows(out)
-    assert len(rows) == 3 and all(
+    assert len(rows) == 2 and all(
         r["status"] == "failed" and r["error"].startswith("timeout") for r in rows.values()
     )
     # Ctrl-C: exit 130, whole parts, and the rest for --resume. (30 jobs of ~0.5 s: the signal
