@@ -9,7 +9,7 @@ BIN := $(VENV)/bin
 RUNTIME := $(VENV)/.installed-runtime
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test docs lint bench bench-update clean
+.PHONY: demo test docs dist lint bench bench-update clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,10 @@ test: $(STAMP)
 docs: $(STAMP)
 	$(BIN)/python -m sphinx -E -W --keep-going -q -b html docs build/docs
 
+# The sdist and the wheel (built from the sdist) into dist/; tests/test_packaging.py installs them.
+dist: $(STAMP)
+	$(BIN)/python -m build --outdir dist .
+
 # Writes results/bench/; `make bench-update` rewrites the committed benchmarks/results.md.
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
@@ -47,4 +51,4 @@ bench-update: $(STAMP)
 	$(BIN)/python benchmarks/run.py --update
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache build dist

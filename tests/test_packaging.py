@@ -7,27 +7,39 @@ import json
 import os
 import subprocess
 import sys
+import tarfile
 import zipfile
 from pathlib import Path
 
 import pytest
+
+import sgi_drake
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
-    """The wheel built from this checkout, unpacked into its own site folder (the
-    dependencies come from the test environment)."""
-    tmp = tmp_path_factory.mktemp("wheel")
-    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp),
-                            str(ROOT)], capture_output=True, text=True, timeout=600)
+    """`python -m build` of this checkout (the sdist, then the wheel built from that sdist), the
+    wheel unpacked into its own site folder (the dependencies come from the test environment)."""
+    tmp = tmp_path_factory.mktemp("dist")
+    build = subprocess.run([sys.executable, "-m", "build", "--outdir", str(tmp), str(ROOT)],
+                           capture_output=True, text=True, timeout=900)
     assert build.returncode == 0, build.stderr[-2000:]
+    (sdist,) = tmp.glob("sgi_drake-*.tar.gz")
     (wheel,) = tmp.glob("sgi_drake-*.whl")
+    assert wheel.name.startswith(f"sgi_drake-{sgi_drake.__version__}-"), wheel.name
+    top = f"sgi_drake-{sgi_drake.__version__}/"
+    sources = set(tarfile.open(sdist).getnames())
+    for required in ("pyproject.toml", "README.md", "models/sdf/dlr_hit_hand_ii.sdf",
+                     "diagrams/cylinder.yaml", "sgi_drake/schemas/summary.schema.json"):
+        assert top + required in sources, required
     names = zipfile.ZipFile(wheel).namelist()
     for required in ("sgi_drake/data/models/package.xml", "sgi_drake/data/models/sdf/dlr_hit_hand_ii.sdf",
-                     "sgi_drake/data/diagrams/cylinder.yaml", "sgi_drake/schemas/summary.schema.json"):
+                     "sgi_drake/data/diagrams/cylinder.yaml", "sgi_drake/schemas/summary.schema.json",
+                     "sgi_drake/cli/__main__.py"):
         assert required in names
+    assert not [n for n in names if "__pycache__" in n], "compiled caches leaked into the wheel"
     site = tmp / "site"
     install = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target",
                               str(site), str(wheel)], capture_output=True, text=True, timeout=600)
