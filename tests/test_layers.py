@@ -1,12 +1,34 @@
 """The package forms layers (#26): no import circle anywhere in sgi_drake/, function-level
-imports included (they are dependencies too), read from the source with ast."""
+imports included (they are dependencies too), read from the source with ast; and every import
+points down the layers drawn in docs/architecture.md."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
-PACKAGE = Path(__file__).resolve().parents[1] / "sgi_drake"
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "sgi_drake"
+
+# docs/architecture.md's layers, top to bottom (a module's own submodules are in its layer; the
+# package's __init__, lazy exports only, is above them all).
+LAYERS = [
+    ["cli"],
+    ["batch"],
+    ["grasp_search", "grasp_fit"],
+    ["hold"],
+    ["systems"],
+    ["sgi"],
+    ["sensitivities"],
+    ["scenario", "report"],
+    ["evaluation", "collision"],
+    ["gfo", "gfo_ipm", "gfo_torque"],
+    ["kkt", "kkt_compiled"],
+    ["models", "hands", "kinematics"],
+    ["objects", "surfaces"],
+    ["grasp", "grasp_io"],
+    ["resources", "yaml_io"],
+]
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -83,3 +105,28 @@ def test_the_bottom_layer_imports_nothing_of_sgi_drake():
     graph = import_graph()
     for bottom in ("sgi_drake.yaml_io", "sgi_drake.resources"):
         assert graph[bottom] <= {"sgi_drake"}, (bottom, graph[bottom])
+
+
+def layer(module: str) -> int:
+    if module == "sgi_drake":
+        return -1
+    top = module.split(".")[1]
+    (row,) = [i for i, names in enumerate(LAYERS) if top in names]
+    return row
+
+
+def test_every_import_points_down_the_layers():
+    graph = import_graph()
+    upward = [(a, b) for a, targets in graph.items() for b in targets if layer(b) < layer(a)]
+    assert upward == []
+
+
+def test_the_architecture_page_draws_these_layers():
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    block = text.split("```text\n", 1)[1].split("```", 1)[0].splitlines()
+    assert len(block) == len(LAYERS)
+    for line, names in zip(block, LAYERS, strict=True):
+        drawn = line.split("  ")[0].replace(",", " ").split()
+        assert drawn == names, (line, names)
+    modules = {name.split(".")[1] for name in import_graph() if name != "sgi_drake"}
+    assert modules == {name for names in LAYERS for name in names}  # every module has its layer
