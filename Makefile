@@ -9,7 +9,7 @@ BIN := $(VENV)/bin
 RUNTIME := $(VENV)/.installed-runtime
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test docs dist lint bench bench-update clean
+.PHONY: demo test docs dist kernels lint bench bench-update clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,7 +31,7 @@ demo: $(RUNTIME)
 TEST_WORKERS ?= 2
 
 test: $(STAMP)
-	$(BIN)/ruff check sgi_drake tests benchmarks models
+	$(BIN)/ruff check sgi_drake tests benchmarks models tools
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # The API reference and the docs/ pages as HTML: build/docs/index.html (warnings are errors;
@@ -42,6 +42,10 @@ docs: $(STAMP)
 # The sdist and the wheel (built from the sdist) into dist/; tests/test_packaging.py installs them.
 dist: $(STAMP)
 	$(BIN)/python -m build --outdir dist .
+
+# The compiled kernels' shipped cache (sgi_drake/kernels/): after changing a kernel or numba.
+kernels: $(STAMP)
+	$(BIN)/python tools/build_kernel_cache.py
 
 # Writes results/bench/; `make bench-update` rewrites the committed benchmarks/results.md.
 bench: $(STAMP)

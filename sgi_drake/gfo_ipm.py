@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kkt_compiled import _jit, _lu, _lu_solve
+from .jit import kernel
+from .kkt_compiled import _lu, _lu_solve
 
 # The IPM stops here (relative gap, absolute residuals of the scaled problem): the
 # Newton polish takes the point to machine precision, so more IPM accuracy buys nothing.
@@ -28,7 +29,7 @@ TOLERANCE = 1e-7
 MAX_ITERATIONS = 30
 
 
-@_jit
+@kernel
 def _nt(x0, x1, x2, s0, s1, s2):
     """Nesterov–Todd scaling of x, s in int Q³: W, W⁻¹ (6 entries each) and λ = W x."""
     xn = np.sqrt(x0 * x0 - x1 * x1 - x2 * x2)
@@ -47,7 +48,7 @@ def _nt(x0, x1, x2, s0, s1, s2):
     return W, Wi, lam
 
 
-@_jit
+@kernel
 def _smv(A, v0, v1, v2):
     """A v for a symmetric 3 × 3 A given as (00, 01, 02, 11, 12, 22)."""
     return (A[0] * v0 + A[1] * v1 + A[2] * v2,
@@ -55,19 +56,19 @@ def _smv(A, v0, v1, v2):
             A[2] * v0 + A[4] * v1 + A[5] * v2)
 
 
-@_jit
+@kernel
 def _jordan(u0, u1, u2, v0, v1, v2):
     return u0 * v0 + u1 * v1 + u2 * v2, u0 * v1 + v0 * u1, u0 * v2 + v0 * u2
 
 
-@_jit
+@kernel
 def _jordan_solve(l0, l1, l2, v0, v1, v2):
     """z with λ ∘ z = v."""
     z0 = (l0 * v0 - l1 * v1 - l2 * v2) / (l0 * l0 - l1 * l1 - l2 * l2)
     return z0, (v1 - z0 * l1) / l0, (v2 - z0 * l2) / l0
 
 
-@_jit
+@kernel
 def _max_step(x0, x1, x2, d0, d1, d2):
     """The largest α ≤ 1 with x + α d in Q³ (x in its interior)."""
     a = d0 * d0 - d1 * d1 - d2 * d2
@@ -90,7 +91,7 @@ def _max_step(x0, x1, x2, d0, d1, d2):
     return min(1.0, best)
 
 
-@_jit
+@kernel
 def _step_length(u, du, s, ds):
     alpha = 1.0
     for i in range(u.shape[0]):
@@ -99,7 +100,7 @@ def _step_length(u, du, s, ds):
     return alpha
 
 
-@_jit
+@kernel
 def _interior(u, du, s, ds, alpha):
     """Whether u + α du and s + α ds are strictly inside every cone (and finite)."""
     for i in range(u.shape[0]):
@@ -112,7 +113,7 @@ def _interior(u, du, s, ds, alpha):
     return True
 
 
-@_jit
+@kernel
 def _solve_step(Ab, Pd, Wm, lam, Hm, B, S_lu, piv, r_d, r_p, rc, qs, du, dy, ds):
     """Δu, Δy, Δs (into du, dy, ds) of the linearised KKT with complementarity right side
     rc; qs gets λ \\ rc. The Schur complement S = Σ Ā_i H_i⁻¹ Ā_iᵀ is factored in S_lu."""
@@ -149,7 +150,7 @@ def _solve_step(Ab, Pd, Wm, lam, Hm, B, S_lu, piv, r_d, r_p, rc, qs, du, dy, ds)
         ds[i, 2] = -t2 + r_d[i, 2]
 
 
-@_jit
+@kernel
 def ipm_solve(G, w, friction):
     """(f (3nc,), λ (6,), μ (nc,), iterations, converged) for the scaled GFO (G, w)."""
     nc = friction.size

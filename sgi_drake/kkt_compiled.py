@@ -4,24 +4,23 @@ The same algorithm as ``kkt.newton_polish``, ``gfo._check_active_set`` and
 ``gfo.certify`` (the NumPy reference, which stays for AutoDiffXd and for the tests),
 without their Python overhead: on a 5-contact grasp a numpy Newton step costs ~50 µs of
 small-array calls for ~10⁴ flops of work. Contact states are coded ``STATE_CODES``.
-Compiled on first use and cached on disk (numba ``cache=True``).
+Compiled on first use and cached on disk, or loaded from the cache the package ships
+(``sgi_drake.jit``).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from .jit import kernel
 from .kkt import ACTIVE, INACTIVE, ZERO_FORCE
 
 STATE_CODES = {ACTIVE: 0, INACTIVE: 1, ZERO_FORCE: 2}
 STATE_NAMES = (ACTIVE, INACTIVE, ZERO_FORCE)
 _ACTIVE, _INACTIVE, _ZERO = 0, 1, 2
-# NumPy's error model: x/0 is inf or nan (as in the reference), not ZeroDivisionError.
-_jit = njit(cache=True, error_model="numpy")
 
 
-@_jit
+@kernel
 def _layout(states):
     """Force indices (loaded contacts' f), active contacts, and the reduced size."""
     nc = states.size
@@ -47,7 +46,7 @@ def _layout(states):
     return force_indices, active
 
 
-@_jit
+@kernel
 def _unpack(x, nc, force_indices, active):
     n_f = force_indices.size
     f = np.zeros(3 * nc)
@@ -60,7 +59,7 @@ def _unpack(x, nc, force_indices, active):
     return f, lam, mu
 
 
-@_jit
+@kernel
 def _pack(f, lam, mu, force_indices, active):
     n_f = force_indices.size
     x = np.empty(n_f + 6 + active.size)
@@ -72,7 +71,7 @@ def _pack(f, lam, mu, force_indices, active):
     return x
 
 
-@_jit
+@kernel
 def _residual(x, G, w, friction, force_indices, active):
     nc = friction.size
     f, lam, mu = _unpack(x, nc, force_indices, active)
@@ -99,7 +98,7 @@ def _residual(x, G, w, friction, force_indices, active):
     return r
 
 
-@_jit
+@kernel
 def _relative(r, n_f, w):
     w_max = max(np.max(np.abs(w)), 1e-300)
     rest = np.max(np.abs(r[n_f:])) / w_max
@@ -108,7 +107,7 @@ def _relative(r, n_f, w):
     return max(np.max(np.abs(r[:n_f])), rest)
 
 
-@_jit
+@kernel
 def _matrix(x, G, friction, force_indices, active):
     nc = friction.size
     f, lam, mu = _unpack(x, nc, force_indices, active)
@@ -158,7 +157,7 @@ def _matrix(x, G, friction, force_indices, active):
     return out
 
 
-@_jit
+@kernel
 def _lu(K):
     """LU with partial pivoting: PK = LU in one array; singular when a pivot is 0."""
     n = K.shape[0]
@@ -193,7 +192,7 @@ def _lu(K):
     return A, piv, singular
 
 
-@_jit
+@kernel
 def _lu_solve(A, piv, b):
     n = b.size
     y = np.empty(n)
@@ -209,7 +208,7 @@ def _lu_solve(A, piv, b):
     return y
 
 
-@_jit
+@kernel
 def _lu_solve_transposed(A, piv, b):
     """Kᵀ z = b with PK = LU: Uᵀ u = b, Lᵀ v = u, z = Pᵀ v."""
     n = b.size
@@ -227,7 +226,7 @@ def _lu_solve_transposed(A, piv, b):
     return z
 
 
-@_jit
+@kernel
 def _condition(K, A, piv, singular):
     """κ₁(K) with Hager's estimate of ‖K⁻¹‖₁ (as LAPACK's dgecon); inf when singular."""
     if singular:
@@ -263,7 +262,7 @@ def _condition(K, A, piv, singular):
     return c if np.isfinite(c) else np.inf
 
 
-@_jit
+@kernel
 def polish(f, lam, mu, G, w, friction, states, tol, max_iterations, chord, chord_below):
     """``kkt.newton_polish`` compiled: (f, λ, μ, residual, iterations, condition).
 
@@ -323,7 +322,7 @@ def polish(f, lam, mu, G, w, friction, states, tol, max_iterations, chord, chord
     return f_out, lam_out, mu_out, res, iterations, condition
 
 
-@_jit
+@kernel
 def check(f, lam, mu, G, w, friction, states, tol):
     """Sign checks and certificate of a polished point: (μ with apex duals, corrected
     states, whether they changed, certificate [equilibrium, cone, dual, gap])."""
@@ -353,7 +352,7 @@ def check(f, lam, mu, G, w, friction, states, tol):
     return mu_out, new, changed, certificate(f, lam, mu_out, G, w, friction)
 
 
-@_jit
+@kernel
 def polish_and_check(f, lam, mu, G, w, friction, states, tol, max_iterations, chord, chord_below,
                      sign_tol):
     """``polish`` then ``check`` in one call (the warm path's whole numerical work)."""
@@ -363,7 +362,7 @@ def polish_and_check(f, lam, mu, G, w, friction, states, tol, max_iterations, ch
     return f, lam, mu, res, iterations, condition, mu_out, new, changed, cert
 
 
-@_jit
+@kernel
 def unscale(G, f, lam, force, length):
     """SI results from the scaled problem's f, λ: f (nc, 3), R_OC f (nc, 3), λ, F."""
     nc = f.size // 3
@@ -383,7 +382,7 @@ def unscale(G, f, lam, force, length):
     return f3, world, lam_si, np.sqrt(F)
 
 
-@_jit
+@kernel
 def certificate(f, lam, mu, G, w, friction):
     """``gfo.certify`` compiled: [equilibrium, cone, dual, gap], each relative."""
     out = np.full(4, np.inf)
@@ -409,7 +408,7 @@ def certificate(f, lam, mu, G, w, friction):
     return out
 
 
-@_jit
+@kernel
 def classify(f, mu, friction, zero_force_tol):
     """``gfo.classify_contacts`` compiled, as state codes."""
     nc = friction.size
@@ -430,7 +429,7 @@ def classify(f, mu, friction, zero_force_tol):
     return out
 
 
-@_jit
+@kernel
 def scaled_problem(G, w):
     """``gfo.Scaling`` compiled: (G', w', force, length); force is nan if an entry of G
     or w is not finite, 0 for a zero load."""

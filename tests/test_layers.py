@@ -27,7 +27,7 @@ LAYERS = [
     ["models", "hands", "kinematics"],
     ["objects", "surfaces"],
     ["grasp", "grasp_io"],
-    ["resources", "yaml_io"],
+    ["resources", "yaml_io", "jit"],
 ]
 
 
@@ -103,7 +103,7 @@ def test_no_import_circle():
 
 def test_the_bottom_layer_imports_nothing_of_sgi_drake():
     graph = import_graph()
-    for bottom in ("sgi_drake.yaml_io", "sgi_drake.resources"):
+    for bottom in ("sgi_drake.yaml_io", "sgi_drake.resources", "sgi_drake.jit"):
         assert graph[bottom] <= {"sgi_drake"}, (bottom, graph[bottom])
 
 

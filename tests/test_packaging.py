@@ -39,6 +39,7 @@ def installed(tmp_path_factory):
                      "sgi_drake/data/diagrams/cylinder.yaml", "sgi_drake/schemas/summary.schema.json",
                      "sgi_drake/cli/__main__.py"):
         assert required in names
+    assert [n for n in names if n.startswith("sgi_drake/kernels/") and n.endswith("/manifest.json")]
     assert not [n for n in names if "__pycache__" in n], "compiled caches leaked into the wheel"
     site = tmp / "site"
     install = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target",

@@ -35,7 +35,7 @@ class JobTimeout(BaseException):
 WARM_UP = ("pydrake.common.value", "pydrake.math", "pydrake.autodiffutils", "pydrake.solvers",
            "pydrake.geometry", "pydrake.multibody.tree", "pydrake.multibody.math", "pydrake.multibody.plant",
            "pydrake.multibody.parsing", "pydrake.multibody.inverse_kinematics", "pydrake.systems.framework",
-           "pydrake.systems.analysis", "pydrake.systems.primitives", "numba", "scipy.optimize",
+           "pydrake.systems.analysis", "pydrake.systems.primitives", "sgi_drake.jit", "scipy.optimize",
            "scipy.spatial", "sgi_drake.evaluation", "sgi_drake.sensitivities", "sgi_drake.sgi",
            "sgi_drake.hold", "sgi_drake.grasp_search", "sgi_drake.collision", "sgi_drake.gfo_ipm",
            "sgi_drake.kkt_compiled", "sgi_drake.objects.mesh")

@@ -147,10 +147,10 @@ _DRAKE_MODULES = ("pydrake.common.value", "pydrake.math", "pydrake.autodiffutils
                   "pydrake.geometry", "pydrake.multibody.tree", "pydrake.multibody.math",
                   "pydrake.multibody.plant", "pydrake.multibody.parsing",
                   "pydrake.multibody.inverse_kinematics", "pydrake.systems.framework",
-                  "pydrake.systems.analysis", "pydrake.systems.primitives", "numba")
+                  "pydrake.systems.analysis", "pydrake.systems.primitives", "sgi_drake.jit")
 
 
-_HEAVY_IMPORTS = {"gfo": ("pydrake.solvers", "numba"), "object": ("numba", "trimesh")}
+_HEAVY_IMPORTS = {"gfo": ("pydrake.solvers", "sgi_drake.jit"), "object": ("sgi_drake.jit", "trimesh")}
 
 
 def _on_sigterm(signum, frame):

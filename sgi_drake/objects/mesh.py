@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from numba import njit
 from scipy.spatial import cKDTree
 
+from ..jit import kernel
 from .cache import cache_roots, create_unique, usable_dir
 from .charts import HeightFieldChart
 from .mesh_file import (  # noqa: F401  (the reading's names, public here too)
@@ -43,15 +43,14 @@ from .mesh_file import (  # noqa: F401  (the reading's names, public here too)
 )
 
 # ----------------------------------------------------------------------------- local charts
-_jit = njit(cache=True, error_model="numpy")
 
 
-@_jit
+@kernel
 def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@_jit
+@kernel
 def _frame_from_normal(n, e1):
     """charts.frame_from_normal: columns [t1, n × t1, n], t1 = e1 ⟂ n, normalised."""
     t = e1 - _dot(e1, n) * n
@@ -65,7 +64,7 @@ def _frame_from_normal(n, e1):
     return out
 
 
-@_jit
+@kernel
 def _basis(n, hint, has_hint):
     """charts.basis_from_normal(n, hint if has_hint else None), the same rule."""
     if has_hint:
@@ -81,7 +80,7 @@ def _basis(n, hint, has_hint):
     return _frame_from_normal(n, axis - _dot(axis, n) * n)
 
 
-@_jit
+@kernel
 def _closest_on_triangle(p, a, b, c):
     """The point of triangle abc closest to p (Ericson, Real-Time Collision Detection 5.1.5),
     as barycentric weights (wa, wb, wc); scalar code, no temporaries."""
@@ -118,7 +117,7 @@ def _closest_on_triangle(p, a, b, c):
     return va * denom, vb * denom, vc * denom
 
 
-@_jit
+@kernel
 def _cholesky_solve(M, rhs):
     """x with M x = rhs for a symmetric positive definite M; ok False if M is not."""
     n = M.shape[0]
@@ -153,7 +152,7 @@ def _cholesky_solve(M, rhs):
 _NB = 10  # the fit's basis: 1, u, v, u², uv, v², u³, u²v, uv², v³
 
 
-@_jit
+@kernel
 def _accumulate(M, rhs, phi, target, w):
     """Add w (phi·x − target)² to the normal equations (upper triangle of M only)."""
     for i in range(_NB):
@@ -164,7 +163,7 @@ def _accumulate(M, rhs, phi, target, w):
                 M[i, j] += wp * phi[j]
 
 
-@_jit
+@kernel
 def _quadric_fit(o, B, sel, V, N, radius, cos_feature, fallback, slope_weight):
     """The quadric of HeightFieldChart (basis B at o) that is the second-order Taylor
     expansion at o of a cubic height field fitted by weighted least squares to the selected
@@ -267,13 +266,13 @@ def _quadric_fit(o, B, sel, V, N, radius, cos_feature, fallback, slope_weight):
     return coeffs, rms, used, rejected, ok
 
 
-@_jit
+@kernel
 def _height(c, u, v):
     h = c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v
     return h, c[1] + 2 * c[3] * u + c[4] * v, c[2] + c[4] * u + 2 * c[5] * v
 
 
-@_jit
+@kernel
 def _project(c, q, radius):
     """(u, v) of the patch point closest to q (patch coordinates), within the radius."""
     u = q[0]
@@ -302,14 +301,14 @@ def _project(c, q, radius):
     return u, v
 
 
-@_jit
+@kernel
 def _principal_curvature(c):
     """The largest |principal curvature| [1/m] of the quadric at (0, 0) (slopes ~0)."""
     mean = c[3] + c[5]
     return abs(mean) + np.sqrt((c[3] - c[5]) ** 2 + c[4] * c[4])
 
 
-@_jit
+@kernel
 def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, r_min, max_turn, max_rms,
                  cos_feature, slope_weight, n_fits):
     """The fit behind MeshSurface.fit: (origin, basis, coeffs, radius, rms)."""
@@ -424,7 +423,7 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
     return origin, B, coeffs, radius, rms
 
 
-@_jit
+@kernel
 def _facet_reach(fallback, origin) -> float:
     """How far [m] from ``origin`` the facet (``fallback``'s corners) reaches: the largest
     distance to its edges' nearest points (at least 1e-12)."""
