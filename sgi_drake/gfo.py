@@ -50,6 +50,8 @@ POLISHED = 1e-10
 # Newton polishes to this relative KKT residual (a few ulps): F* is then exact to ~1e-15,
 # which finite differences of re-solved problems (h ~ 1e-6) need.
 POLISH_TOL = 1e-15
+# A chord polish that ends above this residual is tried again with full Newton.
+FULL_NEWTON_ABOVE = 1e-13
 # An answer is ``optimal`` only if every part of its certificate is below this (relative).
 CERTIFY_TOL = 1e-9
 
@@ -525,6 +527,13 @@ class GfoSolver:
             states = attempt.corrected
         if best.res.residual > POLISHED:
             best = self._try_apex(f, lam, mu, G, w_ext, best)
+        if best.res.residual > FULL_NEWTON_ABOVE:
+            # Chord steps (K factored once) converge only linearly from a start far from the
+            # optimum, as the interior point's answer is when a contact is near its cone's
+            # apex (2.6e-7 after 12 steps at the Shadow cylinder's grasp): full Newton there.
+            attempt = self._newton(f, lam, mu, G, w_ext, list(best.states), chord=False)
+            if attempt.res.residual < best.res.residual and attempt.corrected is None:
+                best = attempt
         solver = solver or self.solver_name
         if not best.certificate.ok:
             return GfoResult("failed", f"the polished point is not optimal: {best.certificate.reason()}",

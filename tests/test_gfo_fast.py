@@ -85,3 +85,24 @@ def test_nesterov_todd_scaling_and_step_to_the_boundary():
         for a in np.linspace(0, alpha, 7)[:-1]:
             z = x + a * d
             assert z[0] > np.linalg.norm(z[1:]) - 1e-12
+
+
+def test_the_polish_reaches_machine_precision_near_a_cone_apex():
+    """The Shadow cylinder's grasp with a contact at the apex and one at 4 % of F on its cone
+    (#25): the interior point's answer is far enough from the optimum that chord steps stalled
+    at a KKT residual of 2.6e-7; the polish now ends at a few ulps, as the program's does."""
+    import json
+    from pathlib import Path
+
+    data = json.loads((Path(__file__).parent / "data" / "apex_grasp.json").read_text())
+    G, w, friction = np.array(data["G"]), np.array(data["w_ext"]), data["friction"]
+    fast = GfoSolver(5, friction).solve(G, w)
+    program = GfoSolver(5, friction, fast=False).solve(G, w)
+    assert fast.solver == "interior point" and program.solver == "Clarabel"
+    assert fast.contacts == program.contacts
+    assert "zero_force" in fast.contacts
+    assert fast.kkt_residual < 1e-14 and program.kkt_residual < 1e-14
+    assert fast.F == pytest.approx(program.F, rel=1e-14)
+    np.testing.assert_allclose(fast.forces_local, program.forces_local, rtol=0, atol=1e-13 * fast.F)
+    status, F, *_ = cvxpy_gfo(G, w, np.full(5, friction))
+    assert status == "optimal" and fast.F == pytest.approx(F, rel=1e-7)

@@ -109,11 +109,11 @@ def runs():
     return out
 
 
-# The bottle's initial grasp. (The cylinder's has its ring finger at the cone's apex and its
-# middle finger at 3 % of F on its cone: there one re-solve 1e-6 away came back certified but
-# unpolished, KKT residual 2.6e-7, which the differences cannot tell from a derivative error;
-# at h = 3e-7 … 1e-4 the differences do converge to the sensitivities as h², to 1e-8.)
-@pytest.mark.parametrize("name", ["shadow_bottle"])
+# Both initial grasps. The cylinder's has its ring finger at the cone's apex and its middle
+# finger at 4 % of F on its cone: there one re-solve 1e-6 away used to come back certified but
+# unpolished (KKT residual 2.6e-7, chord steps from the interior point's answer), which the
+# differences could not tell from a derivative error; the polish now ends with full Newton.
+@pytest.mark.parametrize("name", ["shadow_bottle", "shadow_cylinder"])
 def test_shadow_sensitivities_match_finite_differences(name):
     """Through two redundant fingers (thumb 5 joints, little 4) and a mesh's fitted patches
     (frozen charts): every derivative against Richardson differences of re-solved problems."""
