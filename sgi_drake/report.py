@@ -240,26 +240,25 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
+def _figure(figsize):
+    """A matplotlib Figure drawn by Agg, without pyplot (whose import is most of a run's
+    start-up; the figure is not registered with any GUI, so nothing needs closing)."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
+
+
 def cost_figure(result, weights) -> bytes:
     """The paper's Fig. 4/6 as PNG bytes (``cost_plot``)."""
-    import matplotlib.pyplot as plt
-
-    fig = cost_plot(result, weights)
-    data = _png(fig)
-    plt.close(fig)
-    return data
+    return _png(cost_plot(result, weights))
 
 
 def cost_plot(result, weights):
     """The paper's Fig. 4/6: the weighted cost components against iteration (a Figure); in
     paper mode the true z beside the propagated one; a 0-iteration run says so."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     it = [r.iteration for r in result.records]
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = _figure((7, 4))
+    ax = fig.add_subplot()
     ax.plot(it, [weights.w1 * r.F for r in result.records], label="w1·F (force)")
     ax.plot(it, [weights.w2 * r.inv_manipulability for r in result.records], label="w2/M (manipulability)")
     ax.plot(it, [weights.w3 * r.joint_limit_measure for r in result.records], label="w3·Q (joint limits)")
@@ -285,17 +284,14 @@ def cost_plot(result, weights):
 def hand_figure(scenario, result) -> bytes:
     """The paper's Fig. 3/5: initial (green) and final (blue) hand, contact paths (red),
     drawn in the object frame from the model's collision geometry and kinematics."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     from .collision import CollisionChecker
     from .evaluation import rpy_matrix, split_parameters
 
     kin = scenario.problem().kinematics
     checker = CollisionChecker(scenario.object, hand=kin.hand, fingers=scenario.finger_names)
-    fig = plt.figure(figsize=(6, 6))
+    fig = _figure((6, 6))
     ax = fig.add_subplot(projection="3d")
     _draw_object(ax, scenario)
     drawn = []
@@ -303,11 +299,14 @@ def hand_figure(scenario, result) -> bytes:
         _, p_OH, rpy = split_parameters(ev.p)
         R_OH = rpy_matrix(*rpy)
         # The model's collision geometry (capsules, spheres, boxes), the shapes the clearance
-        # is measured on, as wireframes in O.
+        # is measured on, as wireframes in O: every grid's rows and columns, one collection.
+        lines = []
         for grid in checker.hand_surfaces(ev.q):
-            grid_O = np.einsum("ij,jnm->inm", R_OH, grid) + p_OH[:, None, None]
-            ax.plot_wireframe(*grid_O, color=color, linewidth=0.4, alpha=0.6)
-            drawn.append(grid_O.reshape(3, -1).T)
+            grid_O = np.einsum("ij,jnm->nmi", R_OH, grid) + p_OH  # (n, m, 3)
+            lines.extend(grid_O)
+            lines.extend(grid_O.transpose(1, 0, 2))
+            drawn.append(grid_O.reshape(-1, 3))
+        ax.add_collection3d(Line3DCollection(lines, colors=color, linewidths=0.4, alpha=0.6))
         for chain in kin.finger_chains(ev.q):
             pts = chain @ R_OH.T + p_OH
             ax.plot(*pts.T, color=color, lw=1.5, marker="o", ms=2)
@@ -324,9 +323,7 @@ def hand_figure(scenario, result) -> bytes:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    data = _png(fig)
-    plt.close(fig)
-    return data
+    return _png(fig)
 
 
 def _draw_object(ax, scenario) -> None:

@@ -247,18 +247,23 @@ class GraspedObject:
 
     def drawing_mesh(self, max_faces: int = 4000) -> tuple[np.ndarray, np.ndarray]:
         """(vertices (V, 3), faces (F, 3)) of the object's surface in O, for figures."""
+        s = self.spec
+        if s.shape == "cylinder":
+            rho = np.array([0.0, s.radius, s.radius, 0.0])
+            return _revolved(rho, np.array([-0.5, -0.5, 0.5, 0.5]) * s.height)
+        if s.shape in ("sphere", "ellipsoid"):
+            theta = np.linspace(0.0, np.pi, 25)
+            vertices, faces = _revolved(np.sin(theta), -np.cos(theta))
+            return vertices * (s.radii if s.shape == "ellipsoid" else s.radius), faces
+        if s.shape == "capsule":
+            t = np.linspace(0.0, np.pi / 2, 13)
+            rho = s.radius * np.concatenate([np.sin(t), np.cos(t)])
+            z = np.concatenate([-s.length / 2 - s.radius * np.cos(t), s.length / 2 + s.radius * np.sin(t)])
+            return _revolved(rho, z)
         import trimesh
 
-        s = self.spec
         if self.triangles:
             mesh = trimesh.Trimesh(*self.triangles, process=False)
-        elif s.shape == "cylinder":
-            mesh = trimesh.creation.cylinder(s.radius, s.height, sections=48)
-        elif s.shape in ("sphere", "ellipsoid"):
-            mesh = trimesh.creation.icosphere(subdivisions=3)
-            mesh.apply_scale(s.radii if s.shape == "ellipsoid" else [s.radius] * 3)
-        elif s.shape == "capsule":
-            mesh = trimesh.creation.capsule(height=s.length, radius=s.radius, count=[24, 24])
         else:
             mesh = _rounded_box_mesh(s.size, s.edge_radius, subdivisions=2)
         if len(mesh.faces) > max_faces:  # plain subsampling: matplotlib draws 4000 faces in ~1 s
@@ -342,6 +347,19 @@ def _rounded_box_pieces(size, r) -> list:
                        _piece("cylinder", (r, 2 * ay), (i * ax, 0.0, j * az), "y"),
                        _piece("cylinder", (r, 2 * ax), (0.0, i * ay, j * az), "x")]
     return pieces
+
+
+def _revolved(rho: np.ndarray, z: np.ndarray, sections: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of the surface the profile (ρ_k, z_k) sweeps about z of O, a ring of
+    ``sections`` vertices per profile point (figures only: the poles' rings are points)."""
+    phi = np.linspace(0.0, 2 * np.pi, sections, endpoint=False)
+    vertices = np.stack([np.outer(rho, np.cos(phi)), np.outer(rho, np.sin(phi)),
+                         np.repeat(z[:, None], sections, axis=1)], axis=-1).reshape(-1, 3)
+    k, j = np.meshgrid(np.arange(len(rho) - 1), np.arange(sections), indexing="ij")
+    a, b = k * sections + j, k * sections + (j + 1) % sections
+    c, d = a + sections, b + sections
+    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    return vertices, faces
 
 
 def _rounded_box_mesh(size, r: float, subdivisions: int):
