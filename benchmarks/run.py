@@ -25,9 +25,15 @@ sys.path.insert(0, str(ROOT / "tests"))
 TARGETS = {"gfo_cold_speedup_vs_cvxpy": 8.0, "gfo_warm_median_us": 30.0, "cli_batch_speedup_vs_cvxpy": 4.0,
            "sensitivity_speedup_vs_fd": 10.0, "sensitivity_rel_error": 1e-5, "sgi_iteration_median_ms": 1.0,
            # #14: any object
-           "mesh_query_median_us": 50.0, "sgi_mesh_over_analytic": 2.0, "init_median_s": 60.0}
+           "mesh_query_median_us": 50.0, "sgi_mesh_over_analytic": 2.0, "init_median_s": 60.0,
+           # #25, as ratios to a cvxpy re-solve of the same run (machine-independent): a warm GFO
+           # ≤ 20 µs and an SGI iteration (whole run / iterations) ≤ 1 ms on a 990 µs machine.
+           "gfo_warm_over_cvxpy": 20 / 990, "sgi_iteration_over_cvxpy": 1.0}
 AT_MOST = ("gfo_warm_median_us", "sensitivity_rel_error", "sgi_iteration_median_ms", "mesh_query_median_us",
-           "sgi_mesh_over_analytic", "init_median_s")
+           "sgi_mesh_over_analytic", "init_median_s", "gfo_warm_over_cvxpy", "sgi_iteration_over_cvxpy")
+
+
+CVXPY = "cvxpy + Clarabel, DPP parameters, re-solve"  # the yardstick of every ratio
 
 
 def _stats(times_s) -> dict:
@@ -276,12 +282,14 @@ def bench_sgi() -> dict:
         for mode in ("corrected", "paper"):
             scenario = load_scenario(ROOT / "diagrams" / f"{name}.yaml")
             scenario.problem()
+            Sgi(scenario, mode).run()  # warm-up: models built, kernels loaded
             result = Sgi(scenario, mode).run()
             times = [r.wall_time_s for r in result.records[1:]] or [float("nan")]
             in_ms = {k.replace("_us", "_ms"): v / 1e3 for k, v in _stats(times).items()}
             out[f"{name}/{mode}"] = {**in_ms,
                                      "iterations": result.iterations, "termination": result.termination,
                                      "run_s": result.wall_time_s, "z0": result.initial.z,
+                                     "per_iteration_ms": 1e3 * result.wall_time_s / max(result.iterations, 1),
                                      "z": result.final.z}
     return out
 
@@ -493,11 +501,15 @@ def markdown(results: dict) -> str:
               f"Richardson central differences {s['finite_differences']['median_us'] / 1e3:.1f} ms; "
               f"speed-up {s['speedup']:.0f}×; relative error of dz/dp max {s['max_rel_error']:.1e}, "
               f"median {s['median_rel_error']:.1e}.", "", "## 3. SGI", "",
-              "| run | iterations | end | median ms/it | p95 ms/it | run s | z0 → z |",
-              "|---|---|---|---|---|---|---|"]
+              "| run | iterations | end | median ms/it | p95 ms/it | run s | run / it, ms | ÷ cvxpy re-solve "
+              "| z0 → z |", "|---|---|---|---|---|---|---|---|---|"]
+    cvxpy_ms = results["gfo"][CVXPY]["median_us"] / 1e3
     for name, r in results["sgi"].items():
         lines.append(f"| {name} | {r['iterations']} | {r['termination']} | {r['median_ms']:.2f} | "
-                     f"{r['p95_ms']:.2f} | {r['run_s']:.2f} | {r['z0']:.4f} → {r['z']:.4f} |")
+                     f"{r['p95_ms']:.2f} | {r['run_s']:.2f} | {r['per_iteration_ms']:.2f} | "
+                     f"{r['per_iteration_ms'] / cvxpy_ms:.2f} | {r['z0']:.4f} → {r['z']:.4f} |")
+    lines += ["", f"Whole run / iterations, in-process after a warm-up run; a cvxpy + Clarabel GFO re-solve "
+              f"took {cvxpy_ms:.2f} ms in this run (section 1)."]
     o = results["objects"]
     lines += ["", "## 3b. Objects", "",
               f"Local surface query (fitted patch) on a {o['mesh_query']['triangles']}-triangle sphere: "
@@ -560,7 +572,7 @@ def main(argv=None) -> int:
     results = {"quick": args.quick, "machine": f"{platform.machine()}, {platform.python_version()}",
                **{name: run() for name, run in parts.items()}}
     gfo = results["gfo"]
-    cvx = gfo["cvxpy + Clarabel, DPP parameters, re-solve"]["median_us"]
+    cvx = gfo[CVXPY]["median_us"]
     measured = {
         "gfo_cold_speedup_vs_cvxpy": cvx / gfo["sgi-drake, cold: compiled interior point + Newton polish"][
             "median_us"],
@@ -570,7 +582,9 @@ def main(argv=None) -> int:
         "sensitivity_rel_error": results["sensitivity"]["max_rel_error"],
         "sgi_iteration_median_ms": results["sgi"]["cylinder/corrected"]["median_ms"],
         "mesh_query_median_us": results["objects"]["mesh_query"]["median_us"],
-        "sgi_mesh_over_analytic": results["objects"]["sgi_mesh_over_analytic"]}
+        "sgi_mesh_over_analytic": results["objects"]["sgi_mesh_over_analytic"],
+        "gfo_warm_over_cvxpy": gfo["sgi-drake, warm Newton along an SGI-like path"]["median_us"] / cvx,
+        "sgi_iteration_over_cvxpy": results["sgi"]["cylinder/corrected"]["per_iteration_ms"] * 1e3 / cvx}
     if "init_median_s" in results["objects"]:
         measured["init_median_s"] = results["objects"]["init_median_s"]
     results["targets"] = {
