@@ -185,6 +185,20 @@ class GraspProblem:
                                                self.gfo)
         q0 = scenario.initial_q or self.kinematics.ik_start
         self.q_guess = np.array(q0, dtype=float)
+        self._checkers = {}
+
+    def collision_checker(self, query_distance: float = 0.05):
+        """The SceneGraph model of this hand and object for clearances (``CollisionChecker``,
+        pairs closer than ``query_distance`` [m] measured), built once per query distance:
+        every SGI run and figure of the scenario shares it (building it parses the models)."""
+        checker = self._checkers.get(query_distance)
+        if checker is None:
+            from .collision import CollisionChecker
+
+            checker = CollisionChecker(self.scenario.object, query_distance=query_distance, hand=self.hand,
+                                       fingers=self.fingers)
+            self._checkers[query_distance] = checker
+        return checker
 
     def reset_charts(self) -> None:
         """Back to the scenario's initial charts (a run's local charts move with it)."""

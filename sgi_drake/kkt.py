@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import lapack
 
+from . import blas  # noqa: F401  (one BLAS thread: the systems are small)
+
 ACTIVE, INACTIVE, ZERO_FORCE = "active", "inactive", "zero_force"
 # Full Newton refactors K only while the relative residual is above this: below it one
 # chord step with the last factorisation already reaches machine precision.

@@ -286,11 +286,10 @@ def hand_figure(scenario, result) -> bytes:
     drawn in the object frame from the model's collision geometry and kinematics."""
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-    from .collision import CollisionChecker
     from .evaluation import rpy_matrix, split_parameters
 
     kin = scenario.problem().kinematics
-    checker = CollisionChecker(scenario.object, hand=kin.hand, fingers=scenario.finger_names)
+    checker = scenario.problem().collision_checker()
     fig = _figure((6, 6))
     ax = fig.add_subplot(projection="3d")
     _draw_object(ax, scenario)

@@ -20,7 +20,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .collision import CollisionChecker
 from .evaluation import Evaluation, GfoInfeasibleError, rpy_matrix, split_parameters
 from .hands.kinematics import IkError
 from .objects.charts import ChartError
@@ -138,8 +137,7 @@ class Sgi:
         self.problem = scenario.problem()
         self.max_iterations = max_iterations or scenario.sgi.max_iterations
         self.progress = progress
-        self.checker = CollisionChecker(scenario.object, query_distance=QUERY_DISTANCE,
-                                        hand=self.problem.hand, fingers=self.problem.fingers)
+        self.checker = self.problem.collision_checker(QUERY_DISTANCE)
         self.epsilon = scenario.epsilon
         self.delta = scenario.sgi.delta
         self.joint_margin = scenario.sgi.joint_margin

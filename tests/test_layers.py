@@ -27,7 +27,7 @@ LAYERS = [
     ["models", "hands", "kinematics"],
     ["objects", "surfaces"],
     ["grasp", "grasp_io"],
-    ["resources", "yaml_io", "jit"],
+    ["resources", "yaml_io", "jit", "blas"],
 ]
 
 
@@ -103,7 +103,7 @@ def test_no_import_circle():
 
 def test_the_bottom_layer_imports_nothing_of_sgi_drake():
     graph = import_graph()
-    for bottom in ("sgi_drake.yaml_io", "sgi_drake.resources", "sgi_drake.jit"):
+    for bottom in ("sgi_drake.yaml_io", "sgi_drake.resources", "sgi_drake.jit", "sgi_drake.blas"):
         assert graph[bottom] <= {"sgi_drake"}, (bottom, graph[bottom])
 
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import blas  # noqa: F401  (one BLAS thread: the systems are small)
 from ..grasp import cross
 
 REACH_MARGIN = 0.015  # m: the links' half thickness and more, in HandKinematics.reach
