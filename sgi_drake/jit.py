@@ -12,9 +12,10 @@ LLVM's ``generic`` CPU of the machine's architecture (x86-64: SSE2, no AVX), whi
 of that architecture runs: this module sets ``NUMBA_CPU_NAME=generic`` unless it is already
 set, before numba is imported (``sgi_drake``'s modules import numba only through it). In a
 process that imported numba before sgi_drake, numba has chosen the host CPU already: then the
-kernels compile for it as usual (the shipped cache is not used). On
-the GFO and SGI benchmarks the generic code was as fast as the host-specific one (see
-``benchmarks/results.md``).
+kernels compile for it as usual (the shipped cache is not used). The generic code was as
+fast as the host's (skylake-avx512) here: ``benchmarks/run.py --only gfo``, two runs each, gave
+a cold GFO solve of 0.049–0.051 cvxpy re-solves against 0.055–0.082, a warm one 0.023–0.029
+against 0.029–0.033.
 
 Numba checks every entry against the kernel's source (its sha256 and bytecode), the numba
 version and the CPU, and compiles whatever does not match: a stale or foreign shipped cache
