@@ -258,3 +258,39 @@ def test_the_reach_bounds_every_motion_of_the_hand(name):
         moved = np.linalg.norm(points(q + dq) - points(q), axis=1).max()
         assert moved <= R_finger * np.abs(dq).sum(), (moved, R_finger * np.abs(dq).sum())
         assert np.linalg.norm(points(q), axis=1).max() <= R_hand
+
+
+@pytest.mark.parametrize("name", ["dlr_hit_ii", "shadow"])
+def test_the_closed_form_chains_give_the_plants_kinematics(name):
+    """hands/chains.py against the MultibodyPlant (the independent oracle): at random joint
+    angles and contact directions, every centre, axis and Jacobian ``jacobians`` and
+    ``center_jacobians`` give equals the plant's to 1e-14 m; a chain that does not have the
+    revolute form is refused (None), and the plant answers."""
+    from sgi_drake.hands.chains import FingerChains
+    from sgi_drake.hands.kinematics import HandKinematics
+
+    if name == "shadow":
+        pytest.importorskip("gymnasium_robotics")
+    kin = HandKinematics(load_hand(name))
+    chains = kin.chains
+    assert chains is not None
+    rng = np.random.default_rng(11)
+    for _ in range(25):
+        q = rng.uniform(kin.lower, kin.upper)
+        d = rng.normal(size=(len(kin.fingers), 3))
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        kin.chains = chains
+        ours, (c_ours, J_ours) = kin.jacobians(q, d), kin.center_jacobians(q)
+        kin.chains, kin._q_set = None, None
+        plant, (c_plant, J_plant) = kin.jacobians(q, d), kin.center_jacobians(q)
+        np.testing.assert_allclose(ours.centers, plant.centers, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(c_ours, c_plant, rtol=0, atol=1e-14)
+        for field in ("J_center", "axes", "J_point", "J_center_plant"):
+            for a, b in zip(getattr(ours, field), getattr(plant, field), strict=True):
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-14, err_msg=field)
+        for a, b in zip(J_ours, J_plant, strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-14)
+    kin.chains = chains
+    broken = FingerChains(chains.fixed_R, chains.fixed_p, chains.axes[:, :, ::-1].copy(), chains.counts,
+                          chains.p_DC, kin.couplings, [f.offset for f in kin.fingers], kin.slices)
+    assert not broken.matches(kin)

@@ -3,8 +3,8 @@
 the generic CPU, and keep what they compiled, with a manifest of the sources it was built from.
 
 Run it after changing a kernel (``sgi_drake/kkt_compiled.py``, ``gfo_ipm.py``,
-``objects/mesh.py``) or upgrading numba: ``make kernels`` (``tests/test_jit.py`` fails on a
-stale cache). Takes ~2 min on a 2-core machine.
+``objects/mesh.py``, ``hands/chains.py``) or upgrading numba: ``make kernels``
+(``tests/test_jit.py`` fails on a stale cache). Takes ~2.5 min on a 2-core machine.
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ COMMANDS = [
 
 def sources() -> dict[str, str]:
     """sha256 of every module that holds kernels."""
-    files = ["sgi_drake/kkt_compiled.py", "sgi_drake/gfo_ipm.py", "sgi_drake/objects/mesh.py"]
+    files = ["sgi_drake/kkt_compiled.py", "sgi_drake/gfo_ipm.py", "sgi_drake/objects/mesh.py",
+             "sgi_drake/hands/chains.py"]
     return {f: hashlib.sha256((ROOT / f).read_bytes()).hexdigest() for f in files}
 
 

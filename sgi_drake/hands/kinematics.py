@@ -137,6 +137,10 @@ class HandKinematics:
         self.joint_names = [f"{f.name}.j{k}" for f in self.fingers for k in range(f.num_joints)]
         self.rest = resting_fingers(plant, self.hand, self.fingers)
         self._q_set = None
+        from .chains import FingerChains
+
+        # The chains in closed form (checked against the plant), or None: then the plant answers.
+        self.chains = FingerChains.of(self)
 
     # --- configurations -------------------------------------------------------------
     def plant_positions(self, q: np.ndarray) -> np.ndarray:
@@ -160,6 +164,9 @@ class HandKinematics:
 
     def center_jacobians(self, q: np.ndarray) -> tuple[np.ndarray, list]:
         """Sphere centres (nc, 3) and their Jacobians (3, n_f) per finger in H: what IK needs."""
+        if self.chains is not None:
+            _, centers, _, J_plant, _ = self.chains.forward(np.asarray(q, dtype=float))
+            return centers, [J_plant[f, : C.shape[0]].T @ C for f, C in enumerate(self.couplings)]
         from pydrake.multibody.tree import JacobianWrtVariable
 
         self.set(q)
@@ -176,6 +183,8 @@ class HandKinematics:
     def jacobians(self, q: np.ndarray, directions: np.ndarray | None = None) -> FingerJacobians:
         """Jacobians at q; ``directions`` (nc, 3), unit vectors in H from each sphere centre
         to its contact point (default: the centres themselves are the points)."""
+        if self.chains is not None:
+            return self._chain_jacobians(np.asarray(q, dtype=float), directions)
         from pydrake.multibody.tree import JacobianWrtVariable
 
         self.set(q)
@@ -198,6 +207,20 @@ class HandKinematics:
             J_plant.append(J_P - cross(a.T, offset).T)
             J_center.append(J_plant[-1] @ self.couplings[f])
         return FingerJacobians(np.array(centers), J_center, axes, J_point, list(self.couplings), J_plant)
+
+    def _chain_jacobians(self, q: np.ndarray, directions) -> FingerJacobians:
+        """``jacobians`` from the closed-form chains: the same quantities, column k of a point
+        P's Jacobian a_k × (P − o_k)."""
+        offsets = None if directions is None else self.radii[:, None] * directions
+        _, centers, axes_H, J_center_all, J_point_all = self.chains.forward(q, offsets)
+        axes, J_point, J_plant, J_center = [], [], [], []
+        for f, C in enumerate(self.couplings):
+            m = C.shape[0]
+            axes.append(axes_H[f, :m].T)
+            J_point.append(J_point_all[f, :m].T)
+            J_plant.append(J_center_all[f, :m].T)
+            J_center.append(J_plant[-1] @ C)
+        return FingerJacobians(centers, J_center, axes, J_point, list(self.couplings), J_plant)
 
     # --- inverse kinematics ---------------------------------------------------------
     def solve_ik(self, targets: np.ndarray, q0: np.ndarray, tol: float = 1e-13,

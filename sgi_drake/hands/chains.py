@@ -1,0 +1,167 @@
+"""The fingers' revolute chains in closed form, compiled: the distal link's pose, the
+fingertip-sphere centre, and every joint's origin and axis in the hand frame H, without a
+MultibodyPlant call per finger (IK and the Jacobians ask for them several times an SGI
+iteration; the plant's per-call overhead was most of their cost).
+
+A finger's chain, palm → tip, with plant joints θ_1 … θ_m (revolute, axis u_k in the joint's
+frame F_k, which its child frame M_k turns about):
+
+    X_HF_1 = X_0,   X_HM_k = X_HF_k · Rot(u_k, θ_k),   X_HF_k+1 = X_HM_k · X_k,   X_HD = X_HM_m · X_m
+
+The fixed transforms X_k (from one joint's M frame to the next joint's F frame, through
+whatever welds lie between) are read from the plant once. ``FingerChains.of`` checks the
+closed form against the plant at random joint angles (1e-12 m) and returns None when a chain
+does not have this form, so callers keep the plant's answers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..jit import kernel
+
+
+@kernel
+def _forward(fixed_R, fixed_p, axes, counts, theta, p_DC, offsets):
+    """Per finger, in H: the distal link's rotation R_HD (nf, 3, 3), the sphere centres c
+    (nf, 3), the joint axes a_k (nf, J, 3), and the Jacobian columns a_k × (c − o_k) of the
+    centres and a_k × (P − o_k) of the points P = c + ``offsets`` (nf, 3), o_k the joints'
+    origins. ``fixed_R``/``fixed_p`` (nf, J + 1, ·): X_0, X_1, … X_m; θ (nf, J) padded."""
+    nf, J = axes.shape[0], axes.shape[1]
+    R_HD = np.empty((nf, 3, 3))
+    centers = np.empty((nf, 3))
+    origins = np.zeros((J, 3))
+    axes_H = np.zeros((nf, J, 3))
+    J_center = np.zeros((nf, J, 3))
+    J_point = np.zeros((nf, J, 3))
+    R = np.empty((3, 3))
+    p = np.empty(3)
+    Rt = np.empty((3, 3))
+    pt = np.empty(3)
+    for f in range(nf):
+        R[:, :] = fixed_R[f, 0]
+        p[:] = fixed_p[f, 0]
+        for k in range(counts[f]):
+            # At F_k: its origin and axis in H; then M_k = F_k · Rot(u, θ) (Rodrigues).
+            ux, uy, uz = axes[f, k, 0], axes[f, k, 1], axes[f, k, 2]
+            for i in range(3):
+                origins[k, i] = p[i]
+                axes_H[f, k, i] = R[i, 0] * ux + R[i, 1] * uy + R[i, 2] * uz
+            c, s = np.cos(theta[f, k]), np.sin(theta[f, k])
+            v = 1.0 - c
+            r00, r01, r02 = c + ux * ux * v, ux * uy * v - uz * s, ux * uz * v + uy * s
+            r10, r11, r12 = uy * ux * v + uz * s, c + uy * uy * v, uy * uz * v - ux * s
+            r20, r21, r22 = uz * ux * v - uy * s, uz * uy * v + ux * s, c + uz * uz * v
+            for i in range(3):
+                Rt[i, 0] = R[i, 0] * r00 + R[i, 1] * r10 + R[i, 2] * r20
+                Rt[i, 1] = R[i, 0] * r01 + R[i, 1] * r11 + R[i, 2] * r21
+                Rt[i, 2] = R[i, 0] * r02 + R[i, 1] * r12 + R[i, 2] * r22
+            # Then the fixed transform to the next joint's F (or to D after the last joint).
+            for i in range(3):
+                pt[i] = p[i]
+                for j in range(3):
+                    pt[i] += Rt[i, j] * fixed_p[f, k + 1, j]
+                    R[i, j] = (Rt[i, 0] * fixed_R[f, k + 1, 0, j] + Rt[i, 1] * fixed_R[f, k + 1, 1, j]
+                               + Rt[i, 2] * fixed_R[f, k + 1, 2, j])
+            p[:] = pt
+        R_HD[f] = R
+        for i in range(3):
+            centers[f, i] = p[i] + R[i, 0] * p_DC[f, 0] + R[i, 1] * p_DC[f, 1] + R[i, 2] * p_DC[f, 2]
+        for k in range(counts[f]):
+            ax, ay, az = axes_H[f, k, 0], axes_H[f, k, 1], axes_H[f, k, 2]
+            dx = centers[f, 0] - origins[k, 0]
+            dy = centers[f, 1] - origins[k, 1]
+            dz = centers[f, 2] - origins[k, 2]
+            J_center[f, k, 0] = ay * dz - az * dy
+            J_center[f, k, 1] = az * dx - ax * dz
+            J_center[f, k, 2] = ax * dy - ay * dx
+            dx, dy, dz = dx + offsets[f, 0], dy + offsets[f, 1], dz + offsets[f, 2]
+            J_point[f, k, 0] = ay * dz - az * dy
+            J_point[f, k, 1] = az * dx - ax * dz
+            J_point[f, k, 2] = ax * dy - ay * dx
+    return R_HD, centers, axes_H, J_center, J_point
+
+
+class FingerChains:
+    """The used fingers' chains as arrays for ``_forward``; ``theta(q)`` maps the independent
+    joints q to the padded plant joint angles (couplings and offsets applied)."""
+
+    def __init__(self, fixed_R, fixed_p, axes, counts, p_DC, couplings, offsets, slices):
+        self.fixed_R, self.fixed_p, self.axes = fixed_R, fixed_p, axes
+        self.counts, self.p_DC = counts, p_DC
+        nf, J = axes.shape[:2]
+        n = slices[-1].stop
+        self._A = np.zeros((nf * J, n))  # θ (padded, flat) = A q + b
+        self._b = np.zeros(nf * J)
+        for f, (C, c, s) in enumerate(zip(couplings, offsets, slices, strict=True)):
+            m = C.shape[0]
+            self._A[f * J : f * J + m, s] = C
+            self._b[f * J : f * J + m] = c
+        self._shape = (nf, J)
+        self._zero = np.zeros((nf, 3))
+
+    def theta(self, q: np.ndarray) -> np.ndarray:
+        return (self._A @ q + self._b).reshape(self._shape)
+
+    def forward(self, q: np.ndarray, offsets: np.ndarray | None = None):
+        """(R_HD, centres, joint axes, centre Jacobian columns, point Jacobian columns), in H,
+        at independent joints q, the points at ``offsets`` (nc, 3) from the centres (``_forward``)."""
+        offsets = self._zero if offsets is None else np.ascontiguousarray(offsets, dtype=float)
+        return _forward(self.fixed_R, self.fixed_p, self.axes, self.counts, self.theta(q), self.p_DC, offsets)
+
+    @classmethod
+    def of(cls, kinematics, seed: int = 0) -> FingerChains | None:
+        """The chains of ``kinematics`` (a HandKinematics) read from its plant, or None when
+        the closed form does not reproduce the plant (a joint that is not revolute, say)."""
+        from pydrake.multibody.tree import RevoluteJoint
+
+        plant, ctx, H = kinematics.plant, kinematics.plant.CreateDefaultContext(), kinematics.hand_frame
+        fingers = kinematics.fingers
+        J = max(len(f.joints) for f in fingers)
+        nf = len(fingers)
+        fixed_R = np.zeros((nf, J + 1, 3, 3))
+        fixed_p = np.zeros((nf, J + 1, 3))
+        axes = np.zeros((nf, J, 3))
+        counts = np.zeros(nf, dtype=np.int64)
+        p_DC = np.zeros((nf, 3))
+        for f, finger in enumerate(fingers):
+            joints = [plant.GetJointByName(name) for name in finger.joints]
+            if not all(isinstance(joint, RevoluteJoint) for joint in joints):
+                return None
+            previous = H
+            for k, joint in enumerate(joints):
+                X = plant.CalcRelativeTransform(ctx, previous, joint.frame_on_parent())
+                fixed_R[f, k], fixed_p[f, k] = X.rotation().matrix(), X.translation()
+                axes[f, k] = joint.revolute_axis()
+                previous = joint.frame_on_child()
+            D = plant.GetBodyByName(finger.tip_link).body_frame()
+            X = plant.CalcRelativeTransform(ctx, previous, D)
+            fixed_R[f, len(joints)], fixed_p[f, len(joints)] = X.rotation().matrix(), X.translation()
+            counts[f] = len(joints)
+            tip = plant.GetFrameByName(finger.tip_frame)
+            p_DC[f] = plant.CalcRelativeTransform(ctx, D, tip).translation()
+        chains = cls(fixed_R, fixed_p, axes, counts, p_DC, [f.coupling for f in fingers],
+                     [f.offset for f in fingers], kinematics.slices)
+        return chains if chains.matches(kinematics, seed) else None
+
+    def matches(self, kinematics, seed: int = 0, samples: int = 3, tol: float = 1e-12) -> bool:
+        """Whether the closed form gives the plant's distal rotations, sphere centres and
+        centre Jacobians at random joint angles within the limits."""
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        plant, ctx, H = kinematics.plant, kinematics.plant.CreateDefaultContext(), kinematics.hand_frame
+        rng = np.random.default_rng(seed)
+        for _ in range(samples):
+            q = rng.uniform(kinematics.lower, kinematics.upper)
+            plant.SetPositions(ctx, kinematics.plant_positions(q))
+            R_HD, centers, _, J_center, _ = self.forward(q)
+            for f, finger in enumerate(kinematics.fingers):
+                R = plant.GetBodyByName(finger.tip_link).body_frame().CalcPose(ctx, H).rotation().matrix()
+                tip = plant.GetFrameByName(finger.tip_frame)
+                c = tip.CalcPose(ctx, H).translation()
+                J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kQDot, tip, np.zeros(3),
+                                                            H, H)[:, kinematics.plant_index[f]]
+                errors = (R - R_HD[f], c - centers[f], J - J_center[f, : J.shape[1]].T)
+                if max(np.abs(e).max() for e in errors) > tol:
+                    return False
+        return True
