@@ -281,6 +281,8 @@ def test_the_closed_form_chains_give_the_plants_kinematics(name):
         d /= np.linalg.norm(d, axis=1)[:, None]
         kin.chains = chains
         ours, (c_ours, J_ours) = kin.jacobians(q, d), kin.center_jacobians(q)
+        # The plant's context holds q afterwards, as with the plant path (callers read it).
+        np.testing.assert_array_equal(kin.plant.GetPositions(kin.context), kin.plant_positions(q))
         kin.chains, kin._q_set = None, None
         plant, (c_plant, J_plant) = kin.jacobians(q, d), kin.center_jacobians(q)
         np.testing.assert_allclose(ours.centers, plant.centers, rtol=0, atol=1e-14)

@@ -165,6 +165,7 @@ class HandKinematics:
     def center_jacobians(self, q: np.ndarray) -> tuple[np.ndarray, list]:
         """Sphere centres (nc, 3) and their Jacobians (3, n_f) per finger in H: what IK needs."""
         if self.chains is not None:
+            self.set(q)  # as the plant path does: callers read the plant's context afterwards
             _, centers, _, J_plant, _ = self.chains.forward(np.asarray(q, dtype=float))
             return centers, [J_plant[f, : C.shape[0]].T @ C for f, C in enumerate(self.couplings)]
         from pydrake.multibody.tree import JacobianWrtVariable
@@ -211,6 +212,7 @@ class HandKinematics:
     def _chain_jacobians(self, q: np.ndarray, directions) -> FingerJacobians:
         """``jacobians`` from the closed-form chains: the same quantities, column k of a point
         P's Jacobian a_k × (P − o_k)."""
+        self.set(q)  # as the plant path does: callers read the plant's context afterwards
         offsets = None if directions is None else self.radii[:, None] * directions
         _, centers, axes_H, J_center_all, J_point_all = self.chains.forward(q, offsets)
         axes, J_point, J_plant, J_center = [], [], [], []
