@@ -164,8 +164,12 @@ class HandKinematics:
 
     def center_jacobians(self, q: np.ndarray) -> tuple[np.ndarray, list]:
         """Sphere centres (nc, 3) and their Jacobians (3, n_f) per finger in H: what IK needs."""
+        self.set(q)  # callers may read the plant's context afterwards
+        return self._center_jacobians(q)
+
+    def _center_jacobians(self, q: np.ndarray) -> tuple[np.ndarray, list]:
+        """``center_jacobians`` without setting the plant's context when the chains answer."""
         if self.chains is not None:
-            self.set(q)  # as the plant path does: callers read the plant's context afterwards
             _, centers, _, J_plant, _ = self.chains.forward(np.asarray(q, dtype=float))
             return centers, [J_plant[f, : C.shape[0]].T @ C for f, C in enumerate(self.couplings)]
         from pydrake.multibody.tree import JacobianWrtVariable
@@ -258,7 +262,7 @@ class HandKinematics:
         redundant = [f for f, s in enumerate(self.slices) if s.stop - s.start > 3]
         max_iterations = max_iterations if not redundant else 4 * max_iterations
         for _ in range(max_iterations):
-            centers, J_center = self.center_jacobians(q)
+            centers, J_center = self._center_jacobians(q)
             residual = centers - targets
             err = np.linalg.norm(residual, axis=1)
             steps = [np.zeros(s.stop - s.start) for s in self.slices]
@@ -267,12 +271,19 @@ class HandKinematics:
                 err[f] = max(err[f], 0.1 * stationarity)
             if err.max() <= tol:
                 break
-            for f in range(nc):
-                if err[f] > tol and f not in redundant:
-                    try:
-                        steps[f] = np.linalg.solve(J_center[f], residual[f])
-                    except np.linalg.LinAlgError:
-                        steps[f] = np.linalg.lstsq(J_center[f], residual[f], rcond=None)[0]
+            square = [f for f in range(nc) if err[f] > tol and f not in redundant]
+            if square:  # one batched LAPACK call (numpy's per-call overhead dominates 3 × 3 solves)
+                try:
+                    stacked = np.array([J_center[f] for f in square])
+                    solved = np.linalg.solve(stacked, residual[square, :, None])
+                    for f, step in zip(square, solved[:, :, 0], strict=True):
+                        steps[f] = step
+                except np.linalg.LinAlgError:
+                    for f in square:
+                        try:
+                            steps[f] = np.linalg.solve(J_center[f], residual[f])
+                        except np.linalg.LinAlgError:
+                            steps[f] = np.linalg.lstsq(J_center[f], residual[f], rcond=None)[0]
             # Limit the step: Newton far from a solution overshoots on these chains.
             q_new = q.copy()
             for f, s in enumerate(self.slices):
@@ -284,6 +295,7 @@ class HandKinematics:
             q = q_new
         else:
             err = np.linalg.norm(self.centers(q) - targets, axis=1)
+        self.set(q)  # the plant's context at the answer, as before
         return q, err
 
     def _redundant_step(self, J, residual, q_f, f) -> tuple[np.ndarray, float]:
