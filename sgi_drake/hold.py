@@ -499,6 +499,12 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     return rig
 
 
+def _simulated(spec, friction, mass) -> tuple[float, float]:
+    """The simulated object's friction and mass [kg]: those given, else the scenario's."""
+    return (spec.friction if friction is None else float(friction),
+            spec.mass if mass is None else float(mass))
+
+
 def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float = 2.0,
                friction: float | None = None, mass: float | None = None,
                friction_margin: float = FRICTION_MARGIN, meshcat=None, html_path=None,
@@ -519,9 +525,7 @@ def hold_check(scenario, evaluation=None, grasp: str = "final", duration: float 
     """
     check_arguments(grasp, duration, friction, mass, friction_margin, time_step)
     ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
-    spec = scenario.object
-    friction = spec.friction if friction is None else float(friction)
-    mass = spec.mass if mass is None else float(mass)
+    friction, mass = _simulated(scenario.object, friction, mass)
     gravity = np.asarray(scenario.gravity if gravity is None else gravity, float)
     f_cmd = commanded_forces(scenario, ev, friction_margin, gravity).forces_world
 
@@ -688,42 +692,37 @@ class InfeasibleDirection:
 
 
 def hold_check_directions(scenario, evaluation=None, grasp: str = "final", directions: int = 6,
-                          gravities=None, **kwargs) -> list[HoldReport | InfeasibleDirection]:
+                          gravities=None, *, duration: float = 2.0, friction: float | None = None,
+                          mass: float | None = None, friction_margin: float = FRICTION_MARGIN,
+                          time_step: float = TIME_STEP, stop_when_decided: bool = False,
+                          ) -> list[HoldReport | InfeasibleDirection]:
     """The field's gravity test (DexGraspNet): gravity of the scenario's magnitude along
     +x, −x, +y, −y, +z, −z of O in turn (``directions`` of them; or the list ``gravities``, in
     O [m/s²]), each with its own re-planned commanded forces, one Diagram for all: a
-    HoldReport per direction, or an InfeasibleDirection where no forces can hold it.
-    ``kwargs``: hold_check's ``duration``, ``friction``, ``mass``, ``friction_margin``,
-    ``time_step`` and ``stop_when_decided``."""
+    HoldReport per direction, or an InfeasibleDirection where no forces can hold it. The
+    keyword arguments are hold_check's."""
     from .evaluation import GfoInfeasibleError
 
-    allowed = {"duration", "friction", "mass", "friction_margin", "time_step", "stop_when_decided"}
-    unknown = set(kwargs) - allowed
-    if unknown:
-        raise TypeError(f"hold_check_directions: unexpected arguments {sorted(unknown)}")
-    check_arguments(grasp, gravity_directions=directions)
-    check_arguments(grasp, **{k: v for k, v in kwargs.items() if k != "stop_when_decided"})
+    check_arguments(grasp, duration, friction, mass, friction_margin, time_step, directions)
     ev = grasp_evaluation(scenario, grasp) if evaluation is None else evaluation
     if gravities is None:
         g = float(np.linalg.norm(scenario.gravity))
         gravities = [g * np.asarray(d, float) for d in GRAVITY_DIRECTIONS[:directions]]
-    spec = scenario.object
-    friction, mass = (float(kwargs.get(k) or getattr(spec, k)) for k in ("friction", "mass"))
-    margin = kwargs.get("friction_margin", FRICTION_MARGIN)
+    friction, mass = _simulated(scenario.object, friction, mass)
     reports, rig = [], None
     for gravity in gravities:
         gravity = np.asarray(gravity, float)
         try:
-            f_cmd = commanded_forces(scenario, ev, margin, gravity).forces_world
+            f_cmd = commanded_forces(scenario, ev, friction_margin, gravity).forces_world
         except GfoInfeasibleError as err:
             reports.append(InfeasibleDirection(grasp, gravity.tolist(), str(err)))
             continue
         wall = time.perf_counter()
         if rig is None:
-            rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass,
-                                     time_step=kwargs.get("time_step", TIME_STEP), gravity=gravity)
+            rig = build_hold_diagram(scenario, ev, f_cmd, friction, mass, time_step=time_step,
+                                     gravity=gravity)
         else:
             rig.aim(gravity, f_cmd)
-        reports.append(_run(rig, scenario, grasp, f_cmd, kwargs.get("duration", 2.0), friction, margin, wall,
-                            stop_when_decided=kwargs.get("stop_when_decided", False)))
+        reports.append(_run(rig, scenario, grasp, f_cmd, duration, friction, friction_margin, wall,
+                            stop_when_decided=stop_when_decided))
     return reports
