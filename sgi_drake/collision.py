@@ -15,6 +15,9 @@ TIP_TOLERANCE = 1e-6
 # A mesh collides as its convex pieces (CoACD), which stand off the fitted patch the
 # fingertips touch by µm: that much overlap is still touching.
 MESH_TIP_TOLERANCE = 2e-5
+# SGI's clearance checks: signed-distance pairs farther apart than 1 cm do not matter to a
+# millimetre margin [m] (``sgi.QUERY_DISTANCE``).
+SGI_QUERY_DISTANCE = 0.01
 
 
 @dataclass

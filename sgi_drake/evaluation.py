@@ -187,14 +187,15 @@ class GraspProblem:
         self.q_guess = np.array(q0, dtype=float)
         self._checkers = {}
 
-    def collision_checker(self, query_distance: float = 0.05):
+    def collision_checker(self, query_distance: float | None = None):
         """The SceneGraph model of this hand and object for clearances (``CollisionChecker``,
-        pairs closer than ``query_distance`` [m] measured), built once per query distance:
-        every SGI run and figure of the scenario shares it (building it parses the models)."""
+        pairs closer than ``query_distance`` [m] measured; default SGI's), built once per query
+        distance: SGI runs and the figures share it (building it parses the models)."""
+        from .collision import SGI_QUERY_DISTANCE, CollisionChecker
+
+        query_distance = SGI_QUERY_DISTANCE if query_distance is None else query_distance
         checker = self._checkers.get(query_distance)
         if checker is None:
-            from .collision import CollisionChecker
-
             checker = CollisionChecker(self.scenario.object, query_distance=query_distance, hand=self.hand,
                                        fingers=self.fingers)
             self._checkers[query_distance] = checker

@@ -288,8 +288,9 @@ def hand_figure(scenario, result) -> bytes:
 
     from .evaluation import rpy_matrix, split_parameters
 
-    kin = scenario.problem().kinematics
-    checker = scenario.problem().collision_checker()
+    problem = scenario.problem()
+    kin = problem.kinematics
+    checker = problem.collision_checker()  # SGI's: the run built it already
     fig = _figure((6, 6))
     ax = fig.add_subplot(projection="3d")
     _draw_object(ax, scenario)

@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .collision import SGI_QUERY_DISTANCE
 from .evaluation import Evaluation, GfoInfeasibleError, rpy_matrix, split_parameters
 from .hands.kinematics import IkError
 from .objects.charts import ChartError
@@ -35,8 +36,7 @@ MAX_HALVINGS = 6
 # corrected mode: how often a blocked direction may hold more of its parameters.
 MAX_MASKINGS = 8
 ARMIJO = 1e-4
-# Signed-distance pairs farther apart than 1 cm do not matter to a millimetre margin [m].
-QUERY_DISTANCE = 0.01
+QUERY_DISTANCE = SGI_QUERY_DISTANCE  # m: the clearance checks' query distance
 # paper mode's perturbation (see ``Sgi.paper_epsilon``): each contact and the wrist move by
 # about PAPER_STEP_M a step, and no joint by more than PAPER_JOINT_FRACTION of its range;
 # the run stops when the true z has not fallen by δ over PAPER_STALL_ITERATIONS steps.
