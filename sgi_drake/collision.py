@@ -9,12 +9,10 @@ import numpy as np
 
 from .hands.kinematics import finger_position_indices, resting_fingers, set_finger_positions
 from .models import add_hand, add_object, make_parser
+from .objects.spec import MESH_TIP_TOLERANCE, TIP_TOLERANCE, build_object  # noqa: F401  (their old home)
 
-# A fingertip may overlap the object it touches by this much (numerical contact) [m].
-TIP_TOLERANCE = 1e-6
-# A mesh collides as its convex pieces (CoACD), which stand off the fitted patch the
-# fingertips touch by µm: that much overlap is still touching.
-MESH_TIP_TOLERANCE = 2e-5
+# A fingertip may overlap the object it touches by the object's ``tip_tolerance``
+# (objects.spec: TIP_TOLERANCE, MESH_TIP_TOLERANCE, or a cloud's own) [m].
 # SGI's clearance checks: signed-distance pairs farther apart than 1 cm do not matter to a
 # millimetre margin [m] (``sgi.QUERY_DISTANCE``).
 SGI_QUERY_DISTANCE = 0.01
@@ -69,7 +67,8 @@ class CollisionChecker:
         self.plant_context = plant.GetMyContextFromRoot(self.context)
         self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
         self.object_body = plant.GetBodyByName(object_name)
-        self.tip_tolerance = MESH_TIP_TOLERANCE if object_name == "mesh" else TIP_TOLERANCE
+        built = obj if hasattr(obj, "surface") else build_object(obj)
+        self.tip_tolerance = built.tip_tolerance
         inspector = scene_graph.model_inspector()
         self._body_of = {}
         for geometry in inspector.GetAllGeometryIds():

@@ -182,7 +182,7 @@ def _object_summary(spec) -> dict:
     out = {k: getattr(spec, k) for k in sorted(spec.given_keys() | {"shape", "mass", "friction"})}
     built = build_object(spec)
     out["mass_properties"] = built.mass_properties
-    if spec.shape == "mesh":
+    if spec.has_file:
         out["file"], out["sha256"] = str(spec.path), file_digest(spec.path)
         out["reading"] = reading_summary(built)
     return out

@@ -241,7 +241,7 @@ def _object_entries(entry, where: str, base: Path) -> list:
             spec, block, gravity = load_object_file(file)
         except ScenarioError as err:
             raise ManifestError(f"{where}: {err}") from None
-        if spec.shape == "mesh":
+        if spec.has_file:
             block = {**block, "file": str(spec.path.resolve())}
         return [(file.stem, file, block, gravity)]
     _need(

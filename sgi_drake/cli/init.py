@@ -51,7 +51,7 @@ def cmd_init(args) -> int:
         spec, block, gravity = load_object_file(args.object)
     except ScenarioError as err:
         raise InputError(str(err)) from None
-    if spec.shape == "mesh":  # the written scenario's mesh path is relative to it
+    if spec.has_file:  # the written scenario's file path is relative to it
         block["file"] = os.path.relpath(spec.path.resolve(), outputs[0].resolve().parent)
     fingers = [f.strip() for f in args.fingers.split(",")] if args.fingers else None
     try:

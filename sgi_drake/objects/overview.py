@@ -26,7 +26,7 @@ def object_overview(spec: ObjectSpec, prepare_s: float | None = None) -> dict:
     surface = trimesh.Trimesh(vertices, faces, process=False)
     out = {"shape": spec.shape, "extents_m": [float(x) for x in surface.extents],
            "mass_properties": built.mass_properties, "prepare_s": prepare_s}
-    if spec.shape != "mesh":
+    if not spec.has_file:
         out["pieces"] = {"count": len(built.pieces), "kinds": sorted({p[0] for p in built.pieces})}
         return out
     from .mesh_file import is_closed, union_of_pieces
@@ -61,9 +61,13 @@ def overview_lines(spec: ObjectSpec, data: dict) -> list[str]:
     lines = [f"{spec.shape}: extents {e[0]:.3g} × {e[1]:.3g} × {e[2]:.3g} cm, mass {mp['mass']:g} kg"]
     if "reading" in data:
         r = data["reading"]
-        lines.append(f"file {data['file']} (sha256 {data['sha256'][:12]}…, ×{data['scale']:g} to metres): "
-                     f"read {r['state']}, {r['bodies']} bod{'y' if r['bodies'] == 1 else 'ies'}, "
-                     f"{r['triangles_read']} triangles in the file, {r['triangles']} used")
+        head = f"file {data['file']} (sha256 {data['sha256'][:12]}…, ×{data['scale']:g} to metres): "
+        if r["state"] == "cloud":
+            lines.append(head + f"{r['triangles_read']} points; the solid reconstructed from them has "
+                         f"{r['triangles']} triangles")
+        else:
+            lines.append(head + f"read {r['state']}, {r['bodies']} bod{'y' if r['bodies'] == 1 else 'ies'}, "
+                         f"{r['triangles_read']} triangles in the file, {r['triangles']} used")
         lines += [f"  {note}" for note in r["notes"]]
         volume = data["volume_m3"]
         lines.append(f"volume {volume * 1e6:.4g} cm³" if volume is not None else "volume: undefined (open)")
@@ -96,7 +100,7 @@ def overview_png(spec: ObjectSpec) -> bytes:
     vertices, faces = built.drawing_mesh()
     figure = plt.figure(figsize=(10, 5))
     panels = [("surface", [(vertices, faces)])]
-    if spec.shape == "mesh":
+    if spec.has_file:
         pieces = []
         for _, (file,), _, p_OG in built.pieces:
             piece = trimesh.load(file, force="mesh", process=False)

@@ -16,6 +16,13 @@ Kinds and their keys (lengths in m, mass in kg)::
         default 1), or as size (the largest extent after scaling, m) instead of both; com
         [x, y, z] (in the file's frame M, m) and inertia [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] (about
         the COM, kg·m²) optional. A mesh must measure MESH_EXTENTS (1 to 40 cm) across.
+  point_cloud: file (PLY, PCD, XYZ/TXT or NPY points, normals optional), with the mesh's
+        units, scale, size, com and inertia, and fit_radius (the charts' radius, m; default
+        from the cloud's noise and density: ``point_cloud.PointCloudSurface``).
+
+A cloud's charts are fitted to its points; its solid (collisions, Meshcat, the hold check,
+and the mass properties, source "reconstructed", unless com and inertia are given) is the
+surface ``point_cloud.reconstruct`` makes of it.
 
 A mesh is read as ``mesh_file`` says (merged by position, cleaned, repaired). Its mass
 properties come, in this order, from com and inertia when given (source "given"), from the
@@ -35,12 +42,21 @@ import numpy as np
 
 from . import analytic
 
-SHAPES = ("cylinder", "sphere", "ellipsoid", "capsule", "box", "mesh")
+SHAPES = ("cylinder", "sphere", "ellipsoid", "capsule", "box", "mesh", "point_cloud")
+FILE_SHAPES = ("mesh", "point_cloud")  # the kinds read from a file
 # Every size must lie in this range [m]: a hand of ~20 cm grasps objects of mm to dm.
 MIN_SIZE, MAX_SIZE = 1e-3, 1.0
 # A mesh's largest extent must lie in this range [m]: what a hand can hold.
 MESH_EXTENTS = (0.01, 0.40)
-MASS_SOURCES = ("analytic", "closed", "repaired", "convex_pieces", "given")
+MASS_SOURCES = ("analytic", "closed", "repaired", "convex_pieces", "given",
+                "reconstructed")
+MAX_FIT_RADIUS = 0.05  # [m]: a point cloud's fit_radius
+# A fingertip may overlap the object it touches by this much (numerical contact) [m].
+TIP_TOLERANCE = 1e-6
+# A mesh collides as its convex pieces (CoACD), which stand off the fitted patch the
+# fingertips touch by µm: that much overlap is still touching. A cloud's pieces stand off its
+# fitted charts by more (point_cloud.pieces_standoff): its own tolerance.
+MESH_TIP_TOLERANCE = 2e-5
 # Keys each kind needs, and keys it takes beyond mass and friction.
 _KEYS = {
     "cylinder": ({"radius", "height"}, set()),
@@ -49,6 +65,7 @@ _KEYS = {
     "capsule": ({"radius", "length"}, set()),
     "box": ({"size"}, {"edge_radius"}),
     "mesh": ({"file"}, {"scale", "units", "size", "com", "inertia"}),
+    "point_cloud": ({"file"}, {"scale", "units", "size", "com", "inertia", "fit_radius"}),
 }
 
 
@@ -78,6 +95,7 @@ class ObjectSpec:
     units: str = "m"
     com: list[float] = field(default_factory=list)
     inertia: list[float] = field(default_factory=list)
+    fit_radius: float = 0.0  # a point cloud's chart radius [m] (0: from its noise and density)
     _base: str = field(default="", repr=False, compare=False)  # the folder ``file`` is relative to
     _given: frozenset = field(default=frozenset(), repr=False, compare=False)  # keys the YAML gave
 
@@ -92,16 +110,21 @@ class ObjectSpec:
 
     @property
     def path(self) -> Path:
-        """The mesh file, resolved against the scenario's folder."""
+        """The mesh or cloud file, resolved against the scenario's folder."""
         return Path(self._base or ".") / self.file
 
+    @property
+    def has_file(self) -> bool:
+        """Whether the object is read from a file (a mesh or a point cloud)."""
+        return self.shape in FILE_SHAPES
+
     def geometry_key(self) -> tuple:
-        """What the built object depends on (the mesh file by content, not by name)."""
-        digest = file_digest(self.path) if self.shape == "mesh" else ""
+        """What the built object depends on (the mesh or cloud file by content, not by name)."""
+        digest = file_digest(self.path) if self.has_file else ""
         size = tuple(self.size) if isinstance(self.size, list) else self.size
         return (self.shape, self.mass, self.radius, self.height, self.length, tuple(self.radii),
                 size, self.edge_radius, digest, self.scale, self.units, tuple(self.com),
-                tuple(self.inertia))
+                tuple(self.inertia), self.fit_radius)
 
     def mesh_scale(self) -> float:
         """File units → metres: the units' factor times the scale."""
@@ -159,17 +182,23 @@ def check_object(spec: ObjectSpec) -> None:
         if not 0 <= spec.edge_radius < min(spec.size) / 2:
             raise ObjectError("object.edge_radius", f"must be >= 0 and below half the smallest edge "
                               f"({min(spec.size) / 2:g} m), got {spec.edge_radius:g}")
-    if spec.shape == "mesh":
+    if spec.shape == "point_cloud" and not 0 <= spec.fit_radius <= MAX_FIT_RADIUS:
+        raise ObjectError("object.fit_radius", f"must be between 0 and {MAX_FIT_RADIUS:g} m (0: from "
+                          f"the cloud's noise), got {spec.fit_radius:g}")
+    if spec.has_file:
         from .mesh_file import UNITS
 
         if not spec.file:
-            raise ObjectError("object.file", "must name a mesh file (OBJ, STL, PLY, OFF, GLB or glTF)")
+            kinds = "a mesh file (OBJ, STL, PLY, OFF, GLB or glTF)" if spec.shape == "mesh" else \
+                "a point cloud file (PLY, PCD, XYZ or NPY)"
+            raise ObjectError("object.file", f"must name {kinds}")
         if spec.units not in UNITS:
             raise ObjectError("object.units", f"must be one of {', '.join(UNITS)} (the file's length unit), "
                               f"got {spec.units!r}"[:200])
         if "size" in spec.given_keys():
             if isinstance(spec.size, list):
-                raise ObjectError("object.size", "a mesh's size is one number: its largest extent [m]")
+                raise ObjectError("object.size",
+                                  f"a {spec.shape}'s size is one number: its largest extent [m]")
             for key in ("scale", "units"):
                 if key in spec.given_keys():
                     raise ObjectError(f"object.{key}", "give size or units/scale, not both (size sets the "
@@ -221,6 +250,7 @@ class GraspedObject:
     mass_source: str = "analytic"  # one of MASS_SOURCES
     p_MO: tuple = (0.0, 0.0, 0.0)  # a mesh's COM (O's origin) in its file frame M [m]
     reading: tuple = ()  # a mesh: (state, notes, bodies, triangles in the file) of mesh_file
+    tip_tolerance: float = TIP_TOLERANCE  # how far a touching fingertip may overlap the pieces [m]
 
     @property
     def mass_properties(self) -> dict:
@@ -394,7 +424,7 @@ def build_object(spec: ObjectSpec) -> GraspedObject:
     """The ``GraspedObject`` of ``spec``, cached by content (a mesh is loaded, checked and
     decomposed once per process)."""
     check_object(spec)
-    key = spec.geometry_key() + (str(spec.path) if spec.shape == "mesh" else "",)
+    key = spec.geometry_key() + (str(spec.path) if spec.has_file else "",)
     if key not in _BUILT:
         _BUILT[key] = _build(spec)
     return _BUILT[key]
@@ -404,6 +434,8 @@ def _build(spec: ObjectSpec) -> GraspedObject:
     shape = spec.shape
     if shape == "mesh":
         return _build_mesh(spec)
+    if shape == "point_cloud":
+        return _build_point_cloud(spec)
     if shape == "cylinder":
         surface = analytic.Cylinder(spec.radius, spec.height)
         pieces = [_piece("cylinder", (spec.radius, spec.height))]
@@ -470,4 +502,49 @@ def _build_mesh(spec: ObjectSpec) -> GraspedObject:
     reading = (prepared.state, prepared.notes, prepared.bodies, prepared.triangles_read)
     return GraspedObject(spec, surface, None, inertia, pieces, visual, extent,
                          (np.asarray(mesh_O.vertices), np.asarray(mesh_O.faces)), source,
-                         tuple(float(x) for x in p_MO), reading)
+                         tuple(float(x) for x in p_MO), reading, MESH_TIP_TOLERANCE)
+
+
+def _build_point_cloud(spec: ObjectSpec) -> GraspedObject:
+    from . import mesh as meshes
+    from .point_cloud import PointCloudSurface, pieces_standoff, prepare_cloud
+
+    path = spec.path
+    size = spec.size if "size" in spec.given_keys() else None
+    cloud = prepare_cloud(path, spec.mesh_scale(), size)
+    points_M = cloud["points"]
+    extents = np.ptp(points_M, axis=0)
+    lo, hi = MESH_EXTENTS
+    if not lo <= extents.max() <= hi:
+        raise meshes.MeshError(
+            f"{path}: the cloud is {_length(extents.max())} across after scaling (extents "
+            f"{np.array2string(extents, precision=4)} m), outside the {lo * 100:g} to {hi * 100:g} cm a hand "
+            f"can hold: set the file's units: (m, cm, mm, in), a scale:, or size: (its largest extent, m)")
+    import trimesh
+
+    solid_M = trimesh.Trimesh(cloud["vertices"], cloud["faces"], process=False)
+    solid_M.metadata["file_path"] = str(path)
+    piece_paths = meshes.convex_pieces(solid_M, path)
+    if spec.inertia:
+        p_MO, inertia, source = np.array(spec.com, float), _inertia_matrix(spec.inertia), "given"
+    else:
+        p_MO, inertia = meshes.mass_properties(solid_M, spec.mass)
+        source = "reconstructed"
+    surface = PointCloudSurface(points_M - p_MO, cloud["normals"], name=str(path),
+                                fit_radius=spec.fit_radius or None)
+    visual_path = piece_paths[0].parent / "visual.obj"
+    if not visual_path.is_file():
+        meshes.write_obj(solid_M, visual_path)
+    pieces = tuple(_piece("convex", (p,), -p_MO) for p in piece_paths)
+    visual = (_piece("mesh", (visual_path,), -p_MO),)
+    extent = float(np.linalg.norm(points_M - p_MO, axis=1).max())
+    notes = tuple(cloud["notes"]) + (f"{len(points_M)} points, normals {cloud['normals_source']}; noise "
+                                     f"{surface.noise * 1e3:.3g} mm, fit radius "
+                                     f"{(surface.fit_radius or surface.r_min) * 1e3:.3g} mm",)
+    standoff = pieces_standoff(surface, [trimesh.load(p, force="mesh", process=False).vertices - p_MO
+                                         for p in piece_paths])
+    notes += (f"the collision pieces stand up to {standoff * 1e3:.3g} mm outside the fitted surface",)
+    reading = ("cloud", notes, 1, len(points_M))
+    return GraspedObject(spec, surface, None, inertia, pieces, visual, extent,
+                         (np.asarray(solid_M.vertices) - p_MO, np.asarray(solid_M.faces)), source,
+                         tuple(float(x) for x in p_MO), reading, max(MESH_TIP_TOLERANCE, standoff))
