@@ -173,6 +173,37 @@ class Scenario:
         u, v = self.surface.coordinate_names if self.chart == "global" else ("du", "dv")
         return [f"{f}.{c}" for f in self.finger_names for c in (u, v)] + list(WRIST_NAMES)
 
+    def with_grasp(self, ev, object_spec: ObjectSpec | None = None, name: str | None = None) -> Scenario:
+        """This scenario at the grasp of the Evaluation ``ev`` (its contact points in O, its
+        wrist pose, its q as the IK's start), on ``object_spec`` (default: this object), in
+        local charts: a grasp carried from one model of the object to another (a cloud's
+        final grasp re-evaluated on the true object, say). Checked as a loaded scenario is."""
+        from dataclasses import replace
+
+        out = replace(self, name=name or self.name, object=object_spec or self.object, contacts={},
+                      contact_points={f: [float(x) for x in p] for f, p in zip(self.finger_names, ev.p_OC,
+                                                                                strict=True)},
+                      wrist_xyz=[float(x) for x in ev.p[-6:-3]], wrist_rpy=[float(x) for x in ev.p[-3:]],
+                      initial_q=[float(x) for x in ev.q],
+                      sgi=replace(self.sgi, chart="", epsilon_contact=self.local_steps()), _problem=None)
+        _validate(out)
+        return out
+
+    def local_steps(self) -> list[float]:
+        """``sgi.epsilon_contact`` as steps in metres along the surface (local charts): as
+        given when the scenario moves local charts, else the global steps' lengths on the
+        surface at the initial contacts (|∂p/∂u| ε_u, |∂p/∂v| ε_v, their mean over contacts)."""
+        if self.chart == "local":
+            return list(self.sgi.epsilon_contact)
+        chart, (eu, ev), h = self.surface, self.sgi.epsilon_contact, 1e-7
+        lengths = []
+        for f in self.finger_names:
+            u, v = self._global_coordinates(f)
+            p = chart.frame(u, v)[0]
+            lengths.append([np.linalg.norm(chart.frame(u + h, v)[0] - p) / h * eu,
+                            np.linalg.norm(chart.frame(u, v + h)[0] - p) / h * ev])
+        return [float(x) for x in np.mean(lengths, axis=0)]
+
     def problem(self, kinematics=None):
         """The cached numerical model (GFO program, kinematics) of this scenario; built the
         first time, on ``kinematics`` (a HandKinematics of its hand and fingers) when given."""

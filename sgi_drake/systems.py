@@ -10,7 +10,9 @@ world W is the object frame O; the wrist joints are [x, y, z, yaw, pitch, roll] 
 from __future__ import annotations
 
 import functools
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -44,7 +46,8 @@ def make_sgi_controller_class():
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.systems.framework import BasicVector, LeafSystem
 
-    from .evaluation import joint_torques
+    from .evaluation import evaluate, joint_torques
+    from .objects.cache import user_cache
     from .sgi import Sgi
 
     class SgiController(LeafSystem):
@@ -59,15 +62,34 @@ def make_sgi_controller_class():
         """
 
         def __init__(self, scenario, mode: str = "corrected", period: float = 0.05,
-                     max_iterations: int | None = None, hand_state_size: int = 40):
+                     max_iterations: int | None = None, hand_state_size: int = 40,
+                     point_cloud_input: bool = False, cloud_folder=None):
             super().__init__()
-            # The engine is stateless between updates: the run's state lives in the context.
-            self._sgi = Sgi(scenario, mode, max_iterations)
-            self._sgi.start()
+            self._mode, self._max_iterations = mode, max_iterations
             self._period = period
-            n = self._sgi.problem.kinematics.num_joints
-            nc = self._sgi.problem.num_contacts
-            self._iterate_index = self.DeclareAbstractState(Value[object](self._sgi.iterate()))
+            self._scenario = scenario
+            self.cloud_scenario, self.cloud_file, self.planning_error, self.cloud_points = None, None, None, 0
+            if point_cloud_input:
+                # SGI plans on what the cameras see: the engine is built at initialisation,
+                # from the cloud; until then the hand holds the scenario's initial grasp.
+                from pydrake.perception import PointCloud
+
+                self._sgi = None
+                self._start = evaluate(scenario)
+                self._cloud_folder = Path(cloud_folder or user_cache() / "clouds")
+                self._cloud_port = self.DeclareAbstractInputPort("point_cloud", Value(PointCloud()))
+                self.DeclareInitializationUnrestrictedUpdateEvent(self._plan_on_cloud)
+                initial = None
+            else:
+                # The engine is stateless between updates: the run's state lives in the context.
+                self._sgi = Sgi(scenario, mode, max_iterations)
+                self._sgi.start()
+                self._start = self._sgi.iterate().initial
+                self._cloud_port = None
+                initial = self._sgi.iterate()
+            n = len(self._start.q)
+            nc = len(self._start.p_OC)
+            self._iterate_index = self.DeclareAbstractState(Value[object](initial))
             self._hand_state_port = self.DeclareVectorInputPort("hand_state", hand_state_size)
             self.DeclarePeriodicUnrestrictedUpdateEvent(period, period, self._update)
             state = {self.abstract_state_ticket(self._iterate_index)}
@@ -87,10 +109,40 @@ def make_sgi_controller_class():
                 "status", lambda: Value(SgiStatus()), self._calc_status, prerequisites_of_calc=state)
             self._RollPitchYaw, self._RigidTransform = RollPitchYaw, RigidTransform
 
+        def _plan_on_cloud(self, context, state):
+            """Read the cameras' cloud, write it (``cloud_folder``/cloud_<sha256>.ply), and
+            start SGI on it from the scenario's grasp; ``planning_error`` says why not."""
+            from .cameras import cloud_arrays
+            from .objects.point_cloud import write_cloud
+            from .objects.spec import ObjectSpec
+
+            points, normals = cloud_arrays(self._cloud_port.Eval(context))
+            self.cloud_points = len(points)
+            try:
+                if len(points) == 0:
+                    raise ValueError("the cameras saw none of the object")
+                data = np.hstack([points, normals]).astype("<f4")
+                self._cloud_folder.mkdir(parents=True, exist_ok=True)
+                name = f"cloud_{hashlib.sha256(data.tobytes()).hexdigest()[:16]}.ply"
+                if not (self._cloud_folder / name).is_file():
+                    write_cloud(self._cloud_folder / name, points, normals)
+                self.cloud_file = self._cloud_folder / name
+                true = self._scenario.object
+                spec = ObjectSpec("point_cloud", true.mass, true.friction, file=name,
+                                  _base=str(self._cloud_folder),
+                                  _given=frozenset({"shape", "mass", "friction", "file"}))
+                self.cloud_scenario = self._scenario.with_grasp(self._start, spec)
+                self._sgi = Sgi(self.cloud_scenario, self._mode, self._max_iterations)
+                self._sgi.start()
+            except (ValueError, RuntimeError) as err:  # ScenarioError, PointCloudError, GFO/IK failures
+                self.planning_error = f"{type(err).__name__}: {err}"
+                return
+            state.get_mutable_abstract_state(self._iterate_index).set_value(self._sgi.iterate())
+
         def _update(self, context, state):
             """One SGI iteration from the context's iterate, into the new state."""
             iterate = context.get_abstract_state(self._iterate_index).get_value()
-            if iterate.termination is None:
+            if iterate is not None and iterate.termination is None:
                 self._sgi.restore(iterate)
                 self._sgi.step()
                 iterate = self._sgi.iterate()
@@ -100,24 +152,32 @@ def make_sgi_controller_class():
             """The SGI iterate (``sgi.SgiIterate``) held in ``context``."""
             return context.get_abstract_state(self._iterate_index).get_value()
 
+        def _current(self, context):
+            """The grasp commanded now: SGI's current one, or (before SGI has a cloud) the start."""
+            it = self.iterate(context)
+            return self._start if it is None else it.current
+
         def _calc_wrist_pose(self, context, output):
-            p = self.iterate(context).current.p
+            p = self._current(context).p
             output.set_value(self._RigidTransform(self._RollPitchYaw(p[-3:]), p[-6:-3]))
 
         def _calc_wrist_positions(self, context, output):
-            output.SetFromVector(wrist_positions(self.iterate(context).current.p))
+            output.SetFromVector(wrist_positions(self._current(context).p))
 
         def _calc_finger_positions(self, context, output):
-            output.SetFromVector(self.iterate(context).current.q)
+            output.SetFromVector(self._current(context).q)
 
         def _calc_finger_torques(self, context, output):
-            output.SetFromVector(joint_torques(self.iterate(context).current))
+            output.SetFromVector(joint_torques(self._current(context)))
 
         def _calc_contact_forces(self, context, output):
-            output.SetFromVector(self.iterate(context).current.forces_world.reshape(-1))
+            output.SetFromVector(self._current(context).forces_world.reshape(-1))
 
         def _calc_status(self, context, output):
             it = self.iterate(context)
+            if it is None:
+                output.set_value(SgiStatus(0, self._start.z, "cloud" if self.planning_error else ""))
+                return
             output.set_value(SgiStatus(len(it.records) - 1, it.current.z, it.termination or ""))
 
         # Ports, for callers.
@@ -142,14 +202,24 @@ def make_sgi_controller_class():
         def get_hand_state_input_port(self):
             return self._hand_state_port
 
+        def get_point_cloud_input_port(self):
+            """The ``point_cloud`` input (a PointCloud in W = O, with normals), or None."""
+            return self._cloud_port
+
+        @property
+        def start(self):
+            """The Evaluation of the grasp the hand starts in (on the scenario's object)."""
+            return self._start
+
         @property
         def scenario(self):
-            return self._sgi.scenario
+            return self._sgi.scenario if self._sgi is not None else self._scenario
 
         @property
         def problem(self):
-            """The numerical model (GFO program, kinematics) the controller plans with."""
-            return self._sgi.problem
+            """The numerical model (GFO program, kinematics) the controller plans with (on a
+            point cloud: None until it has read one)."""
+            return self._sgi.problem if self._sgi is not None else None
 
     return SgiController
 
@@ -170,6 +240,7 @@ class SgiHand:
     wrist: object
     object: object
     controller: object
+    cameras: object = None  # the ObjectCloud system (cameras.py) feeding the controller, if any
 
 
 def _add_wrist(plant, hand_instance, palm_frame: str):
@@ -193,12 +264,20 @@ def _add_wrist(plant, hand_instance, palm_frame: str):
 
 
 def add_sgi_hand(builder, scenario, mode: str = "corrected", period: float = 0.05,
-                 max_iterations: int | None = None, time_step: float = 1e-3) -> SgiHand:
+                 max_iterations: int | None = None, time_step: float = 1e-3, cameras=None,
+                 point_cloud_input: bool = False, cloud_folder=None) -> SgiHand:
     """Add hand (actuated wrist), object and SGI controller to ``builder``, all wired.
 
     The plant is discrete (SAP, needed by the J3 = J2 coupler) with implicit PD on every
     actuator; the controller's finger and wrist positions are the PD set points and its
     Jᵀf torques the feedforward. Returns the pieces for further wiring.
+
+    With ``cameras`` (a ``cameras.CameraSettings``) the controller plans on what those
+    simulated depth cameras see of the object (the hand hidden from them: the view before
+    the hand reached it), read once at initialisation; with ``point_cloud_input`` alone its
+    ``point_cloud`` input port is left for the caller to connect (a PointCloud in W = O with
+    normals: a camera of the user's, a recorded cloud). The cloud is written to
+    ``cloud_folder`` (default: the user cache's ``clouds/``).
     """
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.multibody.tree import PdControllerGains
@@ -225,9 +304,23 @@ def add_sgi_hand(builder, scenario, mode: str = "corrected", period: float = 0.0
     plant.Finalize()
 
     controller = builder.AddSystem(make_sgi_controller_class()(
-        scenario, mode, period, max_iterations, plant.get_state_output_port(hand).size()))
+        scenario, mode, period, max_iterations, plant.get_state_output_port(hand).size(),
+        point_cloud_input=point_cloud_input or cameras is not None, cloud_folder=cloud_folder))
     controller.set_name("sgi")
     builder.Connect(plant.get_state_output_port(hand), controller.get_hand_state_input_port())
+    object_cloud = None
+    if cameras is not None:
+        from dataclasses import replace
+
+        from .cameras import add_cameras, facing_azimuth, hide_from_cameras
+
+        if cameras.azimuth is None:  # the ring starts facing the grasp's contacts
+            cameras = replace(cameras, azimuth=facing_azimuth(controller.start.R_OC[:, :, 2]))
+        hide_from_cameras(plant, scene_graph, [hand, wrist])
+        body = plant.GetBodyByName(scenario.object.shape, obj)
+        object_cloud = add_cameras(builder, plant, scene_graph, body, cameras,
+                                   radius=1.5 * scenario.object_model().extent)
+        builder.Connect(object_cloud.get_point_cloud_output_port(), controller.get_point_cloud_input_port())
     # Desired states [q_act; 0] of the hand's actuators from the independent joints q (the
     # hand description's couplings; unused fingers at rest) and the Jᵀf torques onto them.
     act = actuation(plant, hand, hand_model, hand_model.select(scenario.fingers))
@@ -250,22 +343,21 @@ def add_sgi_hand(builder, scenario, mode: str = "corrected", period: float = 0.0
     builder.Connect(to_actuators.get_output_port(), plant.get_actuation_input_port(hand))
     builder.Connect(builder.AddSystem(ConstantVectorSource(np.zeros(6))).get_output_port(),
                     plant.get_actuation_input_port(wrist))
-    return SgiHand(plant, scene_graph, hand, wrist, obj, controller)
+    return SgiHand(plant, scene_graph, hand, wrist, obj, controller, object_cloud)
 
 
 def set_initial_state(sgi_hand: SgiHand, context) -> None:
     """Start the simulated hand at the controller's initial grasp."""
     plant = sgi_hand.plant
     plant_context = plant.GetMyMutableContextFromRoot(context)
-    controller = sgi_hand.controller
-    ev = controller.iterate(controller.GetMyContextFromRoot(context)).initial
+    ev = sgi_hand.controller.start
     for name, value in zip(WRIST_JOINTS, wrist_positions(ev.p), strict=True):
         joint = plant.GetJointByName(name)
         if name in WRIST_JOINTS[:3]:
             joint.set_translation(plant_context, value)
         else:
             joint.set_angle(plant_context, value)
-    kin = controller.problem.kinematics
+    kin = sgi_hand.controller.scenario.problem().kinematics
     set_finger_positions(plant, plant_context, ev.q, kin.fingers,
                          finger_position_indices(plant, kin.fingers, sgi_hand.hand),
                          resting_fingers(plant, kin.hand, kin.fingers, sgi_hand.hand))
@@ -318,15 +410,36 @@ class SimulationReport:
     fingertip_errors: list
     wrist_errors: list
     html_bytes: int = 0
+    cloud: dict | None = None  # with cameras: what they saw and how the final grasp does (cloud_summary)
 
 
-def build_sgi_diagram(scenario, mode="corrected", period=0.05, max_iterations=None, meshcat=None):
+class CloudPlanningError(RuntimeError):
+    """SGI could not start on the cameras' cloud (too few points seen, a contact not on it)."""
+
+
+def cloud_summary(scenario, controller, final) -> dict:
+    """What a camera-driven run saw and did: {points, file, z_cloud (SGI's final z on the
+    cloud), z_true (that grasp re-evaluated on ``scenario``'s true object), contact_distance
+    (the final contacts' largest distance from the true surface [m])}."""
+    from .evaluation import evaluate
+
+    true = scenario.with_grasp(final)
+    surface = true.object_model().surface
+    distance = max(float(np.linalg.norm(surface.closest(p)[0] - p)) for p in final.p_OC)
+    return {"points": controller.cloud_points, "file": str(controller.cloud_file), "z_cloud": float(final.z),
+            "z_true": float(evaluate(true).z), "contact_distance": distance}
+
+
+def build_sgi_diagram(scenario, mode="corrected", period=0.05, max_iterations=None, meshcat=None,
+                      cameras=None, cloud_folder=None):
     """The default Diagram: hand on its wrist, object, SGI controller and, with ``meshcat``,
-    a MeshcatVisualizer. Returns (diagram, sgi_hand, visualizer or None)."""
+    a MeshcatVisualizer; with ``cameras`` (``cameras.CameraSettings``) SGI plans on what
+    they see (``add_sgi_hand``). Returns (diagram, sgi_hand, visualizer or None)."""
     from pydrake.systems.framework import DiagramBuilder
 
     builder = DiagramBuilder()
-    sgi_hand = add_sgi_hand(builder, scenario, mode, period, max_iterations)
+    sgi_hand = add_sgi_hand(builder, scenario, mode, period, max_iterations, cameras=cameras,
+                            cloud_folder=cloud_folder)
     visualizer = add_visualizer(builder, sgi_hand.scene_graph, meshcat)
     diagram = builder.Build()
     diagram.set_name("sgi_hand")
@@ -364,21 +477,37 @@ def save_recording(meshcat, visualizer, html_path=None) -> int:
 
 
 def simulate(scenario, mode="corrected", period=0.05, max_iterations=None, time_cap=60.0,
-             meshcat=None, html_path=None, settle=None) -> SimulationReport:
+             meshcat=None, html_path=None, settle=None, cameras=None, cloud_folder=None) -> SimulationReport:
     """Simulate SGI commanding the hand until SGI ends (monitor) or ``time_cap`` [s].
 
     With ``meshcat`` the run is recorded; with ``html_path`` the recording is saved as a
-    self-contained HTML file (written to a temporary file, then renamed).
+    self-contained HTML file (written to a temporary file, then renamed). With ``cameras``
+    SGI plans on the cloud they see (``CloudPlanningError`` if it cannot start there), the
+    recording shows that cloud, and the report's ``cloud`` says how the final grasp does on
+    the true object.
     """
     import time
 
     from pydrake.systems.analysis import Simulator
 
-    diagram, sgi_hand, visualizer = build_sgi_diagram(scenario, mode, period, max_iterations, meshcat)
+    diagram, sgi_hand, visualizer = build_sgi_diagram(scenario, mode, period, max_iterations, meshcat,
+                                                      cameras, cloud_folder)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_state(sgi_hand, context)
     simulator.set_monitor(sgi_monitor(sgi_hand))
+    controller = sgi_hand.controller
+    if cameras is not None:
+        simulator.Initialize()  # the cameras render, and SGI starts on their cloud
+        if controller.planning_error:
+            raise CloudPlanningError(f"{controller.cloud_points} points seen by {cameras.count} camera"
+                                     f"{'s' if cameras.count > 1 else ''}: {controller.planning_error}")
+        if meshcat is not None:
+            from pydrake.geometry import Rgba
+
+            cloud = sgi_hand.cameras.get_point_cloud_output_port().Eval(
+                sgi_hand.cameras.GetMyContextFromRoot(context))
+            meshcat.SetObject("sgi/cloud", cloud, 0.0015, Rgba(0.1, 0.7, 0.2, 1.0))
     if visualizer is not None:
         start_recording(meshcat, visualizer)
     fingertip_errors, wrist_errors = [], []
@@ -401,15 +530,15 @@ def simulate(scenario, mode="corrected", period=0.05, max_iterations=None, time_
             break
         k += 1
     wall = time.perf_counter() - wall
-    controller = sgi_hand.controller
     it = controller.iterate(controller.GetMyContextFromRoot(context))
     html_bytes = 0
     if visualizer is not None:
         visualizer.StopRecording()
         _draw_sgi_overlay(meshcat, controller.problem, it)
         html_bytes = save_recording(meshcat, visualizer, html_path)
+    cloud = cloud_summary(scenario, controller, it.current) if cameras is not None else None
     return SimulationReport(t, wall, len(it.records) - 1, it.termination or "time_cap",
-                            fingertip_errors, wrist_errors, html_bytes)
+                            fingertip_errors, wrist_errors, html_bytes, cloud)
 
 
 def _draw_sgi_overlay(meshcat, problem, it) -> None:

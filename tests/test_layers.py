@@ -17,7 +17,7 @@ LAYERS = [
     ["batch"],
     ["grasp_search", "grasp_fit"],
     ["hold"],
-    ["systems"],
+    ["systems", "cameras"],
     ["sgi"],
     ["sensitivities"],
     ["scenario", "report"],

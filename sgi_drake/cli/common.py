@@ -30,7 +30,9 @@ EPILOG = """exit codes:
   2  bad input: unreadable file, malformed JSON/YAML, a missing, unknown or ill-typed
      field, an out-of-range value; the message names the file, line and field
   3  gfo: the single grasp given is infeasible (no force closure for its load);
-     init: no feasible grasp was found (the message counts why the draws failed)
+     init: no feasible grasp was found (the message counts why the draws failed);
+     simulate --cameras: SGI cannot start on what the cameras saw (too few points,
+     a contact off the cloud or too sparse there)
      (for `hold`, no forces holding the object at the --friction-margin given is exit 2)
   4  gfo: the solver failed on the single grasp given;
      batch: jobs were left without a row because their worker died (--resume runs them)
