@@ -1,13 +1,15 @@
 """Simulated depth cameras: what a robot sees of the object, as one point cloud in W.
 
 ``add_cameras`` adds ``count`` Drake ``RgbdSensor``s (VTK, headless) on a ring around the
-object, each turning its depth image into points with ``DepthImageToPointCloud``, and one
-``ObjectCloud`` system that keeps the object's pixels (the label image is the segmentation),
-adds depth noise, estimates the normals per camera (``PointCloud.EstimateNormals``, turned
-towards that camera), joins the cameras' clouds (``Concatenate``), crops them to the object's
-bounding sphere and downsamples them on a voxel grid (``VoxelizedDownSample``): its output
-port ``point_cloud`` is a ``PointCloud`` in W with normals, the input of an ``SgiController``
-built with ``point_cloud_input=True`` (or any system of the user's).
+object; per camera an ``ObjectDepth`` system keeps the object's pixels of its depth image
+(the label image is the segmentation) and adds depth noise, and a ``DepthImageToPointCloud``
+turns them into points in W; one ``ObjectCloud`` system estimates the normals per camera
+(``PointCloud.EstimateNormals``, turned towards that camera), joins the cameras' clouds
+(``Concatenate``), crops them to the object's bounding ball and downsamples them on a voxel
+grid (``VoxelizedDownSample``): its output port ``point_cloud`` is a ``PointCloud`` in W with
+normals, the input of an ``SgiController`` built with ``point_cloud_input=True`` (or of any
+system of the user's). The points are VTK's drawing of the object: a curved shape is drawn
+as facets (the cylinder's side lies up to ~0.4 mm inside its true surface).
 
 ``camera_cloud`` does the same without a hand: the cloud N cameras see of an object alone.
 
@@ -91,70 +93,80 @@ def _camera(settings: CameraSettings):
     return info, DepthRenderCamera(core, DepthRange(near, far))
 
 
-def make_object_cloud_class():
-    """The ``ObjectCloud`` LeafSystem class, defined on first use (pydrake-free import)."""
+def make_camera_system_classes():
+    """The ``ObjectDepth`` and ``ObjectCloud`` LeafSystem classes, defined on first use
+    (importing this module does not import pydrake)."""
     from pydrake.common.value import Value
     from pydrake.perception import BaseField, Concatenate, Fields, PointCloud
     from pydrake.systems.framework import LeafSystem
     from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I
 
-    class ObjectCloud(LeafSystem):
-        """Input ports ``depth_k`` and ``label_k`` per camera k (32F depth [m], 16I labels);
-        output ``point_cloud``: the object's pixels of every camera, with depth noise, as one
-        ``PointCloud`` in W with normals (each camera's turned towards it), cropped to a ball
-        of ``radius`` [m] about the origin and downsampled to ``voxel`` [m]."""
+    class ObjectDepth(LeafSystem):
+        """Input ports ``depth`` (32F [m]) and ``label`` (16I); output ``depth``: the object's
+        pixels only (the others +inf, "too far"), with Gaussian noise of ``noise`` [m] along
+        the rays (seeded: the same image gives the same noise)."""
 
-        def __init__(self, settings: CameraSettings, poses, object_labels, radius: float):
+        def __init__(self, settings: CameraSettings, object_labels, seed: int):
             super().__init__()
-            self._settings = settings
-            self._poses = [(np.asarray(X.rotation().matrix()), np.asarray(X.translation())) for X in poses]
             self._labels = np.array(sorted(int(label) for label in object_labels))
+            self._noise, self._seed = float(settings.noise), int(seed)
+            self._depth_in = self.DeclareAbstractInputPort("depth", Value(ImageDepth32F()))
+            self._label_in = self.DeclareAbstractInputPort("label", Value(ImageLabel16I()))
+            self._depth_out = self.DeclareAbstractOutputPort(
+                "depth", lambda: Value(ImageDepth32F(settings.width, settings.height)), self._calc_depth)
+
+        def _calc_depth(self, context, output):
+            depth = np.array(self._depth_in.Eval(context).data, dtype=np.float32)
+            label = np.array(self._label_in.Eval(context).data)
+            keep = np.isin(label, self._labels) & np.isfinite(depth)
+            if self._noise > 0:
+                rng = np.random.default_rng(self._seed)
+                depth = depth + rng.normal(scale=self._noise, size=depth.shape).astype(np.float32)
+            image = output.get_mutable_value()
+            image.mutable_data[:] = np.where(keep, depth, np.float32(np.inf))
+
+    class ObjectCloud(LeafSystem):
+        """Input ports ``cloud_k`` (camera k's points in W, from ``DepthImageToPointCloud``);
+        output ``point_cloud``: their points within ``radius`` [m] of the origin, with normals
+        (``EstimateNormals``, each camera's turned towards it), joined (``Concatenate``) and
+        downsampled (``VoxelizedDownSample``, ``voxel`` [m]): one ``PointCloud`` in W."""
+
+        def __init__(self, settings: CameraSettings, poses, radius: float):
+            super().__init__()
+            self._voxel = float(settings.voxel)
+            self._cameras = [np.asarray(X.translation()) for X in poses]
             self._radius = float(radius)
-            self._depth_ports = [self.DeclareAbstractInputPort(f"depth_{k}", Value(ImageDepth32F()))
-                                 for k in range(settings.count)]
-            self._label_ports = [self.DeclareAbstractInputPort(f"label_{k}", Value(ImageLabel16I()))
-                                 for k in range(settings.count)]
+            self._cloud_in = [self.DeclareAbstractInputPort(f"cloud_{k}", Value(PointCloud()))
+                              for k in range(settings.count)]
+            fields = Fields(BaseField.kXYZs | BaseField.kNormals)
             self._cloud_port = self.DeclareAbstractOutputPort(
-                "point_cloud", lambda: Value(PointCloud(0, Fields(BaseField.kXYZs | BaseField.kNormals))),
-                self._calc_cloud)
-            self._PointCloud, self._Concatenate, self._Fields, self._BaseField = (
-                PointCloud, Concatenate, Fields, BaseField)
+                "point_cloud", lambda: Value(PointCloud(0, fields)), self._calc_cloud)
+            self._PointCloud, self._Concatenate = PointCloud, Concatenate
+            self._fields = Fields(BaseField.kXYZs)
 
         def get_point_cloud_output_port(self):
             return self._cloud_port
 
         def _calc_cloud(self, context, output):
-            s = self._settings
-            info_f = s.height / (2 * math.tan(s.fov_y / 2))  # the focal length [px]
-            rng = np.random.default_rng(s.seed)
             clouds = []
-            for k, (R_WC, p_WC) in enumerate(self._poses):
-                depth = np.array(self._depth_ports[k].Eval(context).data, dtype=float)[:, :, 0]
-                label = np.array(self._label_ports[k].Eval(context).data)[:, :, 0]
-                keep = np.isin(label, self._labels) & np.isfinite(depth)
-                v, u = np.nonzero(keep)
-                z = depth[v, u]
-                if s.noise > 0:
-                    z = z + rng.normal(scale=s.noise, size=z.shape)
-                x = (u - (s.width - 1) / 2) * z / info_f
-                y = (v - (s.height - 1) / 2) * z / info_f
-                p_C = np.column_stack([x, y, z])
-                p_W = p_C @ R_WC.T + p_WC
-                p_W = p_W[np.linalg.norm(p_W, axis=1) <= self._radius]
-                cloud = self._PointCloud(len(p_W), self._Fields(self._BaseField.kXYZs))
-                cloud.mutable_xyzs()[:] = p_W.T
-                if len(p_W) >= 3:
-                    cloud.EstimateNormals(radius=max(5 * s.voxel, 4e-3), num_closest=30)
+            for port, p_WC in zip(self._cloud_in, self._cameras, strict=True):
+                xyz = np.asarray(port.Eval(context).xyzs())
+                keep = np.all(np.isfinite(xyz), axis=0) & (np.linalg.norm(xyz, axis=0) <= self._radius)
+                cloud = self._PointCloud(int(keep.sum()), self._fields)
+                cloud.mutable_xyzs()[:] = xyz[:, keep]
+                if cloud.size() >= 3:
+                    cloud.EstimateNormals(radius=max(5 * self._voxel, 4e-3), num_closest=30)
                     normals = cloud.mutable_normals()
-                    toward = (p_WC[:, None] - p_W.T)
-                    flip = np.einsum("ij,ij->j", normals, toward) < 0
+                    flip = np.einsum("ij,ij->j", normals, p_WC[:, None] - xyz[:, keep]) < 0
                     normals[:, flip] *= -1.0
-                clouds.append(cloud)
+                    clouds.append(cloud)
+            if not clouds:
+                output.set_value(self._PointCloud(0, self._fields))
+                return
             joined = self._Concatenate(clouds) if len(clouds) > 1 else clouds[0]
-            down = joined.VoxelizedDownSample(s.voxel) if joined.size() else joined
-            output.set_value(down)
+            output.set_value(joined.VoxelizedDownSample(self._voxel))
 
-    return ObjectCloud
+    return ObjectDepth, ObjectCloud
 
 
 def object_labels(plant, scene_graph, body) -> list:
@@ -181,27 +193,41 @@ def hide_from_cameras(plant, scene_graph, model_instances) -> None:
 
 
 def add_cameras(builder, plant, scene_graph, body, settings: CameraSettings, radius: float):
-    """Add the cameras (and a VTK renderer, if the scene graph has none of that name) and the
-    ``ObjectCloud`` of ``body``'s pixels to ``builder``; returns the ``ObjectCloud`` (its
+    """Add the cameras (and a VTK renderer, if the scene graph has none of that name) and
+    the pipeline of ``body``'s pixels to a cloud to ``builder``: per camera an ``RgbdSensor``,
+    an ``ObjectDepth`` (the label image as segmentation, the noise) and a
+    ``DepthImageToPointCloud`` (in W), then one ``ObjectCloud``, returned (its
     ``point_cloud`` output in W). ``radius`` [m]: the crop ball about the origin."""
+    from pydrake.common.value import AbstractValue
     from pydrake.geometry import MakeRenderEngineVtk, RenderEngineVtkParams
-    from pydrake.systems.sensors import RgbdSensor
+    from pydrake.perception import BaseField, DepthImageToPointCloud
+    from pydrake.systems.primitives import ConstantValueSource
+    from pydrake.systems.sensors import PixelType, RgbdSensor
 
     settings.check()
     if not scene_graph.HasRenderer(RENDERER):
         scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
     poses = camera_poses(settings)
     labels = object_labels(plant, scene_graph, body)
-    cloud = builder.AddSystem(make_object_cloud_class()(settings, poses, labels, radius))
+    ObjectDepth, ObjectCloud = make_camera_system_classes()
+    cloud = builder.AddSystem(ObjectCloud(settings, poses, radius))
     cloud.set_name("object_cloud")
-    _, camera = _camera(settings)
+    info, camera = _camera(settings)
     world = plant.GetBodyFrameIdOrThrow(plant.world_body().index())
     for k, X_WC in enumerate(poses):
         sensor = builder.AddSystem(RgbdSensor(world, X_WC, camera))
         sensor.set_name(f"camera_{k}")
         builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
-        builder.Connect(sensor.depth_image_32F_output_port(), cloud.GetInputPort(f"depth_{k}"))
-        builder.Connect(sensor.label_image_output_port(), cloud.GetInputPort(f"label_{k}"))
+        depth = builder.AddSystem(ObjectDepth(settings, labels, seed=settings.seed + k))
+        depth.set_name(f"object_depth_{k}")
+        builder.Connect(sensor.depth_image_32F_output_port(), depth.GetInputPort("depth"))
+        builder.Connect(sensor.label_image_output_port(), depth.GetInputPort("label"))
+        to_cloud = builder.AddSystem(DepthImageToPointCloud(info, PixelType.kDepth32F, 1.0, BaseField.kXYZs))
+        to_cloud.set_name(f"depth_to_cloud_{k}")
+        builder.Connect(depth.GetOutputPort("depth"), to_cloud.depth_image_input_port())
+        pose = builder.AddSystem(ConstantValueSource(AbstractValue.Make(X_WC)))
+        builder.Connect(pose.get_output_port(), to_cloud.camera_pose_input_port())
+        builder.Connect(to_cloud.point_cloud_output_port(), cloud.GetInputPort(f"cloud_{k}"))
     return cloud
 
 
