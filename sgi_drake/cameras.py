@@ -4,7 +4,8 @@
 object; per camera an ``ObjectDepth`` system keeps the object's pixels of its depth image
 (the label image is the segmentation) and adds depth noise, and a ``DepthImageToPointCloud``
 turns them into points in W; one ``ObjectCloud`` system estimates the normals per camera
-(``PointCloud.EstimateNormals``, turned towards that camera), joins the cameras' clouds
+(``PointCloud.EstimateNormals``, turned towards that camera; points seen over 80° from their
+normal, at the silhouette, dropped), joins the cameras' clouds
 (``Concatenate``), crops them to the object's bounding ball and downsamples them on a voxel
 grid (``VoxelizedDownSample``): its output port ``point_cloud`` is a ``PointCloud`` in W with
 normals, the input of an ``SgiController`` built with ``point_cloud_input=True`` (or of any
@@ -28,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 RENDERER = "sgi_vtk"
+GRAZING = math.radians(80.0)  # points seen further from their normal are dropped
 
 
 @dataclass(frozen=True)
@@ -143,6 +145,7 @@ def make_camera_system_classes():
                 "point_cloud", lambda: Value(PointCloud(0, fields)), self._calc_cloud)
             self._PointCloud, self._Concatenate = PointCloud, Concatenate
             self._fields = Fields(BaseField.kXYZs)
+            self._fields_normals = Fields(BaseField.kXYZs | BaseField.kNormals)
 
         def get_point_cloud_output_port(self):
             return self._cloud_port
@@ -154,12 +157,19 @@ def make_camera_system_classes():
                 keep = np.all(np.isfinite(xyz), axis=0) & (np.linalg.norm(xyz, axis=0) <= self._radius)
                 cloud = self._PointCloud(int(keep.sum()), self._fields)
                 cloud.mutable_xyzs()[:] = xyz[:, keep]
-                if cloud.size() >= 3:
-                    cloud.EstimateNormals(radius=max(5 * self._voxel, 4e-3), num_closest=30)
-                    normals = cloud.mutable_normals()
-                    flip = np.einsum("ij,ij->j", normals, p_WC[:, None] - xyz[:, keep]) < 0
-                    normals[:, flip] *= -1.0
-                    clouds.append(cloud)
+                if cloud.size() < 3:
+                    continue
+                cloud.EstimateNormals(radius=max(5 * self._voxel, 4e-3), num_closest=30)
+                normals = np.asarray(cloud.normals())
+                ray = p_WC[:, None] - xyz[:, keep]
+                cos = np.einsum("ij,ij->j", normals, ray) / np.linalg.norm(ray, axis=0)
+                # Turned towards the camera; points seen at over GRAZING from their normal (at
+                # the silhouette, where the fit has a line of points) are dropped.
+                good = np.abs(cos) >= math.cos(GRAZING)
+                view = self._PointCloud(int(good.sum()), self._fields_normals)
+                view.mutable_xyzs()[:] = xyz[:, keep][:, good]
+                view.mutable_normals()[:] = normals[:, good] * np.sign(cos[good])
+                clouds.append(view)
             if not clouds:
                 output.set_value(self._PointCloud(0, self._fields))
                 return

@@ -43,6 +43,7 @@ def test_the_cameras_see_the_cylinder_where_it_is(cylinder):
     azimuths = np.degrees(np.arctan2(points[side, 1], points[side, 0]))
     assert np.histogram(azimuths, bins=36, range=(-180, 180))[0].min() > 50
     one, _ = camera_cloud(obj, CameraSettings(count=1, azimuth=0.0))
+    one = one[np.abs(one[:, 2]) < H / 2 - 2e-3]  # its side points (the top is seen whole)
     seen = np.abs(np.degrees(np.arctan2(one[:, 1], one[:, 0])))
     assert seen.max() < 95 and len(one) < len(points) / 2
 
