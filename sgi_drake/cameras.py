@@ -15,10 +15,10 @@ as facets (the cylinder's side lies up to ~0.4 mm inside its true surface).
 ``camera_cloud`` does the same without a hand: the cloud N cameras see of an object alone.
 
 Cameras look at the object's origin from ``distance`` [m], ``elevation`` [rad] above its xy
-plane, at azimuths spread evenly over 360° from ``azimuth`` [rad] (one camera: at
-``azimuth``; in a Diagram with a grasp, by default the azimuth of the contacts' mean outward
-normal, so that one camera sees the side the fingers touch). Depth noise is Gaussian along
-each pixel's ray, σ = ``noise`` [m], seeded.
+plane (with 3 or more, every other one as far below it), at azimuths spread evenly over 360°
+from ``azimuth`` [rad] (one camera: at ``azimuth``; in a Diagram with a grasp, by default
+the azimuth of the contacts' mean outward normal, so that one camera sees the side the
+fingers touch). Depth noise is Gaussian along each pixel's ray, σ = ``noise`` [m], seeded.
 """
 
 from __future__ import annotations
@@ -68,15 +68,18 @@ def facing_azimuth(inward_normals: np.ndarray) -> float:
 
 def camera_poses(settings: CameraSettings) -> list:
     """X_WC of each camera: at ``distance`` from the origin, looking at it along its +z, its
-    image's y axis (down) as close to −z_W as the view allows."""
+    image's y axis (down) as close to −z_W as the view allows. With 3 cameras or more, every
+    other one looks from ``elevation`` below the xy plane instead of above (the object is
+    held in the hand, not standing on a table: its underside is there to be seen)."""
     from pydrake.math import RigidTransform, RotationMatrix
 
     poses = []
     for k in range(settings.count):
         azimuth = (settings.azimuth or 0.0) + 2 * math.pi * k / settings.count
-        c = math.cos(settings.elevation)
+        elevation = settings.elevation if k % 2 == 0 or settings.count < 3 else -settings.elevation
+        c = math.cos(elevation)
         p_WC = settings.distance * np.array([c * math.cos(azimuth), c * math.sin(azimuth),
-                                             math.sin(settings.elevation)])
+                                             math.sin(elevation)])
         z = -p_WC / np.linalg.norm(p_WC)
         x = np.cross(z, [0.0, 0.0, 1.0])
         x /= np.linalg.norm(x)

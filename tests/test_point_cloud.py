@@ -248,3 +248,21 @@ def test_bad_clouds_are_exit_2_naming_the_file(tmp_path, case):
         "too large": "outside the 1 to 40 cm",
     }[case]
     assert expected in done.stderr, done.stderr
+
+
+def test_init_finds_a_grasp_on_a_cloud_that_lies_on_the_true_cylinder(tmp_path):
+    """`init` on the committed 20 000-point cloud of the cylinder (σ = 0.5 mm, no normals):
+    a grasp with every init check passed on the cloud, its contacts within 1 mm of the true
+    cylinder's surface."""
+    out = tmp_path / "grasp.yaml"
+    cloud = diagrams_dir() / "objects" / "cylinder_cloud.yaml"
+    command = [sys.executable, "-m", "sgi_drake.cli", "init", str(cloud), "--out", str(out), "--quiet"]
+    done = subprocess.run(command, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    grasp = load_scenario(out)
+    assert grasp.object.shape == "point_cloud"
+    for p in grasp.contact_points.values():
+        x, y, z = p
+        on_side = abs(abs(z) - CYLINDER_H / 2) > 2e-3
+        off = abs(np.hypot(x, y) - CYLINDER_R) if on_side else abs(abs(z) - CYLINDER_H / 2)
+        assert off < 1e-3, p

@@ -95,7 +95,8 @@ def register(sub) -> None:
     sim.add_argument("--max-iterations", type=int, metavar="N")
     sim.add_argument("--cameras", type=int, metavar="N",
                      help="SGI plans on what N simulated depth cameras see of the object (1-12; a ring "
-                          "around it, 0.35 m away, 30° up; the hand hidden from them)")
+                          "around it, 0.35 m away, 30° up (from 3 on, every other one 30° down); the hand "
+                          "hidden from them)")
     sim.add_argument("--noise", type=float, metavar="SIGMA",
                      help="the cameras' depth noise σ along each ray [m] (default 0; implies --cameras 3)")
     sim.set_defaults(func=cmd_simulate)

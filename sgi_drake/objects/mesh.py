@@ -533,14 +533,20 @@ _CACHE_FORMAT = 2  # 2: pieces in the file frame M (1: in O)
 _MANIFEST = "pieces.json"
 
 
-def write_obj(mesh: trimesh.Trimesh, path: str | os.PathLike, fmt: str = "%.10g") -> Path:
+def write_obj(mesh: trimesh.Trimesh, path: str | os.PathLike, fmt: str = "%.10g",
+              normals: bool = False) -> Path:
     """Write ``mesh`` as an OBJ (vertices formatted with ``fmt``, in the mesh's frame and
-    units) atomically: to a temporary file beside ``path``, then renamed over it."""
+    units; with ``normals``, its vertex normals too, which Drake's VTK renderer needs)
+    atomically: to a temporary file beside ``path``, then renamed over it."""
     path = Path(path)
     vertices = np.asarray(mesh.vertices, dtype=float)
     faces = np.asarray(mesh.faces, dtype=np.int64) + 1
     lines = [f"v {fmt % x} {fmt % y} {fmt % z}" for x, y, z in vertices.tolist()]
-    lines += [f"f {a} {b} {c}" for a, b, c in faces.tolist()]
+    if normals:
+        lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in np.asarray(mesh.vertex_normals).tolist()]
+        lines += [f"f {a}//{a} {b}//{b} {c}//{c}" for a, b, c in faces.tolist()]
+    else:
+        lines += [f"f {a} {b} {c}" for a, b, c in faces.tolist()]
     tmp = create_unique(path.parent, f".{path.name}.")
     try:
         with open(tmp, "w", encoding="ascii", newline="\n") as out:

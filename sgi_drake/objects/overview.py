@@ -109,6 +109,12 @@ def overview_png(spec: ObjectSpec) -> bytes:
     colours = plt.get_cmap("tab10")
     for k, (title, meshes) in enumerate(panels):
         axes = figure.add_subplot(1, len(panels), k + 1, projection="3d")
+        if k == 0 and spec.shape == "point_cloud":  # the points themselves, not the solid made of them
+            points = built.surface.points
+            shown = points[:: max(1, len(points) // 5000)] * 100
+            axes.scatter(*shown.T, s=0.5, c=shown[:, 2], cmap="viridis", depthshade=False)
+            title = f"{len(points)} points ({len(shown)} drawn)"
+            meshes = []
         for j, (V, F) in enumerate(meshes):
             colour = colours(j % 10) if len(meshes) > 1 else (0.2, 0.5, 0.9)
             axes.add_collection3d(Poly3DCollection(V[F] * 100, facecolor=colour, edgecolor=(0, 0, 0, 0.15),

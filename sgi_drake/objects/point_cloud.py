@@ -428,12 +428,11 @@ class PointCloudSurface:
             hint, has_hint = np.zeros(3), False
         else:
             hint, has_hint = np.asarray(e1_hint, dtype=float).reshape(3), True
-        if self.fit_radius > 0:
-            idx = np.array(self.tree.query_ball_point(p, 1.25 * self.fit_radius), dtype=np.int64)
-            if idx.size < MIN_FIT_POINTS:
-                idx = np.atleast_1d(self.tree.query(p, k=self.k_min)[1]).astype(np.int64)
-            else:
-                idx = idx[np.argsort(np.linalg.norm(self.points[idx] - p, axis=1))]
+        if self.fit_radius > 0:  # the points around the cloud point nearest p (p may be off the surface)
+            _, nearest = self.tree.query(p)
+            foot = self.points[nearest]
+            idx = np.array(self.tree.query_ball_point(foot, 1.25 * self.fit_radius), dtype=np.int64)
+            idx = idx[np.argsort(np.linalg.norm(self.points[idx] - p, axis=1))]
         else:
             idx = np.atleast_1d(self.tree.query(p, k=self.k_max)[1]).astype(np.int64)
         origin, basis, coeffs, radius, rms, used = _cloud_chart(
@@ -565,7 +564,7 @@ def pieces_standoff(
         except PointCloudError:
             continue
         depths.append(max(0.0, max(float(-(P[:, :3] @ x + P[:, 3]).max()) for P in planes)))
-    return float(np.quantile(depths, quantile)) if depths else 0.0
+    return float(max(depths, default=0.0))
 
 
 def reconstruction_error(points: np.ndarray, mesh) -> np.ndarray:

@@ -493,9 +493,9 @@ def _build_mesh(spec: ObjectSpec) -> GraspedObject:
     mesh_O = mesh_M.copy()
     mesh_O.apply_translation(-p_MO)
     surface = meshes.MeshSurface(mesh_O)
-    visual_path = piece_paths[0].parent / "visual.obj"
+    visual_path = piece_paths[0].parent / "visual_normals.obj"  # (visual.obj: before #24, no normals)
     if not visual_path.is_file():
-        meshes.write_obj(mesh_M, visual_path)
+        meshes.write_obj(mesh_M, visual_path, normals=True)
     pieces = tuple(_piece("convex", (p,), -p_MO) for p in piece_paths)
     visual = (_piece("mesh", (visual_path,), -p_MO),)
     extent = float(np.linalg.norm(mesh_O.vertices, axis=1).max())
@@ -532,9 +532,9 @@ def _build_point_cloud(spec: ObjectSpec) -> GraspedObject:
         source = "reconstructed"
     surface = PointCloudSurface(points_M - p_MO, cloud["normals"], name=str(path),
                                 fit_radius=spec.fit_radius or None)
-    visual_path = piece_paths[0].parent / "visual.obj"
+    visual_path = piece_paths[0].parent / "visual_normals.obj"  # (visual.obj: before #24, no normals)
     if not visual_path.is_file():
-        meshes.write_obj(solid_M, visual_path)
+        meshes.write_obj(solid_M, visual_path, normals=True)
     pieces = tuple(_piece("convex", (p,), -p_MO) for p in piece_paths)
     visual = (_piece("mesh", (visual_path,), -p_MO),)
     extent = float(np.linalg.norm(points_M - p_MO, axis=1).max())

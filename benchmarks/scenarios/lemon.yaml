@@ -1,0 +1,28 @@
+# Found by `sgi-drake init tests/data/robosuite/lemon.yaml --seed 1` (sgi-drake 0.1.0):
+# attempt 1 of a seeded contact-first search (39.4 s): every fingertip
+# on the surface on its pad, joints >= 0.1 rad inside their limits, clearance 1.35 mm, GFO feasible (also at mu/1.25), the hold check holds it.
+# At the initial grasp F = 0.634403 N, 1/M = 2.08776e+18, Q = 0.804328;
+# the weights make each term of z equal to 1 there (w1 = 1/F0, w2 = M0, w3 = 1/Q0).
+name: lemon
+object: {shape: mesh, file: ../../tests/data/robosuite/lemon.stl, mass: 0.15, friction: 0.8}
+contact_points:
+  thumb: [0.01465102020268133, -0.0030829234404744017, 0.013618128929910678]
+  index: [0.022243382083127143, -0.0012056371962970512, -0.006668759977156443]
+  middle: [0.011112584509062676, 0.003777803119546446, -0.017096543298652546]
+  ring: [-0.004506543155909392, 0.0006331470517502453, -0.01939406510514747]
+  little: [-0.01881209695619747, -0.0035608270441742002, -0.008498139192631647]
+wrist_xyz: [-0.026269696257048402, -0.18183134533105344, 0.04249445429512128]
+wrist_rpy: [2.800708093171763, -0.9915364941676972, 1.7677989585908687]
+initial_q: [-0.13153482454407397, 0.224306010150193, 0.47078195821494156, 0.02784673724777246, 0.2917950409610445,
+  0.436168842327845, -0.020188290148403867, 0.2466805442335022, 0.40167148022782256, -0.036064181567660517,
+  0.14999361639102238, 0.519881249269418, -0.09097067618421456, 0.4495015441158923, 0.14978306715591697]
+weights: {w1: 1.57629, w2: 4.78982e-19, w3: 1.24327}
+gravity: [0.0, 0.0, -9.81]
+sgi:
+  epsilon_contact: [0.0004, 0.0004]
+  epsilon_wrist: [0.0004, 0.0004, 0.0004, 0.004, 0.004, 0.004]
+  delta: 0.0001
+  max_iterations: 400
+  joint_margin: 0.02
+  collision_margin: 0.001
+  chart: local
