@@ -59,6 +59,14 @@ def make_sgi_controller_class():
         (3·nc, f* per finger in W [N]) and ``status`` (SgiStatus). Input port ``hand_state``
         (the plant's hand state) is declared for feedback but not read: SGI plans on its own
         model of the grasp.
+
+        With ``point_cloud_input``, input port ``point_cloud`` (a PointCloud in W = O with
+        normals) is read once, by an initialisation event: SGI then plans on that cloud
+        (written to ``cloud_folder`` as a PLY, an object of kind point_cloud) from the
+        scenario's grasp; until then, and if it cannot start there (``planning_error`` says
+        why; ``status`` ends with "cloud"), the outputs hold the scenario's grasp. The engine
+        built from the cloud lives in the system, so each simulation's initialisation
+        rebuilds it from its own cloud (one simulation of the Diagram at a time).
         """
 
         def __init__(self, scenario, mode: str = "corrected", period: float = 0.05,

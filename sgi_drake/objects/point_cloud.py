@@ -471,7 +471,7 @@ class PointCloudSurface:
 
 # ----------------------------------------------------------------------------- the solid
 RECONSTRUCTION_CELLS = 64  # grid cells along the largest extent
-_RECONSTRUCTION_FORMAT = 3
+_RECONSTRUCTION_FORMAT = 4
 
 
 def implicit_distance(
@@ -580,11 +580,13 @@ def prepare_cloud(
     scale: float = 1.0,
     size: float | None = None,
     cache_dir: str | os.PathLike | None = None,
+    check=None,
 ) -> dict:
     """``read_cloud`` with normals (given or estimated) and its reconstruction, cached on disk
     by the file's sha256, the scale and the settings (``cloud_<key>.npz`` in the cache
     folders of ``cache.cache_roots``): {points, normals, normals_source ("file" or
-    "estimated"), vertices, faces (the reconstruction, frame M), notes}."""
+    "estimated"), vertices, faces (the reconstruction, frame M), notes}. ``check(points)``,
+    if given, is called on the points read, before any work on them (it raises to refuse)."""
 
     path = Path(path)
     if not path.is_file():
@@ -613,10 +615,15 @@ def prepare_cloud(
         except (OSError, ValueError, KeyError, TypeError):
             continue
     points, normals, notes = read_cloud(path, scale, size)
+    if check is not None:
+        check(points)
     source = "file"
     if normals is None:
         normals, source = estimate_normals(points), "estimated"
-    solid = reconstruct(points, normals)
+    # The distance's width: twice the point spacing, or three times the noise (a smooth solid
+    # whose convex pieces stay few and close to the points).
+    spacing = float(np.median(cKDTree(points).query(points[:: max(1, len(points) // 2000)], k=2)[0][:, 1]))
+    solid = reconstruct(points, normals, width=max(2.0 * spacing, 3.0 * noise_level(points)))
     out = {
         "points": points,
         "normals": normals,

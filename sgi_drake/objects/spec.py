@@ -511,15 +511,19 @@ def _build_point_cloud(spec: ObjectSpec) -> GraspedObject:
 
     path = spec.path
     size = spec.size if "size" in spec.given_keys() else None
-    cloud = prepare_cloud(path, spec.mesh_scale(), size)
+
+    def check_extent(points_M):
+        extents = np.ptp(points_M, axis=0)
+        lo, hi = MESH_EXTENTS
+        if not lo <= extents.max() <= hi:
+            raise meshes.MeshError(
+                f"{path}: the cloud is {_length(extents.max())} across after scaling (extents "
+                f"{np.array2string(extents, precision=4)} m), outside the {lo * 100:g} to {hi * 100:g} cm a "
+                "hand can hold: set the file's units: (m, cm, mm, in), a scale:, or size: (its largest "
+                "extent, m)")
+
+    cloud = prepare_cloud(path, spec.mesh_scale(), size, check=check_extent)
     points_M = cloud["points"]
-    extents = np.ptp(points_M, axis=0)
-    lo, hi = MESH_EXTENTS
-    if not lo <= extents.max() <= hi:
-        raise meshes.MeshError(
-            f"{path}: the cloud is {_length(extents.max())} across after scaling (extents "
-            f"{np.array2string(extents, precision=4)} m), outside the {lo * 100:g} to {hi * 100:g} cm a hand "
-            f"can hold: set the file's units: (m, cm, mm, in), a scale:, or size: (its largest extent, m)")
     import trimesh
 
     solid_M = trimesh.Trimesh(cloud["vertices"], cloud["faces"], process=False)
