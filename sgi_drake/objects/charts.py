@@ -190,3 +190,36 @@ def shape_operator(chart, u: float = 0.0, v: float = 0.0) -> tuple[np.ndarray, n
     S = 0.5 * (S + S.T)  # symmetric in an orthonormal tangent basis (up to rounding)
     kappa, W = np.linalg.eigh(S)
     return kappa[::-1], T @ W[:, ::-1]
+
+
+class FittedCharts:
+    """The queries of a surface whose charts are fitted to data (a mesh's vertices, a cloud's
+    points) from its ``fit(p_O, e1_hint) → (HeightFieldChart, rms)`` and its ``vertices``,
+    outward ``normals`` and their KD-tree ``tree``."""
+
+    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
+        """Signed distances [m] (> 0 outside) of many points, roughly: to the tangent plane of
+        each point's nearest vertex (for searches that need thousands of them; ``closest``
+        is the accurate query)."""
+        points = np.asarray(points_O, dtype=float)
+        _, index = self.tree.query(points)
+        return np.einsum("ij,ij->i", points - self.vertices[index], self.normals[index])
+
+    @staticmethod
+    def _query(p_O, e1_hint) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(p (3,), hint (3,), has_hint): a fit's arguments checked (ValueError if p is not finite)."""
+        p = np.asarray(p_O, dtype=float).reshape(3)
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"the query point {p_O!r} is not finite")
+        if e1_hint is None:
+            return p, np.zeros(3), False
+        return p, np.asarray(e1_hint, dtype=float).reshape(3), True
+
+    def local_chart(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> HeightFieldChart:
+        """The local chart around the surface point nearest ``p_O`` [m, frame O]; see ``fit``."""
+        return self.fit(p_O, e1_hint)[0]
+
+    def closest(self, p_O: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(point (3,) [m], inward unit normal (3,)) in frame O: the local chart's frame at (0, 0)."""
+        p, R = self.local_chart(p_O).frame(0.0, 0.0)
+        return p, R[:, 2]

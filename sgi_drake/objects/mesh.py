@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from ..jit import kernel
 from .cache import cache_roots, create_unique, usable_dir
-from .charts import HeightFieldChart
+from .charts import FittedCharts, HeightFieldChart
 from .mesh_file import (  # noqa: F401  (the reading's names, public here too)
     MAX_SCALE,
     MAX_TRIANGLES,
@@ -302,6 +302,18 @@ def _project(c, q, radius):
 
 
 @kernel
+def _distances(V, idx, count, origin):
+    """|V[idx[j]] − origin| [m] for the first ``count`` indices."""
+    d_o = np.empty(count)
+    for j in range(count):
+        d = 0.0
+        for m in range(3):
+            d += (V[idx[j], m] - origin[m]) ** 2
+        d_o[j] = np.sqrt(d)
+    return d_o
+
+
+@kernel
 def _principal_curvature(c):
     """The largest |principal curvature| [1/m] of the quadric at (0, 0) (slopes ~0)."""
     mean = c[3] + c[5]
@@ -343,12 +355,7 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
     foot = origin.copy()
     # The neighbours' distances from that surface point, not from p (which may be off the
     # surface): the k nearest to p around its foot are the disc nearest the foot.
-    d_o = np.empty(count)
-    for j in range(count):
-        d = 0.0
-        for m in range(3):
-            d += (V[idx[j], m] - origin[m]) ** 2
-        d_o[j] = np.sqrt(d)
+    d_o = _distances(V, idx, count, origin)
     order = np.argsort(d_o)
     near = idx[:count][order]
     d_o = d_o[order]
@@ -438,7 +445,7 @@ def _facet_reach(fallback, origin) -> float:
     return max(reach, 1e-12)
 
 
-class MeshSurface:
+class MeshSurface(FittedCharts):
     """Local charts of a closed triangle mesh given in the object frame O [m].
 
     ``fit(p_O)`` starts from the surface point nearest p_O (on the closest facet around the
@@ -481,24 +488,10 @@ class MeshSurface:
         self.cos_feature = float(math.cos(feature_angle))
         self.fits = 3
 
-    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
-        """Signed distances [m] (> 0 outside) of many points, roughly: to the tangent plane of
-        each point's nearest vertex (for searches that need thousands of them; ``closest``
-        is the accurate query)."""
-        points = np.asarray(points_O, dtype=float)
-        _, index = self.tree.query(points)
-        return np.einsum("ij,ij->i", points - self.vertices[index], self.normals[index])
-
     def fit(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> tuple[HeightFieldChart, float]:
         """(chart, rms): the local chart around the surface point nearest ``p_O`` [m, frame
         O] and the fit's weighted RMS height residual [m] at the vertices."""
-        p = np.asarray(p_O, dtype=float).reshape(3)
-        if not np.all(np.isfinite(p)):
-            raise ValueError(f"the query point {p_O!r} is not finite")
-        if e1_hint is None:
-            hint, has_hint = np.zeros(3), False
-        else:
-            hint, has_hint = np.asarray(e1_hint, dtype=float).reshape(3), True
+        p, hint, has_hint = self._query(p_O, e1_hint)
         dist, idx = self.tree.query(p, k=self.k_max)
         dist = np.atleast_1d(dist)
         idx = np.atleast_1d(idx).astype(np.int64, copy=False)
@@ -507,15 +500,6 @@ class MeshSurface:
             self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
             self.cos_feature, self.slope_weight, self.fits)
         return HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)
-
-    def local_chart(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> HeightFieldChart:
-        """The local chart around the surface point nearest ``p_O`` [m, frame O]; see ``fit``."""
-        return self.fit(p_O, e1_hint)[0]
-
-    def closest(self, p_O: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(point (3,) [m], inward unit normal (3,)) in frame O: the local chart's frame at (0, 0)."""
-        p, R = self.local_chart(p_O).frame(0.0, 0.0)
-        return p, R[:, 2]
 
 
 # ----------------------------------------------------------------------------- convex pieces

@@ -36,8 +36,8 @@ from scipy.spatial import cKDTree
 
 from ..jit import kernel
 from .cache import cache_roots, create_unique, usable_dir
-from .charts import HeightFieldChart
-from .mesh import _basis, _dot, _height, _project, _quadric_fit
+from .charts import FittedCharts, HeightFieldChart
+from .mesh import _basis, _distances, _dot, _height, _project, _quadric_fit
 from .mesh_file import MeshError
 
 CLOUD_EXTENSIONS = (".ply", ".pcd", ".xyz", ".txt", ".npy")
@@ -308,12 +308,7 @@ def _cloud_chart(p, hint, has_hint, idx, P, N, k_min, r_min, r_fixed, cos_featur
     used = 0
     radius = r_fixed
     for it in range(n_fits):
-        d_o = np.empty(count)
-        for j in range(count):
-            d = 0.0
-            for m in range(3):
-                d += (P[idx[j], m] - origin[m]) ** 2
-            d_o[j] = np.sqrt(d)
+        d_o = _distances(P, idx, count, origin)
         order = np.argsort(d_o)
         if r_fixed <= 0:
             radius = max(r_min, d_o[order[min(k_min, count) - 1]])
@@ -347,7 +342,7 @@ CURVATURE_TOLERANCE = 2.0  # [1/m]: 4 % of a 2 cm sphere's curvature
 MAX_FIT_RADIUS = 0.015  # [m], and at most a quarter of the cloud's largest extent
 
 
-class PointCloudSurface:
+class PointCloudSurface(FittedCharts):
     """Local charts of a point cloud given in the object frame O [m], with outward unit
     normals: ``fit(p_O)`` fits a quadric height field (``HeightFieldChart``) to the points
     within the fit radius of the surface point nearest p_O. The radius is ``fit_radius``
@@ -411,23 +406,10 @@ class PointCloudSurface:
                 continue
         return float(np.median(residuals)) if residuals else 0.0
 
-    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
-        """Signed distances [m] (> 0 outside) of many points to the tangent plane of each
-        one's nearest cloud point (for searches; ``closest`` is the accurate query)."""
-        points = np.asarray(points_O, dtype=float)
-        _, index = self.tree.query(points)
-        return np.einsum("ij,ij->i", points - self.points[index], self.normals[index])
-
     def fit(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> tuple[HeightFieldChart, float]:
         """(chart, rms): the local chart around the surface point nearest ``p_O`` [m, frame
         O] and the fit's weighted RMS height residual [m] at the points (≈ the noise)."""
-        p = np.asarray(p_O, dtype=float).reshape(3)
-        if not np.all(np.isfinite(p)):
-            raise ValueError(f"the query point {p_O!r} is not finite")
-        if e1_hint is None:
-            hint, has_hint = np.zeros(3), False
-        else:
-            hint, has_hint = np.asarray(e1_hint, dtype=float).reshape(3), True
+        p, hint, has_hint = self._query(p_O, e1_hint)
         if self.fit_radius > 0:  # the points around the cloud point nearest p (p may be off the surface)
             _, nearest = self.tree.query(p)
             foot = self.points[nearest]
@@ -458,15 +440,6 @@ class PointCloudSurface:
                 "is too sparse there or does not cover the surface"
             )
         return HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)
-
-    def local_chart(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> HeightFieldChart:
-        """The local chart around the surface point nearest ``p_O`` [m, frame O]; see ``fit``."""
-        return self.fit(p_O, e1_hint)[0]
-
-    def closest(self, p_O: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(point (3,) [m], inward unit normal (3,)) in frame O: the local chart's frame at (0, 0)."""
-        p, R = self.local_chart(p_O).frame(0.0, 0.0)
-        return p, R[:, 2]
 
 
 # ----------------------------------------------------------------------------- the solid
