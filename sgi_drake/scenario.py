@@ -192,7 +192,7 @@ class Scenario:
     def local_steps(self) -> list[float]:
         """``sgi.epsilon_contact`` as steps in metres along the surface (local charts): as
         given when the scenario moves local charts, else the global steps' lengths on the
-        surface at the initial contacts (|∂p/∂u| ε_u, |∂p/∂v| ε_v, their mean over contacts)."""
+        surface at the initial contacts (‖∂p/∂u‖ ε_u, ‖∂p/∂v‖ ε_v, their mean over contacts)."""
         if self.chart == "local":
             return list(self.sgi.epsilon_contact)
         chart, (eu, ev), h = self.surface, self.sgi.epsilon_contact, 1e-7

@@ -225,7 +225,7 @@ def estimate_normals(
 ) -> np.ndarray:
     """Outward unit normals (n, 3): the least principal axis of each point's k nearest
     points, oriented consistently along a minimum spanning tree of the k-neighbour graph
-    (edge cost 1 − |n_i·n_j|), its root (the point farthest from the centroid) outward."""
+    (edge cost 1 − ``|n_i·n_j|``), its root (the point farthest from the centroid) outward."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
