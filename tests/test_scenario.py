@@ -146,3 +146,17 @@ def test_the_scenarios_object_is_the_one_every_model_sees():
         I = body.default_rotational_inertia().CalcPrincipalMomentsOfInertia()
         expected = sorted([mass * radius**2 / 2, mass * (3 * radius**2 + 0.15**2) / 12] * 2)[1:]
         np.testing.assert_allclose(sorted(I), sorted(expected), rtol=1e-12)
+
+
+def test_a_grasp_carried_to_local_charts_keeps_its_z_and_its_steps_on_the_surface():
+    """Scenario.with_grasp: the cylinder's initial grasp as contact points in local charts is
+    the same grasp (z to 1e-12); its steps are the global steps' lengths on the surface, in
+    closed form R·ε_θ and ε_z."""
+    from sgi_drake.evaluation import evaluate
+
+    s = load_scenario(DIAGRAMS / "cylinder.yaml")
+    ev = evaluate(s)
+    local = s.with_grasp(ev)
+    assert local.chart == "local" and not local.contacts
+    assert local.sgi.epsilon_contact == pytest.approx([0.03 * 0.004, 0.0004], rel=1e-6)
+    assert evaluate(local).z == pytest.approx(ev.z, abs=1e-12)
