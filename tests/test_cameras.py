@@ -57,10 +57,15 @@ def test_the_depth_noise_is_in_the_cloud(cylinder):
 
 
 def test_sgi_plans_on_what_three_cameras_see(cylinder, tmp_path):
+    from pydrake.geometry import StartMeshcat
+
     from sgi_drake.systems import simulate
 
+    meshcat = StartMeshcat()
     report = simulate(cylinder, max_iterations=8, cameras=CameraSettings(count=3, noise=5e-4),
-                      cloud_folder=tmp_path)
+                      cloud_folder=tmp_path, meshcat=meshcat, html_path=tmp_path / "recording.html")
+    assert meshcat.HasPath("/drake/sgi/cloud")  # the recording shows the cloud
+    assert (tmp_path / "recording.html").stat().st_size == report.html_bytes > 0
     c = report.cloud
     assert report.iterations == 8 and c["points"] > 20_000
     assert (tmp_path / c["file"].split("/")[-1]).is_file()
