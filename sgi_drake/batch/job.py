@@ -49,7 +49,12 @@ def warm_up() -> None:
         importlib.import_module(name)
 
 
+_FIRED = []  # the alarm of the job running now went off (library code may have turned it into
+# another exception, or swallowed it: the job is past its time all the same)
+
+
 def _alarm(signum, frame):
+    _FIRED.append(True)
     raise JobTimeout()
 
 
@@ -114,12 +119,12 @@ def run_job(job: dict) -> dict:
     if timer:
         previous = signal.signal(signal.SIGALRM, _alarm)
         signal.setitimer(signal.ITIMER_REAL, job["job_timeout"])
+    _FIRED.clear()
     try:
         _run(job, row)
         row["status"] = "ok"
     except JobTimeout:
-        row["error"] = f"timeout: the job ran past job_timeout = {job['job_timeout']:g} s"
-        _MODELS.clear()  # the interrupted job may have left them half-updated: the next job rebuilds
+        pass  # below
     except Exception as err:  # noqa: BLE001 (a job's failure is data: the batch goes on)
         row["error"] = f"{type(err).__name__}: {err}"
         row["traceback"] = traceback.format_exc(limit=6)[-2000:]
@@ -127,6 +132,10 @@ def run_job(job: dict) -> dict:
         if timer:
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, previous)
+    if _FIRED:  # past its time, whatever the code it interrupted made of the alarm
+        row.update(status="failed", error=f"timeout: the job ran past job_timeout = {job['job_timeout']:g} s")
+        row.pop("traceback", None)
+        _MODELS.clear()  # the interrupted job may have left them half-updated: the next job rebuilds
     row["time_total_s"] = time.perf_counter() - t0
     return row
 
