@@ -59,9 +59,10 @@ def _cloud(condition: str, exact, start, folder: Path) -> Path | None:
 def run_row(name: str, condition: str, folder: Path) -> dict:
     from sgi_drake.evaluation import evaluate
     from sgi_drake.hold import hold_check
-    from sgi_drake.objects.spec import ObjectSpec
+    from sgi_drake.objects.spec import cloud_spec
     from sgi_drake.scenario import load_scenario
     from sgi_drake.sgi import Sgi
+    from sgi_drake.systems import on_true_object
 
     exact = load_scenario(OBJECTS[name])
     start = evaluate(exact)
@@ -72,20 +73,13 @@ def run_row(name: str, condition: str, folder: Path) -> dict:
         if cloud is None:
             scenario = exact
         else:
-            spec = ObjectSpec(
-                "point_cloud",
-                exact.object.mass,
-                exact.object.friction,
-                file=cloud.name,
-                _base=str(folder),
-                _given=frozenset({"shape", "mass", "friction", "file"}),
-            )
+            spec = cloud_spec(cloud, exact.object.mass, exact.object.friction)
             scenario = exact.with_grasp(start, spec, name=f"{exact.name}_cloud")
             built = scenario.object_model()
             row.update(
                 points=len(built.surface.points),
                 noise_mm=built.surface.noise * 1e3,
-                fit_radius_mm=(built.surface.fit_radius or built.surface.r_min) * 1e3,
+                fit_radius_mm=built.surface.radius * 1e3,
             )
         row["prepare_s"] = time.perf_counter() - t
         result = Sgi(scenario, "corrected").run()
@@ -94,16 +88,14 @@ def run_row(name: str, condition: str, folder: Path) -> dict:
         row.update(refused=f"{type(err).__name__}: {message}"[:300], prepare_s=time.perf_counter() - t)
         return row
     final = result.final
-    true = exact.with_grasp(final)
-    surface = exact.object_model().surface
-    distance = max(float(((surface.closest(p)[0] - p) ** 2).sum() ** 0.5) for p in final.p_OC)
-    hold = hold_check(true, evaluate(true), grasp="initial")
+    true, ev_true, distance = on_true_object(exact, final)
+    hold = hold_check(true, ev_true, grasp="initial")
     row.update(
         iterations=result.iterations,
         termination=result.termination,
         z_initial=result.initial.z,
         z_final=final.z,
-        z_true=evaluate(true).z,
+        z_true=ev_true.z,
         contact_distance_mm=distance * 1e3,
         held=hold.held,
         hold_drift_mm=hold.translation_drift_m * 1e3,

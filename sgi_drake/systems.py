@@ -122,7 +122,7 @@ def make_sgi_controller_class():
             start SGI on it from the scenario's grasp; ``planning_error`` says why not."""
             from .cameras import cloud_arrays
             from .objects.point_cloud import write_cloud
-            from .objects.spec import ObjectSpec
+            from .objects.spec import cloud_spec
 
             points, normals = cloud_arrays(self._cloud_port.Eval(context))
             self.cloud_points = len(points)
@@ -136,9 +136,7 @@ def make_sgi_controller_class():
                     write_cloud(self._cloud_folder / name, points, normals)
                 self.cloud_file = self._cloud_folder / name
                 true = self._scenario.object
-                spec = ObjectSpec("point_cloud", true.mass, true.friction, file=name,
-                                  _base=str(self._cloud_folder),
-                                  _given=frozenset({"shape", "mass", "friction", "file"}))
+                spec = cloud_spec(self.cloud_file, true.mass, true.friction)
                 self.cloud_scenario = self._scenario.with_grasp(self._start, spec)
                 self._sgi = Sgi(self.cloud_scenario, self._mode, self._max_iterations)
                 self._sgi.start()
@@ -425,17 +423,25 @@ class CloudPlanningError(RuntimeError):
     """SGI could not start on the cameras' cloud (too few points seen, a contact not on it)."""
 
 
-def cloud_summary(scenario, controller, final) -> dict:
-    """What a camera-driven run saw and did: {points, file, z_cloud (SGI's final z on the
-    cloud), z_true (that grasp re-evaluated on ``scenario``'s true object), contact_distance
-    (the final contacts' largest distance from the true surface [m])}."""
+def on_true_object(scenario, final) -> tuple:
+    """(``scenario`` at the grasp of the Evaluation ``final``, made on another model of its
+    object: a cloud; that grasp's Evaluation on the scenario's own object; the final contacts'
+    largest distance [m] from that object's surface)."""
     from .evaluation import evaluate
 
     true = scenario.with_grasp(final)
     surface = true.object_model().surface
     distance = max(float(np.linalg.norm(surface.closest(p)[0] - p)) for p in final.p_OC)
+    return true, evaluate(true), distance
+
+
+def cloud_summary(scenario, controller, final) -> dict:
+    """What a camera-driven run saw and did: {points, file, z_cloud (SGI's final z on the
+    cloud), z_true (that grasp re-evaluated on ``scenario``'s true object), contact_distance
+    (the final contacts' largest distance from the true surface [m])}."""
+    _, ev_true, distance = on_true_object(scenario, final)
     return {"points": controller.cloud_points, "file": str(controller.cloud_file), "z_cloud": float(final.z),
-            "z_true": float(evaluate(true).z), "contact_distance": distance}
+            "z_true": float(ev_true.z), "contact_distance": distance}
 
 
 def build_sgi_diagram(scenario, mode="corrected", period=0.05, max_iterations=None, meshcat=None,

@@ -49,7 +49,8 @@ def cmd_simulate(args) -> int:
         report = simulate(scenario, args.mode, args.period, args.max_iterations, args.time_cap,
                           meshcat=meshcat, html_path=args.html, cameras=cameras)
     except CloudPlanningError as err:
-        print(f"sgi-drake: {args.scenario}: SGI cannot start on the cameras' cloud: {err}", file=sys.stderr)
+        print(f"sgi-drake simulate: {args.scenario}: SGI cannot start on the cameras' cloud: {err}",
+              file=sys.stderr)
         return EXIT_INFEASIBLE
     tips = max(report.fingertip_errors, default=float("nan"))
     wrist = max(report.wrist_errors, default=float("nan"))
@@ -60,9 +61,8 @@ def cmd_simulate(args) -> int:
         c = report.cloud
         print(f"cameras: {cameras.count} saw {c['points']} points of the object (depth noise "
               f"{cameras.noise * 1e3:g} mm; {c['file']}); the final grasp: z {c['z_cloud']:.5g} on the "
-              f"cloud, "
-              f"{c['z_true']:.5g} on the true object, contacts within {c['contact_distance'] * 1e3:.3g} mm "
-              "of its surface")
+              f"cloud, {c['z_true']:.5g} on the true object, contacts within "
+              f"{c['contact_distance'] * 1e3:.3g} mm of its surface")
     if args.html:
         print(f"wrote {args.html} ({report.html_bytes / 1e6:.2f} MB, plays back offline)")
     if args.meshcat:

@@ -164,7 +164,8 @@ class HandKinematics:
 
     def center_jacobians(self, q: np.ndarray) -> tuple[np.ndarray, list]:
         """Sphere centres (nc, 3) and their Jacobians (3, n_f) per finger in H: what IK needs."""
-        self.set(q)  # callers may read the plant's context afterwards
+        if self.chains is not None:
+            self.set(q)  # callers may read the plant's context afterwards (the plant path sets it)
         return self._center_jacobians(q)
 
     def _center_jacobians(self, q: np.ndarray) -> tuple[np.ndarray, list]:

@@ -1,7 +1,7 @@
 """Point-cloud objects: what a depth camera gives, as SGI's local surface knowledge.
 
 A cloud file (PLY, PCD, XYZ/TXT or NPY; normals optional) is read into points in its frame
-M [m]. Normals missing from the file are estimated (principal axes of the 16 nearest points)
+M [m]. Normals missing from the file are estimated (principal axes of the 64 nearest points)
 and oriented consistently by propagating along a minimum spanning tree of the neighbour
 graph (Hoppe et al. 1992), the tree's root pointing away from the centroid.
 
@@ -13,9 +13,10 @@ Noise averages out over the radius: with n points in it, the point's error is ~�
 curvature's ~σ/(r²√n) (``fit_radius`` trades that against the shape's detail).
 
 What needs a solid (collisions, the hold check's object, mass properties when ``com`` and
-``inertia`` are not given) uses ``reconstruct``: the zero set of the points' implicit moving
-least-squares distance (Kolluri 2005: the Gaussian-weighted mean of the signed distances to
-the nearest points' tangent planes) on a grid, by scikit-image's marching cubes. Where a
+``inertia`` are not given) uses ``reconstruct``: the zero set of the points' signed distance
+(``implicit_distance``: the mean of the signed distances to the nearest points' tangent
+planes, each weighted by how near the query lies to the point's normal line) on a grid, by
+scikit-image's marching cubes. Where a
 camera saw no surface (the far side of a partial view), the implicit function keeps the sign
 of the nearest seen points, so the solid runs on behind the seen surface to the edge of the
 cloud's bounding box (grown by 10 %): the unseen side is assumed to be there, the cautious
@@ -220,6 +221,11 @@ def read_cloud(
 
 
 # ----------------------------------------------------------------------------- normals
+def point_spacing(points: np.ndarray, tree: cKDTree) -> float:
+    """The median distance [m] from a point to its nearest neighbour (over ~2000 of them)."""
+    return float(np.median(tree.query(points[:: max(1, len(points) // 2000)], k=2)[0][:, 1]))
+
+
 def estimate_normals(
     points: np.ndarray, tree: cKDTree | None = None, k: int = NORMAL_NEIGHBOURS
 ) -> np.ndarray:
@@ -320,7 +326,7 @@ def _cloud_chart(p, hint, has_hint, idx, P, N, k_min, r_min, r_fixed, cos_featur
         coeffs, rms, used, rejected, ok = _quadric_fit(
             origin, B, sel, P, N, radius, cos_feature, fallback, slope_weight
         )
-        if not ok or used < 12:
+        if not ok or used < MIN_FIT_POINTS:
             return origin, B, coeffs, radius, rms, -max(used, 1)
         q = B.T @ (p - origin)
         u, v = _project(coeffs, q, radius)
@@ -347,7 +353,8 @@ class PointCloudSurface(FittedCharts):
     normals: ``fit(p_O)`` fits a quadric height field (``HeightFieldChart``) to the points
     within the fit radius of the surface point nearest p_O. The radius is ``fit_radius``
     [m] if given; else, for a noisy cloud, the radius that brings the curvature's error to
-    ``CURVATURE_TOLERANCE`` given the cloud's noise (``noise_level``) and density (at most
+    ``CURVATURE_TOLERANCE`` given the cloud's noise (``noise``: the median residual of fits
+    at 200 of its points) and density (at most
     ``MAX_FIT_RADIUS``), and for a clean one max(``r_min``, the ``k_min``-th nearest point's
     distance). The fit is re-centred on the patch point nearest p_O, with the patch's normal
     there as e3, three times, so that ``frame(0, 0)`` is the contact point and its inward
@@ -384,16 +391,19 @@ class PointCloudSurface(FittedCharts):
         distance, _ = self.tree.query(sample, k=self.k_min)
         self.spacing = float(np.median(distance[:, 1]))  # median nearest-neighbour distance [m]
         self.density = float(np.median(self.k_min / (np.pi * distance[:, -1] ** 2)))  # points / m²
-        self.fit_radius = 0.0
+        self.fit_radius = 0.0  # the noise is measured by fits at the k_min-point radius
         self.noise = self._fit_noise(sample[:: max(1, len(sample) // 200)])
+        k_radius = max(self.r_min, float(np.median(distance[:, -1])))
         if fit_radius is None:
             extent = float(np.ptp(self.points, axis=0).max())
             r = (
                 CURVATURE_NOISE * self.noise / (CURVATURE_TOLERANCE * math.sqrt(math.pi * self.density))
             ) ** (1 / 3)
             r = min(r, MAX_FIT_RADIUS, 0.25 * extent)
-            fit_radius = r if r > max(self.r_min, float(np.median(distance[:, -1]))) else None
+            fit_radius = r if r > k_radius else None
         self.fit_radius = 0.0 if fit_radius is None else float(fit_radius)
+        # The charts' radius [m]: fit_radius, or (0) the k_min-point radius, its median over the cloud.
+        self.radius = self.fit_radius or k_radius
 
     def _fit_noise(self, points: np.ndarray) -> float:
         """The cloud's noise [m]: the median RMS height residual of the charts fitted at
@@ -495,7 +505,7 @@ def reconstruct(
     axes = [lo[j] + step * np.arange(shape[j]) for j in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     if width is None:
-        width = 2.0 * float(np.median(tree.query(points[:: max(1, len(points) // 2000)], k=2)[0][:, 1]))
+        width = 2.0 * point_spacing(points, tree)
     width = max(width, step)
     # Denoised: each point moved onto the plane of its neighbours' weighted centroid.
     _, idx = tree.query(points, k=min(k, len(points)), workers=-1)
@@ -521,12 +531,10 @@ def reconstruct(
     return solid
 
 
-def pieces_standoff(
-    surface: PointCloudSurface, pieces_O: list[np.ndarray], samples: int = 400, quantile: float = 0.95
-) -> float:
+def pieces_standoff(surface: PointCloudSurface, pieces_O: list[np.ndarray], samples: int = 400) -> float:
     """How far [m] the convex collision pieces (their vertices in O) stand outside the
-    cloud's fitted surface: the ``quantile`` of the depth inside the pieces of the chart
-    points fitted at ``samples`` cloud points (0 where a point is outside every piece)."""
+    cloud's fitted surface: the largest depth inside the pieces of the chart points fitted at
+    ``samples`` cloud points spread over the cloud (0 where a point is outside every piece)."""
     from scipy.spatial import ConvexHull
 
     planes = [ConvexHull(v).equations for v in pieces_O]  # n·x + b ≤ 0 inside
@@ -538,14 +546,6 @@ def pieces_standoff(
             continue
         depths.append(max(0.0, max(float(-(P[:, :3] @ x + P[:, 3]).max()) for P in planes)))
     return float(max(depths, default=0.0))
-
-
-def reconstruction_error(points: np.ndarray, mesh) -> np.ndarray:
-    """The distances [m] of the cloud's points from the reconstructed surface."""
-    import trimesh
-
-    _, distance, _ = trimesh.proximity.closest_point(mesh, np.asarray(points, dtype=float))
-    return distance
 
 
 def prepare_cloud(
@@ -590,13 +590,14 @@ def prepare_cloud(
     points, normals, notes = read_cloud(path, scale, size)
     if check is not None:
         check(points)
+    tree = cKDTree(points)
     source = "file"
     if normals is None:
-        normals, source = estimate_normals(points), "estimated"
+        normals, source = estimate_normals(points, tree), "estimated"
     # The distance's width: twice the point spacing, or three times the noise (a smooth solid
     # whose convex pieces stay few and close to the points).
-    spacing = float(np.median(cKDTree(points).query(points[:: max(1, len(points) // 2000)], k=2)[0][:, 1]))
-    solid = reconstruct(points, normals, width=max(2.0 * spacing, 3.0 * noise_level(points)))
+    width = max(2.0 * point_spacing(points, tree), 3.0 * noise_level(points, tree))
+    solid = reconstruct(points, normals, width=width)
     out = {
         "points": points,
         "normals": normals,

@@ -466,6 +466,37 @@ def _length(x: float) -> str:
     return f"{x:.3g} m" if x >= 1 else f"{x * 100:.3g} cm"
 
 
+def _refuse_size(path: Path, extents: np.ndarray, kind: str) -> None:
+    """MeshError unless the largest of ``extents`` [m] is within MESH_EXTENTS (what a hand holds)."""
+    from .mesh_file import MeshError
+
+    lo, hi = MESH_EXTENTS
+    if not lo <= extents.max() <= hi:
+        raise MeshError(
+            f"{path}: the {kind} is {_length(extents.max())} across after scaling (extents "
+            f"{np.array2string(extents, precision=4)} m), outside the {lo * 100:g} to {hi * 100:g} cm a hand "
+            f"can hold: set the file's units: (m, cm, mm, in), a scale:, or size: (its largest extent, m)")
+
+
+def _shapes_of(solid_M, piece_paths: list[Path], p_MO: np.ndarray) -> tuple[tuple, tuple]:
+    """(collision pieces, visual) of a file object: its convex pieces, and ``solid_M`` as one
+    illustration mesh (written with normals beside the pieces, once), both shifted into O."""
+    from .mesh import write_obj
+
+    visual_path = piece_paths[0].parent / "visual_normals.obj"  # (visual.obj: before #24, no normals)
+    if not visual_path.is_file():
+        write_obj(solid_M, visual_path, normals=True)
+    return (tuple(_piece("convex", (p,), -p_MO) for p in piece_paths),
+            (_piece("mesh", (visual_path,), -p_MO),))
+
+
+def cloud_spec(path: str | Path, mass: float, friction: float) -> ObjectSpec:
+    """The object block ``{shape: point_cloud, file: path, mass, friction}`` of a cloud file."""
+    path = Path(path)
+    return ObjectSpec("point_cloud", mass, friction, file=path.name, _base=str(path.parent),
+                      _given=frozenset({"shape", "mass", "friction", "file"}))
+
+
 def _build_mesh(spec: ObjectSpec) -> GraspedObject:
     from . import mesh as meshes
     from .mesh_file import union_of_pieces
@@ -474,13 +505,7 @@ def _build_mesh(spec: ObjectSpec) -> GraspedObject:
     size = spec.size if "size" in spec.given_keys() else None
     prepared = meshes.prepare_mesh(path, spec.mesh_scale(), size)
     mesh_M = prepared.mesh
-    extents = np.asarray(mesh_M.extents)
-    lo, hi = MESH_EXTENTS
-    if not lo <= extents.max() <= hi:
-        raise meshes.MeshError(
-            f"{path}: the mesh is {_length(extents.max())} across after scaling (extents "
-            f"{np.array2string(extents, precision=4)} m), outside the {lo * 100:g} to {hi * 100:g} cm a hand "
-            f"can hold: set the file's units: (m, cm, mm, in), a scale:, or size: (its largest extent, m)")
+    _refuse_size(path, np.asarray(mesh_M.extents), "mesh")
     piece_paths = meshes.convex_pieces(mesh_M, path)
     if spec.inertia:
         p_MO, inertia, source = np.array(spec.com, float), _inertia_matrix(spec.inertia), "given"
@@ -493,11 +518,7 @@ def _build_mesh(spec: ObjectSpec) -> GraspedObject:
     mesh_O = mesh_M.copy()
     mesh_O.apply_translation(-p_MO)
     surface = meshes.MeshSurface(mesh_O)
-    visual_path = piece_paths[0].parent / "visual_normals.obj"  # (visual.obj: before #24, no normals)
-    if not visual_path.is_file():
-        meshes.write_obj(mesh_M, visual_path, normals=True)
-    pieces = tuple(_piece("convex", (p,), -p_MO) for p in piece_paths)
-    visual = (_piece("mesh", (visual_path,), -p_MO),)
+    pieces, visual = _shapes_of(mesh_M, piece_paths, p_MO)
     extent = float(np.linalg.norm(mesh_O.vertices, axis=1).max())
     reading = (prepared.state, prepared.notes, prepared.bodies, prepared.triangles_read)
     return GraspedObject(spec, surface, None, inertia, pieces, visual, extent,
@@ -506,26 +527,16 @@ def _build_mesh(spec: ObjectSpec) -> GraspedObject:
 
 
 def _build_point_cloud(spec: ObjectSpec) -> GraspedObject:
+    import trimesh
+
     from . import mesh as meshes
     from .point_cloud import PointCloudSurface, pieces_standoff, prepare_cloud
 
     path = spec.path
     size = spec.size if "size" in spec.given_keys() else None
-
-    def check_extent(points_M):
-        extents = np.ptp(points_M, axis=0)
-        lo, hi = MESH_EXTENTS
-        if not lo <= extents.max() <= hi:
-            raise meshes.MeshError(
-                f"{path}: the cloud is {_length(extents.max())} across after scaling (extents "
-                f"{np.array2string(extents, precision=4)} m), outside the {lo * 100:g} to {hi * 100:g} cm a "
-                "hand can hold: set the file's units: (m, cm, mm, in), a scale:, or size: (its largest "
-                "extent, m)")
-
-    cloud = prepare_cloud(path, spec.mesh_scale(), size, check=check_extent)
+    cloud = prepare_cloud(path, spec.mesh_scale(), size,
+                          check=lambda points_M: _refuse_size(path, np.ptp(points_M, axis=0), "cloud"))
     points_M = cloud["points"]
-    import trimesh
-
     solid_M = trimesh.Trimesh(cloud["vertices"], cloud["faces"], process=False)
     solid_M.metadata["file_path"] = str(path)
     piece_paths = meshes.convex_pieces(solid_M, path)
@@ -536,15 +547,11 @@ def _build_point_cloud(spec: ObjectSpec) -> GraspedObject:
         source = "reconstructed"
     surface = PointCloudSurface(points_M - p_MO, cloud["normals"], name=str(path),
                                 fit_radius=spec.fit_radius or None)
-    visual_path = piece_paths[0].parent / "visual_normals.obj"  # (visual.obj: before #24, no normals)
-    if not visual_path.is_file():
-        meshes.write_obj(solid_M, visual_path, normals=True)
-    pieces = tuple(_piece("convex", (p,), -p_MO) for p in piece_paths)
-    visual = (_piece("mesh", (visual_path,), -p_MO),)
+    pieces, visual = _shapes_of(solid_M, piece_paths, p_MO)
     extent = float(np.linalg.norm(points_M - p_MO, axis=1).max())
     notes = tuple(cloud["notes"]) + (f"{len(points_M)} points, normals {cloud['normals_source']}; noise "
                                      f"{surface.noise * 1e3:.3g} mm, fit radius "
-                                     f"{(surface.fit_radius or surface.r_min) * 1e3:.3g} mm",)
+                                     f"{surface.radius * 1e3:.3g} mm",)
     standoff = pieces_standoff(surface, [trimesh.load(p, force="mesh", process=False).vertices - p_MO
                                          for p in piece_paths])
     notes += (f"the collision pieces stand up to {standoff * 1e3:.3g} mm outside the fitted surface",)
