@@ -11,6 +11,9 @@ Each iteration solves one convex QP in dx, the model linearised at x (Clarabel):
     min  ½‖A_m dx + m‖² + ½‖W_opp (A_o dx + Σn)‖² + ½ μ‖dx / s‖² + ρ (1ᵀσ_g + 1ᵀσ_d)
     s.t. g + J_g dx = σ_g⁺ − σ_g⁻          every fingertip on the surface,
          d + J_d dx + σ_d ≥ d_min           each pad's cone (its cosine, in CONE_LENGTH units),
+                                            each contact off edges and creases (n within 4° of
+                                            the surface's normal there, m: a flat face's, which
+                                            turns with the object only),
                                             fingertips apart, palm points and finger links off
                                             the object, the hand's parts apart (SceneGraph),
          joint bounds, a trust region, σ ≥ 0,
@@ -41,6 +44,9 @@ DAMPING = 1.0e-3  # μ: the step's damping in units of its scale s
 STEP_SCALE = (0.3, 1.0, 0.02)  # s: joints [rad], rotation [rad], translation [m]
 CURVATURE_STEP = 1.0e-5  # m: central differences of the surface's inward direction
 LINK_MARGIN = 5.0e-4  # m: what the fit keeps beyond the links' proxy radii
+# The fit keeps each fingertip's direction to its contact within this of the surface's normal
+# there (the search's CREASE_ANGLE, 5°, less a margin): contacts off the edges of flat faces.
+CREASE_COS = float(np.cos(np.radians(4.0)))
 CONE_LENGTH = 0.01  # m: a pad-cone row's cosine shortfall in metres (1 = 1 cm of spacing)
 NEAR = 0.006  # m: spacing rows of points farther off the surface than their target + this are idle
 MIN_TRUST = 1.0e-4  # the fit stops when the trust region shrinks below this (in units of s)
@@ -134,7 +140,8 @@ class ContactFit:
         self.proxy_weights = [link_proxy_weights(len(frames) + 1) for frames in self.link_frames]
         self.cone_cos = np.cos(np.asarray(pad_angles, float))
         self.hand_spacing, self.hand_rows = hand_spacing, hand_rows if hand_spacing else 0
-        m = self.nc + len(self.tips_needed) + len(self.palm_points) + len(self.link_target) + self.hand_rows
+        m = (2 * self.nc + len(self.tips_needed) + len(self.palm_points) + len(self.link_target)
+             + self.hand_rows)
         prog = self.prog = MathematicalProgram()
         dx = self.dx = prog.NewContinuousVariables(self.N, "dx")
         gp, gm = prog.NewContinuousVariables(self.nc, "gp"), prog.NewContinuousVariables(self.nc, "gm")
@@ -199,6 +206,7 @@ class ContactFit:
         points, normals, pads = np.empty((nc, 3)), np.empty((nc, 3)), np.empty((nc, 3))
         surface_normals = np.empty((nc, 3))
         cone, J_cone = np.empty(nc), np.zeros((nc, self.N))
+        crease, J_crease = np.empty(nc), np.zeros((nc, self.N))
         for f, s in enumerate(kin.slices):
             c = jac.centers[f]
             R_HD = kin.distal_frames[f].CalcPose(ctx, H).rotation().matrix()
@@ -222,10 +230,17 @@ class ContactFit:
             cone[f] = CONE_LENGTH * (pads[f] @ n_H - self.cone_cos[f])
             J_cone[f] = CONE_LENGTH * (pads[f] @ J_n)
             J_cone[f, s] += CONE_LENGTH * (n_H @ J_pad)
+            # Off edges and creases: n along the surface normal m there (m fixed in O, as on a
+            # flat facet: it turns with the object only).
+            m_H = R_HO @ surface_normals[f]
+            crease[f] = CONE_LENGTH * (m_H @ n_H - CREASE_COS)
+            J_crease[f] = CONE_LENGTH * (m_H @ J_n)
+            J_crease[f, n:n + 3] += CONE_LENGTH * np.cross(m_H, n_H)
             mis[3 * nc:] += OPPOSITION_WEIGHT * n_H
             J_mis[3 * nc:] += OPPOSITION_WEIGHT * J_n
         spacing, J_spacing = self._spacings(q, R_HO, p_HO, jac)
-        spacing, J_spacing = np.concatenate([cone, spacing]), np.vstack([J_cone, J_spacing])
+        spacing = np.concatenate([cone, crease, spacing])
+        J_spacing = np.vstack([J_cone, J_crease, J_spacing])
         merit = (0.5 * mis @ mis + PENALTY * (np.abs(gaps).sum() + np.maximum(0.0, -spacing).sum()))
         if not all(np.isfinite(a).all() for a in (merit, J_gap, J_mis, J_spacing)):
             raise Degenerate("the fit's terms are not finite there")

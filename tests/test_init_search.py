@@ -27,9 +27,11 @@ def _search(path, fingers=None, hold=False):
 @pytest.mark.parametrize("name, tolerance", [("ellipsoid", 1e-5), ("rock", 1e-3)])
 def test_the_fit_jacobian_matches_finite_differences(name, tolerance):
     """Every term of the fit (fingertip gaps; the pads' misalignments and opposition, with the
-    surface's shape operator; the spacings: pad cones, fingertips apart, palm points and link
-    proxies off the object, the hand's SceneGraph part distances) against central differences
-    in (q, δ, p), at a committed grasp with the joints moved so that spacings are active. A
+    surface's shape operator; the spacings: pad cones, contacts off creases (exact where the
+    surface normal m is fixed in O: an analytic surface's equals n, a flat facet's), fingertips
+    apart, palm points and link proxies off the object, the hand's SceneGraph part distances)
+    against central differences in (q, δ, p), at a committed grasp with the joints moved so
+    that spacings are active. A
     mesh's distance is that of its fitted local patch, whose weights move with the query point:
     its differences agree to ~5e-4."""
     from sgi_drake.evaluation import rpy_matrix

@@ -32,6 +32,9 @@ COMMANDS = [
     ["sensitivity", "diagrams/cylinder.yaml"],
     ["hold", "diagrams/sphere_three.yaml", "--duration", "0.05"],
     ["init", "diagrams/objects/ellipsoid.yaml", "--attempts", "2"],
+    # a mesh's exact distances: a coarse one searched whole, a fine one through its tree
+    ["init", "tests/data/robosuite/bread.yaml", "--attempts", "1"],
+    ["init", "diagrams/objects/bottle.yaml", "--attempts", "1"],
 ]
 
 

@@ -44,6 +44,21 @@ from .mesh_file import (  # noqa: F401  (the reading's names, public here too)
 
 # ----------------------------------------------------------------------------- local charts
 
+# A patch missing its vertices by more than this fraction of its radius (RMS) is no model of
+# the surface there (smooth meshes stay under 0.04: the bottle, rock, lemon) and gives way to
+# the closest facet's plane.
+MAX_FIT_RMS = 0.1
+# … or whose point nearest a query is farther from it (or nearer) than the mesh's closest point
+# by more than this [m] (smooth meshes: under 2.4 mm, the lemon's queries up to 3 cm off, 0.6 mm
+# within 2 mm of it; the milk carton's top: 4.6 cm).
+MAX_EXCESS = 0.003
+FACET_CUTS_MAX = 64  # a large triangle is cut into at most this many² pieces for the closest-facet index
+BRUTE_FORCE_PIECES = 2048  # a mesh of up to this many pieces is searched whole, not through its tree
+TIE = 1e-12  # relative: squared distances this close are a tie between facets (see _facing)
+ROUGH_EXACT_BELOW = 0.02  # m: rough distances under this are computed exactly
+
+
+
 
 @kernel
 def _dot(a, b):
@@ -321,33 +336,163 @@ def _principal_curvature(c):
 
 
 @kernel
-def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, r_min, max_turn, max_rms,
-                 cos_feature, slope_weight, n_fits):
-    """The fit behind MeshSurface.fit: (origin, basis, coeffs, radius, rms)."""
-    count = 0
-    while count < idx.size and np.isfinite(dist[count]):
-        count += 1
-    # The closest point on the triangles around the nearest vertices, and that facet.
+def _squared_distance(p, a, b, c):
+    """(|p − x|², wa, wb, wc): the point x = wa a + wb b + wc c of triangle abc closest to p
+    (scalar code, no temporaries)."""
+    wa, wb, wc = _closest_on_triangle(p, a, b, c)
+    d = 0.0
+    for m in range(3):
+        d += (wa * a[m] + wb * b[m] + wc * c[m] - p[m]) ** 2
+    return d, wa, wb, wc
+
+
+@kernel
+def _on_triangle(a, b, c, wa, wb, wc):
+    """The point wa a + wb b + wc c (3,)."""
+    x = np.empty(3)
+    for m in range(3):
+        x[m] = wa * a[m] + wb * b[m] + wc * c[m]
+    return x
+
+
+@kernel
+def _facing(p, x, n):
+    """(p − x)·n: how squarely facet normal n (outward) faces p from x, to break a tie between
+    facets that share the closest point (an edge, a corner): the one p lies above wins."""
+    return (p[0] - x[0]) * n[0] + (p[1] - x[1]) * n[1] + (p[2] - x[2]) * n[2]
+
+
+@kernel
+def _near_facet(p, idx, count, V, F, VF, FN):
+    """(squared distance, facet, point): the closest point to p on the triangles around its
+    4 nearest vertices ``idx`` (the usual answer; not always the closest facet of a coarse
+    mesh, whose large triangles may pass nearer p than their corners)."""
     best = np.inf
     origin = V[idx[0]].copy()
     face = VF[idx[0], 0]
+    facing = -np.inf
     for j in range(min(4, count)):
         for k in range(VF.shape[1]):
             f = VF[idx[j], k]
             if f < 0:
                 break
-            a = V[F[f, 0]]
-            b = V[F[f, 1]]
-            c = V[F[f, 2]]
-            wa, wb, wc = _closest_on_triangle(p, a, b, c)
-            d = 0.0
+            if _dot(FN[f], FN[f]) == 0.0:  # a sliver (no area, no normal): its neighbours hold its points
+                continue
+            d, wa, wb, wc = _squared_distance(p, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
+            if d <= best * (1 + TIE):
+                x = _on_triangle(V[F[f, 0]], V[F[f, 1]], V[F[f, 2]], wa, wb, wc)
+                a = _facing(p, x, FN[f])
+                if d < best * (1 - TIE) or a > facing:
+                    best, face, origin, facing = min(d, best), f, x, a
+    return best, face, origin
+
+
+@kernel
+def _nearer_facet(p, idx, dist, count, V, F, VF, FN, FC, FB, known, longest_edge):
+    """(squared distance, facet, point, sure): a facet nearer p than ``known`` [m] among those
+    around the ``count`` nearest vertices ``idx`` (``dist`` away, ascending) — facet −1 if
+    none is — and whether that is certain: a facet nearer than ``known`` has every point
+    within ``longest_edge`` of its corners, so a corner among the nearest if the farthest of
+    them is beyond ``known`` + ``longest_edge`` (or if they are all the mesh's)."""
+    best = known * known
+    found = -1
+    point = np.zeros(3)
+    facing = -np.inf
+    limit = known + longest_edge
+    for j in range(count):
+        if dist[j] > limit:
+            break
+        for k in range(VF.shape[1]):
+            f = VF[idx[j], k]
+            if f < 0:
+                break
+            r2 = 0.0
             for m in range(3):
-                d += (wa * a[m] + wb * b[m] + wc * c[m] - p[m]) ** 2
-            if d < best:
-                best = d
-                face = f
-                for m in range(3):
-                    origin[m] = wa * a[m] + wb * b[m] + wc * c[m]
+                r2 += (FC[f, m] - p[m]) ** 2
+            reach = np.sqrt(r2) - FB[f]  # no nearer than this: the facet's bounding sphere
+            if (reach > 0 and reach * reach >= best) or _dot(FN[f], FN[f]) == 0.0:
+                continue
+            d, wa, wb, wc = _squared_distance(p, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
+            if d <= best * (1 + TIE) and (found >= 0 or d < best):
+                x = _on_triangle(V[F[f, 0]], V[F[f, 1]], V[F[f, 2]], wa, wb, wc)
+                a = _facing(p, x, FN[f])
+                if d < best * (1 - TIE) or a > facing:
+                    best, found, point, facing = min(d, best), f, x, a
+    sure = count == V.shape[0] or dist[count - 1] > limit
+    return best, found, point, sure
+
+
+@kernel
+def _exact_facet(p, candidates, T, centres, bounds, normals, best):
+    """(squared distance, index into T, point) of the closest of the ``candidates`` among the
+    triangles T (k, 3, 3) nearer p than √``best`` (index −1 if none is): a triangle within
+    ``bounds`` of its centre is skipped once |p − centre| − bound exceeds the best so far."""
+    found = -1
+    point = np.zeros(3)
+    facing = -np.inf
+    for j in range(candidates.size):
+        i = candidates[j]
+        r2 = 0.0
+        for m in range(3):
+            r2 += (centres[i, m] - p[m]) ** 2
+        reach = np.sqrt(r2) - bounds[i]
+        if reach > 0 and reach * reach > best * (1 + TIE):
+            continue
+        d, wa, wb, wc = _squared_distance(p, T[i, 0], T[i, 1], T[i, 2])
+        if d <= best * (1 + TIE) and (found >= 0 or d < best):
+            x = _on_triangle(T[i, 0], T[i, 1], T[i, 2], wa, wb, wc)
+            a = _facing(p, x, normals[i])
+            if d < best * (1 - TIE) or a > facing:
+                best, found, point, facing = min(d, best), i, x, a
+    return best, found, point
+
+
+@kernel
+def _signed_distances(P, idx, kth, T, centres, bounds, PN, reach, piece_face, V, F, FN, EN, VN, FE):
+    """(distances, unsure): each point's exact signed distance [m] (> 0 outside) from the
+    closest of its candidate pieces ``idx`` (k per point, the k-th ``kth`` away; one row:
+    the same for every point), its sign
+    from the angle-weighted pseudonormal of the feature it is closest to (Bærentzen and
+    Aanæs 2005: the face, an edge or a vertex), and whether a piece beyond the k might be
+    nearer (then the caller asks again with more)."""
+    n = P.shape[0]
+    out = np.empty(n)
+    unsure = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        p = P[i]
+        best, j, x = _exact_facet(p, idx[i if idx.shape[0] > 1 else 0], T, centres, bounds, PN, np.inf)
+        d = np.sqrt(best)
+        unsure[i] = kth[i] - reach < d
+        f = piece_face[j]
+        wa, wb, wc = _closest_on_triangle(x, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
+        tiny = 1e-9
+        zeros = (wa < tiny) + (wb < tiny) + (wc < tiny)
+        if zeros == 0:
+            normal = FN[f]
+        elif zeros == 1:  # faces_unique_edges' order: edges (a, b), (b, c), (c, a)
+            normal = EN[FE[f, 1]] if wa < tiny else (EN[FE[f, 2]] if wb < tiny else EN[FE[f, 0]])
+        else:
+            normal = VN[F[f, 0]] if wa >= tiny else (VN[F[f, 1]] if wb >= tiny else VN[F[f, 2]])
+        side = 0.0
+        for m in range(3):
+            side += (p[m] - x[m]) * normal[m]
+        out[i] = d if side >= 0 else -d
+    return out, unsure
+
+
+@kernel
+def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, r_min, max_turn, max_rms,
+                 cos_feature, slope_weight, n_fits, given_face, given_foot):
+    """The fit behind MeshSurface.fit: (origin, basis, coeffs, radius, rms). ``given_face``
+    (≥ 0) and ``given_foot``: the closest facet and point, when not the vertices' (_near_facet)."""
+    count = 0
+    while count < idx.size and np.isfinite(dist[count]):
+        count += 1
+    if given_face >= 0:
+        face = given_face
+        origin = given_foot.copy()
+    else:
+        _, face, origin = _near_facet(p, idx, count, V, F, VF, FN)
     fallback = np.empty((4, 3))
     for k in range(3):
         fallback[k] = V[F[face, k]]
@@ -427,6 +572,19 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
         radius = max(rejected, 0.1 * radius)
     if used < 6:  # the facet's plane: valid about as far as the facet reaches
         radius = min(radius, _facet_reach(fallback, origin))
+    x = origin - foot
+    moved = np.sqrt(_dot(x, x))
+    # How much farther from p (or nearer) the patch's point is than the mesh's closest point.
+    excess = abs(np.sqrt(_dot(p - origin, p - origin)) - np.sqrt(_dot(p - foot, p - foot)))
+    if ((used < 6 and moved > 1e-9 * radius) or not (moved <= radius and rms <= MAX_FIT_RMS * radius)
+            or excess > MAX_EXCESS):
+        # The facet's plane, at the facet's closest point: where the plane was fitted but its
+        # point nearest p lies off the facet (p nearest an edge or a corner of a flat face), or
+        # where the patch left its facet, misses its vertices by a fraction of its radius or
+        # puts p much farther from (or nearer to) the surface than the mesh does (faces of a
+        # coarse mesh around a crease, fitted as one steep height field).
+        B = _basis(fallback[3], hint, has_hint)
+        return foot, B, np.zeros(6), _facet_reach(fallback, foot), 0.0
     return origin, B, coeffs, radius, rms
 
 
@@ -445,12 +603,28 @@ def _facet_reach(fallback, origin) -> float:
     return max(reach, 1e-12)
 
 
+def _barycentric_grid(n: int) -> np.ndarray:
+    """(n², 3, 3): the corners' barycentric weights of a triangle's n × n subdivision."""
+    pieces = []
+    for i in range(n):
+        for j in range(n - i):
+            a, b, c = (i, j), (i + 1, j), (i, j + 1)
+            pieces.append([a, b, c])
+            if j < n - i - 1:
+                pieces.append([(i + 1, j), (i + 1, j + 1), (i, j + 1)])
+    ij = np.array(pieces, float) / n  # (n², 3, 2): weights of corners 1 and 2
+    return np.concatenate([1.0 - ij.sum(axis=2, keepdims=True), ij], axis=2)
+
+
 class MeshSurface(FittedCharts):
     """Local charts of a closed triangle mesh given in the object frame O [m].
 
-    ``fit(p_O)`` starts from the surface point nearest p_O (on the closest facet around the
-    nearest vertices) and takes the vertices within max(``r_min``, the ``k_min``-th nearest
-    vertex's distance) of it (at most ``k_max``): that distance is the chart's radius. It
+    ``fit(p_O)`` starts from the surface point nearest p_O — the mesh's exact closest point:
+    the closest facet around the nearest vertices, unless a facet farther from them is nearer
+    (a coarse mesh's long triangles; ``closest_facet``, with ties at an edge going to the facet
+    p_O lies most squarely above) — and takes the vertices within max(``r_min``, the
+    ``k_min``-th nearest vertex's distance) of it (at most ``k_max``): that distance is the
+    chart's radius. It
     fits a cubic height field to their positions and normals by weighted least squares
     (Gaussian weights of width radius / 2; a slope error counts as a height error over
     √``normal_weight`` × radius, since the vertices lie on the surface while vertex normals
@@ -464,7 +638,12 @@ class MeshSurface(FittedCharts):
     c2 left there are ~1e-10). Vertices whose normal turns more than ``feature_angle``
     [rad] from the patch's (across a crease, or on the far side of a thin part) are left out
     and end the chart's radius there; with fewer than 6 left, the closest facet's plane is
-    used. The basis is ``charts.basis_from_normal(n, e1_hint)``'s."""
+    used, at the closest point. So is it where the patch leaves its facet, misses its
+    vertices by over ``MAX_FIT_RMS`` of its radius, or answers more than ``MAX_EXCESS``
+    farther from p_O (or nearer) than the mesh does. Zero-area triangles (slivers) are never
+    a chart's facet. The basis is ``charts.basis_from_normal(n, e1_hint)``'s.
+    ``signed_distances`` are exact (pseudonormal signs) and make ``rough_distances`` exact
+    below ``ROUGH_EXACT_BELOW``."""
 
     def __init__(self, mesh: trimesh.Trimesh, *, k_min: int = 24, k_max: int = 64, r_min: float = 2e-3,
                  max_turn: float = 0.4, max_rms: float = 1e-3, normal_weight: float = 0.01,
@@ -487,6 +666,99 @@ class MeshSurface(FittedCharts):
         self.slope_weight = float(normal_weight)
         self.cos_feature = float(math.cos(feature_angle))
         self.fits = 3
+        self._facet_index()
+
+    def _facet_index(self) -> None:
+        """The exact closest-facet query's index: the triangles, those much larger than the
+        median one cut into a grid of smaller ones (a coarse mesh's faces span its whole
+        side), with their centres in a KD-tree and the radius of each about its centre."""
+        T = self.vertices[self.faces]  # (f, 3, 3)
+        bounds = np.linalg.norm(T - T.mean(axis=1, keepdims=True), axis=2).max(axis=1)
+        cap = max(2.0 * float(np.median(bounds)), 1e-9)
+        cuts = np.minimum(np.ceil(bounds / cap), FACET_CUTS_MAX).astype(int)
+        if len(T) <= BRUTE_FORCE_PIECES:  # searched whole: no tree, so no cuts
+            cuts[:] = 1
+        cuts[~self.face_normals.any(axis=1)] = 0  # slivers: their neighbours hold their points
+        parts, parents = [T[cuts == 1]], [np.flatnonzero(cuts == 1)]
+        for n in np.unique(cuts[cuts > 1]):
+            faces = np.flatnonzero(cuts == n)
+            grid = _barycentric_grid(int(n))  # (n², 3 corners, 3 weights)
+            parts.append(np.einsum("skw,fwd->fskd", grid, T[faces]).reshape(-1, 3, 3))
+            parents.append(np.repeat(faces, len(grid)))
+        self._pieces = np.ascontiguousarray(np.concatenate(parts))
+        self._piece_face = np.concatenate(parents)
+        self._piece_normals = np.ascontiguousarray(self.face_normals[self._piece_face])
+        self._piece_centres = np.ascontiguousarray(self._pieces.mean(axis=1))
+        self._piece_bounds = np.linalg.norm(self._pieces - self._piece_centres[:, None], axis=2).max(axis=1)
+        self._piece_reach = float(self._piece_bounds.max())
+        self._piece_tree = cKDTree(self._piece_centres)
+        self._longest_edge = float(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max())
+        self._face_centres = np.ascontiguousarray(T.mean(axis=1))
+        self._face_bounds = bounds
+        # The pseudonormals that sign a distance (outward): faces', edges' (the sum of their
+        # two faces') and vertices' (weighted by the faces' angles there).
+        mesh, FN = self.mesh, self.face_normals
+        self._face_edges = np.ascontiguousarray(mesh.faces_unique_edges, dtype=np.int64)
+        self._edge_normals = np.zeros((len(mesh.edges_unique), 3))
+        np.add.at(self._edge_normals, self._face_edges.ravel(), np.repeat(FN, 3, axis=0))
+        self._vertex_pseudonormals = np.zeros_like(self.vertices)
+        np.add.at(self._vertex_pseudonormals, self.faces.ravel(),
+                  (FN[:, None, :] * mesh.face_angles[:, :, None]).reshape(-1, 3))
+
+    def signed_distances(self, points_O: np.ndarray) -> np.ndarray:
+        """Exact signed distances [m] (> 0 outside) of points (k, 3) [m, O] from the mesh."""
+        P = np.ascontiguousarray(np.asarray(points_O, dtype=float).reshape(-1, 3))
+        total = len(self._pieces)
+        if total <= BRUTE_FORCE_PIECES:  # every piece for every point: cheaper than a tree
+            return self._signed(P, np.arange(total, dtype=np.int64)[None], np.full(len(P), np.inf))[0]
+        out, todo = np.empty(len(P)), np.arange(len(P))
+        for k in (16, 128):  # the nearest pieces, then more where one beyond might be nearer
+            dist, idx = self._piece_tree.query(P[todo], k=min(k, total))
+            d, unsure = self._signed(P[todo], idx.astype(np.int64), dist[:, -1])
+            out[todo] = d
+            todo = todo[unsure]
+        for i in todo:  # every piece that may hold a nearer point
+            ball = self._piece_tree.query_ball_point(P[i], abs(out[i]) + self._piece_reach)
+            out[i] = self._signed(P[i:i + 1], np.array([ball], dtype=np.int64), np.full(1, np.inf))[0][0]
+        return out
+
+    def _signed(self, P, idx, kth):
+        return _signed_distances(P, idx, kth, self._pieces, self._piece_centres, self._piece_bounds,
+                                 self._piece_normals, self._piece_reach, self._piece_face, self.vertices,
+                                 self.faces, self.face_normals, self._edge_normals,
+                                 self._vertex_pseudonormals, self._face_edges)
+
+    def rough_distances(self, points_O: np.ndarray) -> np.ndarray:
+        """Signed distances [m] (> 0 outside): the tangent-plane estimate of FittedCharts,
+        made exact (``signed_distances``) where it is under ROUGH_EXACT_BELOW (a coarse mesh's
+        vertex normals, averaged over faces at right angles, misjudge points by centimetres)."""
+        points = np.asarray(points_O, dtype=float).reshape(-1, 3)
+        d = super().rough_distances(points)
+        near = d < ROUGH_EXACT_BELOW
+        if near.any():
+            d[near] = self.signed_distances(points[near])
+        return d
+
+    def closest_facet(self, p_O: np.ndarray) -> tuple[int, np.ndarray, float]:
+        """(facet, point (3,), distance [m]): the mesh's exact closest point to ``p_O`` [m, O]."""
+        p = self._query(p_O, None)[0]
+        return self._closest_facet(p, np.inf)
+
+    def _closest_facet(self, p: np.ndarray, known: float) -> tuple[int, np.ndarray, float]:
+        """closest_facet, or facet −1 when nothing is nearer than ``known`` [m]: KD-tree
+        rounds of growing size until no piece left out can be nearer."""
+        total = len(self._pieces)
+        k, best, found, point = min(16, total), known * known, -1, np.zeros(3)
+        while True:
+            dist, idx = self._piece_tree.query(p, k=k)
+            dist, idx = np.atleast_1d(dist), np.atleast_1d(idx).astype(np.int64, copy=False)
+            best, i, x = _exact_facet(p, idx, self._pieces, self._piece_centres, self._piece_bounds,
+                                      self._piece_normals, best)
+            if i >= 0:
+                found, point = int(self._piece_face[i]), x
+            if k == total or dist[-1] - self._piece_reach >= math.sqrt(best):
+                return found, point, math.sqrt(best)
+            k = min(4 * k, total)
 
     def fit(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> tuple[HeightFieldChart, float]:
         """(chart, rms): the local chart around the surface point nearest ``p_O`` [m, frame
@@ -495,10 +767,25 @@ class MeshSurface(FittedCharts):
         dist, idx = self.tree.query(p, k=self.k_max)
         dist = np.atleast_1d(dist)
         idx = np.atleast_1d(idx).astype(np.int64, copy=False)
+        count = int(np.isfinite(dist).sum())
+        near, _, _ = _near_facet(p, idx, count, self.vertices, self.faces, self.vertex_faces,
+                                 self.face_normals)
+        # A facet nearer than the nearest vertices' (by more than rounding): the fit starts
+        # there, with the vertices nearest that point.
+        known = math.sqrt(near) * (1.0 - 1e-9)
+        _, face, foot, sure = _nearer_facet(p, idx, dist, count, self.vertices, self.faces, self.vertex_faces,
+                                            self.face_normals, self._face_centres, self._face_bounds, known,
+                                            self._longest_edge)
+        if not sure:
+            face, foot, _ = self._closest_facet(p, known)
+        if face >= 0:
+            dist, idx = self.tree.query(foot, k=self.k_max)
+            dist = np.atleast_1d(dist)
+            idx = np.atleast_1d(idx).astype(np.int64, copy=False)
         origin, basis, coeffs, radius, rms = _local_chart(
             p, hint, has_hint, idx, dist, self.vertices, self.normals, self.faces, self.vertex_faces,
             self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
-            self.cos_feature, self.slope_weight, self.fits)
+            self.cos_feature, self.slope_weight, self.fits, face, foot)
         return HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)
 
 
