@@ -370,3 +370,18 @@ def test_a_large_mesh_is_decomposed_as_its_closed_simplification(tmp_path, monke
     # The pieces still cover the torus: their union's volume is close to its own.
     union = mesh_file.union_of_pieces(pieces)
     assert 0.95 < union.volume / torus.volume < 1.25
+
+
+def test_a_manifold_meshs_pieces_hug_it(tmp_path):
+    """robosuite's milk carton reads manifold: CoACD runs without its manifold remesh, and
+    the pieces' union (sampled) covers its volume to 3 % (11.3 % with the remesh)."""
+    milk = load_mesh(ROOT / "tests" / "data" / "robosuite" / "milk.stl")
+    assert milk.is_watertight and milk.is_winding_consistent
+    pieces = convex_pieces(milk, ROOT / "tests" / "data" / "robosuite" / "milk.stl", cache_dir=tmp_path)
+    manifest = json.loads((pieces[0].parent / "pieces.json").read_text())
+    assert manifest["parameters"]["preprocess_mode"] == "off"
+    around = milk.bounds + np.array([[-0.005], [0.005]])  # pieces may bulge past the mesh's box
+    assert abs(_union_volume(pieces, around, 60_000) / milk.volume - 1) < 0.03
+    remeshed = convex_pieces(milk, ROOT / "tests" / "data" / "robosuite" / "milk.stl", cache_dir=tmp_path,
+                             preprocess_mode="auto")
+    assert _union_volume(remeshed, around, 60_000) / milk.volume - 1 > 0.06  # what "off" mends

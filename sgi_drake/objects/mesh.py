@@ -855,9 +855,10 @@ def convex_pieces(mesh: trimesh.Trimesh, source_file: str | os.PathLike,
                   cache_dir: str | os.PathLike | None = None, **coacd_options) -> list[Path]:
     """OBJ files of convex pieces covering ``mesh`` (vertices in the mesh's frame, metres):
     its hull if the mesh is convex (volume within 1e-3 of the hull's), else a CoACD
-    decomposition (``COACD_DEFAULTS`` updated by ``coacd_options``, e.g. ``threshold``) of
-    the mesh or, above ``SIMPLIFY_ABOVE`` triangles, of its closed quadric simplification to
-    ``SIMPLIFY_TO`` triangles.
+    decomposition (``COACD_DEFAULTS`` updated by ``coacd_options``, e.g. ``threshold``; a
+    manifold mesh's ``preprocess_mode`` is "off" unless given) of the mesh or, above
+    ``SIMPLIFY_ABOVE`` triangles, of its closed quadric simplification to ``SIMPLIFY_TO``
+    triangles.
 
     Cached by content (the vertices, faces and parameters) in ``cache_dir/<hash>/``; by
     default in ``.sgi_cache/`` beside ``source_file`` if writable, else in
@@ -867,6 +868,11 @@ def convex_pieces(mesh: trimesh.Trimesh, source_file: str | os.PathLike,
     if unknown:
         raise TypeError(f"unknown CoACD options {sorted(unknown)}; known: {sorted(COACD_OPTIONS)}")
     parameters = {**COACD_DEFAULTS, **coacd_options}
+    if "preprocess_mode" not in coacd_options and mesh.is_watertight and mesh.is_winding_consistent:
+        # A manifold mesh needs no manifold remesh, which only inflates it: robosuite's milk
+        # carton's pieces covered 11.3 % more than its volume with it, 1.5 % without (and
+        # took 28 s, against 5.6 s), and a fingertip on a face sank into them.
+        parameters["preprocess_mode"] = "off"
     simplify = {"simplify": [SIMPLIFY_ABOVE, SIMPLIFY_TO]} if len(mesh.faces) > SIMPLIFY_ABOVE else {}
     key = _mesh_hash(mesh, {**parameters, **simplify})
     roots = cache_roots(source_file, cache_dir)
