@@ -183,6 +183,37 @@ def test_sgi_in_local_charts_recentres_and_lowers_z(tmp_path):
             assert abs(np.hypot(p[0], p[1]) - 0.03) < 1e-12
 
 
+def test_a_step_whose_recentred_charts_refuse_the_grasp_ends_the_run_at_the_last_grasp(tmp_path):
+    """Re-centred on a step's contacts, a coarse mesh's charts may model the surface otherwise
+    (a patch before, a facet's plane after) and give a grasp the GFO cannot hold (robosuite's
+    can: an uncaught GfoInfeasibleError before): the step is not taken, the run ends as
+    surface_edge with the charts and grasp of its last record. Here the third re-centring is
+    made to fail that way."""
+    from sgi_drake.evaluation import GfoInfeasibleError
+    from sgi_drake.sgi import Sgi
+
+    sgi = Sgi(_local(tmp_path), "corrected", max_iterations=15)
+    real, calls = sgi.problem.recenter, []
+
+    def recenter(ev):
+        calls.append(ev)
+        if len(calls) == 3:
+            sgi.problem.charts = ()  # as the real one does before it evaluates
+            raise GfoInfeasibleError("GFO infeasible: not force closure for this wrench")
+        return real(ev)
+
+    sgi.problem.recenter = recenter
+    sgi.start()
+    while sgi.step() is not None:
+        pass
+    result = sgi.result()
+    assert result.termination == "surface_edge" and "GfoInfeasibleError" in result.detail
+    assert len(result.records) == 3  # the initial grasp and two steps
+    assert result.final is sgi.current and np.allclose(result.final.p_OC, result.records[-1].contact_points)
+    assert len(sgi.problem.charts) == 5  # the last grasp's charts, not the refused ones
+    assert result.final.z < result.initial.z
+
+
 @pytest.mark.parametrize("edit, message", [
     (lambda d: d["object"].update(shape="box", size=[0.06, 0.04, 0.12]), "object.height: not a key of a box"),
     (lambda d: d["object"].update(radius=1e-5), "object.radius: must be between 0.001 and 1 m"),
