@@ -698,7 +698,30 @@ def find_initial_grasps(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 
                 reasons[f"the time limit of {time_limit:g} s was reached"] += 1
             break
     tally = "; ".join(f"{n}× {kind}" for kind, n in sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0])))
-    return found, f"{rounds} attempts (seed {seed}): {tally}"
+    tally = f"{rounds} attempts (seed {seed}): {tally}"
+    if len(found) < count:
+        tally += f". What to try: {_advice(reasons, names, hand_model, spec)}"
+    return found, tally
+
+
+def _advice(reasons: Counter, names: list, hand_model, spec) -> str:
+    """What a user may change when the search came up short, from its commonest reason."""
+    from .objects.spec import build_object
+
+    top = reasons.most_common(1)[0][0] if reasons else ""
+    tips = []
+    if "cannot hold the object" in top and len(names) < len(hand_model.fingers):
+        tips.append(f"all {len(hand_model.fingers)} of the hand's fingers (leave out --fingers): on flat "
+                    f"faces {len(names)} pads rarely hold (robosuite's bread: none with thumb, index and "
+                    "middle in 4 rounds, a grasp in 3 of 4 with five)")
+    elif "edge or a crease" in top:
+        tips.append("more --attempts: flat faces with sharp edges leave few contacts inside a face")
+    elif "do not all reach" in top:
+        extent = build_object(spec).extent
+        tips.append(f"check the object's size (its largest extent {extent * 100:.3g} cm) against the hand's "
+                    "reach, or its units/scale/size")
+    tips.append("another --seed or more --attempts")
+    return "; ".join(tips)
 
 
 def find_initial_grasp(spec, obj_spec_data: dict, seed: int = 0, gravity=(0.0, 0.0, -9.81),

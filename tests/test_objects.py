@@ -280,6 +280,7 @@ def test_init_exits_3_with_the_reasons_when_it_finds_nothing(tmp_path):
     proc = _cli("init", obj, "--out", tmp_path / "s.yaml", "--attempts", 2, "--quiet")
     assert proc.returncode == 3, proc.stderr
     assert "no feasible grasp in 2 attempts (seed 0)" in proc.stderr and "Traceback" not in proc.stderr
+    assert "What to try:" in proc.stderr and "another --seed or more --attempts" in proc.stderr
     assert not (tmp_path / "s.yaml").exists()
 
 
