@@ -222,14 +222,20 @@ class GraspProblem:
 
     def recenter(self, ev: Evaluation) -> Evaluation:
         """Local charts: centre new charts on ev's contacts (e1 along their t1) and return ev
-        in them (contact coordinates 0). Global charts: ev itself."""
+        in them (contact coordinates 0). Global charts: ev itself. If ev cannot be evaluated
+        in the new charts (the error is raised), the charts stay those before."""
         if not self.local_charts:
             return ev
+        before = self.charts
         self.charts = tuple(self.object.surface.local_chart(p, R[:, 0]) for p, R in zip(ev.p_OC, ev.R_OC,
                                                                                              strict=True))
         p = ev.p.copy()
         p[: 2 * self.num_contacts] = 0.0
-        return self.evaluate(p, ev.q, warm=ev.gfo)
+        try:
+            return self.evaluate(p, ev.q, warm=ev.gfo)
+        except BaseException:
+            self.charts = before
+            raise
 
     def solve_ik(self, p, q_guess=None, frames=None) -> tuple[np.ndarray, np.ndarray]:
         """q = T(p) and the contact directions d_H."""

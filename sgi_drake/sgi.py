@@ -233,13 +233,11 @@ class Sgi:
             return None
         ev_new, state_new, step, dz_pred, clearance, stop = outcome
         if self.problem.local_charts:  # the next step moves in charts centred on the new contacts
-            charts = self.problem.charts
             try:
-                ev_new = self.problem.recenter(ev_new)
+                ev_new = self.problem.recenter(ev_new)  # (keeps the charts it had when it raises)
             except (ChartError, GfoInfeasibleError, IkError) as err:
                 # The charts at the new contacts model the surface otherwise than the step's did
                 # (a coarse mesh: a patch there, a facet's plane here): the step is not taken.
-                self.problem.charts = charts
                 self.termination = "surface_edge"
                 self.detail = (f"re-centred on the step's contacts, the surface's charts give another "
                                f"grasp there ({type(err).__name__}: {err}); the run ends at the last grasp")

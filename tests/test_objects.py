@@ -187,22 +187,23 @@ def test_a_step_whose_recentred_charts_refuse_the_grasp_ends_the_run_at_the_last
     """Re-centred on a step's contacts, a coarse mesh's charts may model the surface otherwise
     (a patch before, a facet's plane after) and give a grasp the GFO cannot hold (robosuite's
     can: an uncaught GfoInfeasibleError before): the step is not taken, the run ends as
-    surface_edge with the charts and grasp of its last record. Here the third re-centring is
-    made to fail that way."""
+    surface_edge with the charts and grasp of its last record. Here the real re-centring's
+    evaluation in its new charts (the fourth evaluation at contact coordinates 0, after the
+    start's and two re-centrings) is made to fail that way."""
     from sgi_drake.evaluation import GfoInfeasibleError
     from sgi_drake.sgi import Sgi
 
     sgi = Sgi(_local(tmp_path), "corrected", max_iterations=15)
-    real, calls = sgi.problem.recenter, []
+    real, centred = sgi.problem.evaluate, []
 
-    def recenter(ev):
-        calls.append(ev)
-        if len(calls) == 3:
-            sgi.problem.charts = ()  # as the real one does before it evaluates
-            raise GfoInfeasibleError("GFO infeasible: not force closure for this wrench")
-        return real(ev)
+    def evaluate(p, *args, **kwargs):
+        if not np.any(p[:10]):
+            centred.append(p)
+            if len(centred) == 4:
+                raise GfoInfeasibleError("GFO infeasible: not force closure for this wrench")
+        return real(p, *args, **kwargs)
 
-    sgi.problem.recenter = recenter
+    sgi.problem.evaluate = evaluate
     sgi.start()
     while sgi.step() is not None:
         pass
@@ -210,7 +211,9 @@ def test_a_step_whose_recentred_charts_refuse_the_grasp_ends_the_run_at_the_last
     assert result.termination == "surface_edge" and "GfoInfeasibleError" in result.detail
     assert len(result.records) == 3  # the initial grasp and two steps
     assert result.final is sgi.current and np.allclose(result.final.p_OC, result.records[-1].contact_points)
+    assert len(centred) == 4
     assert len(sgi.problem.charts) == 5  # the last grasp's charts, not the refused ones
+    assert sgi.problem.charts is sgi.current.charts
     assert result.final.z < result.initial.z
 
 
