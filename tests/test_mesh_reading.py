@@ -104,6 +104,37 @@ def test_seams_are_merged_and_holes_filled_exactly(tmp_path):
     assert read_mesh(tmp_path / "cup.ply", repair=False).state == "open"
 
 
+def test_faces_inside_the_solid_are_dropped(tmp_path, monkeypatch):
+    """Two boxes glued face to face, each with its own copy of the shared face (as a cap is
+    modelled on a bottle's neck): the shared face's edges carry four faces. Reading drops the
+    four triangles inside the solid; what is left is trimesh's watertight box of both."""
+    a = trimesh.creation.box(extents=(0.02, 0.03, 0.04))
+    b = a.copy()
+    b.apply_translation((0.0, 0.0, 0.04))
+    glued = trimesh.Trimesh(np.vstack([a.vertices, b.vertices]), np.vstack([a.faces, b.faces + 8]))
+    glued.merge_vertices()
+    assert (np.unique(np.sort(glued.edges, axis=1), axis=0, return_counts=True)[1] == 4).sum() == 4
+    glued.export(tmp_path / "glued.ply")
+    prepared = read_mesh(tmp_path / "glued.ply")
+    assert prepared.state == "closed" and "dropped 4 faces inside the solid" in prepared.notes[-1]
+    mesh = prepared.mesh
+    assert mesh.is_watertight and mesh.is_winding_consistent and len(mesh.faces) == 20
+    whole = trimesh.creation.box(extents=(0.02, 0.03, 0.08))
+    whole.apply_translation((0.0, 0.0, 0.02))
+    assert np.isclose(mesh.volume, whole.volume, rtol=1e-12)
+    assert np.allclose(mesh.center_mass, whole.center_mass, atol=1e-15)
+    # robosuite's bottle: its cap's disk and the hole filling's fan against it (10 faces).
+    bottle = read_mesh(DATA / "bottle.obj")
+    assert "dropped 10 faces inside the solid" in bottle.notes[-1]
+    assert bottle.mesh.is_watertight and bottle.mesh.is_winding_consistent
+    monkeypatch.setattr(mesh_file, "_drop_internal_faces", lambda mesh: (mesh, 0))
+    membranes = read_mesh(DATA / "bottle.obj").mesh  # closed, but not a 2-manifold
+    assert not membranes.is_watertight and len(membranes.faces) == len(bottle.mesh.faces) + 10
+    # Nothing of the solid changes: the two membranes' contributions cancel.
+    assert np.isclose(bottle.mesh.volume, membranes.volume, rtol=1e-12)
+    assert np.allclose(bottle.mesh.center_mass, membranes.center_mass, rtol=0, atol=1e-15)
+
+
 def test_a_hole_with_a_wavy_rim_gets_the_watertight_remesh(tmp_path):
     ball = trimesh.creation.icosphere(subdivisions=4, radius=0.03)
     c = ball.triangles_center

@@ -373,8 +373,9 @@ def test_a_large_mesh_is_decomposed_as_its_closed_simplification(tmp_path, monke
 
 
 def test_a_manifold_meshs_pieces_hug_it(tmp_path):
-    """robosuite's milk carton reads manifold: CoACD runs without its manifold remesh, and
-    the pieces' union (sampled) covers its volume to 3 % (11.3 % with the remesh)."""
+    """robosuite's milk carton and bottle read manifold: CoACD runs without its manifold
+    remesh, and the pieces' union (sampled) covers their volume to 3 % (the carton: 11.3 % with
+    the remesh)."""
     milk = load_mesh(ROOT / "tests" / "data" / "robosuite" / "milk.stl")
     assert milk.is_watertight and milk.is_winding_consistent
     pieces = convex_pieces(milk, ROOT / "tests" / "data" / "robosuite" / "milk.stl", cache_dir=tmp_path)
@@ -385,3 +386,8 @@ def test_a_manifold_meshs_pieces_hug_it(tmp_path):
     remeshed = convex_pieces(milk, ROOT / "tests" / "data" / "robosuite" / "milk.stl", cache_dir=tmp_path,
                              preprocess_mode="auto")
     assert _union_volume(remeshed, around, 60_000) / milk.volume - 1 > 0.06  # what "off" mends
+    # robosuite's bottle reads manifold once the faces inside it are dropped (+9.8 % before).
+    bottle = load_mesh(ROOT / "tests" / "data" / "robosuite" / "bottle.obj")
+    pieces = convex_pieces(bottle, ROOT / "tests" / "data" / "robosuite" / "bottle.obj", cache_dir=tmp_path)
+    around = bottle.bounds + np.array([[-0.005], [0.005]])
+    assert abs(_union_volume(pieces, around, 60_000) / bottle.volume - 1) < 0.03

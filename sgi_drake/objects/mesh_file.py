@@ -17,7 +17,9 @@ normals. Then, in this order:
    every rim is nearly flat (RMS distance from its plane ≤ ``HOLE_FLATNESS`` × its size: a
    cut, a missing cap or bottom); otherwise the whole surface is replaced by a watertight
    remesh, the 1/2 level set of its generalized winding number (libigl), which closes any
-   opening along a minimal-looking membrane. Only if that fails too does it stay open.
+   opening along a minimal-looking membrane. Only if that fails too does it stay open;
+6. a closed surface with edges of more than two faces (parts meeting along a membrane) loses
+   the faces inside its solid, so that it is a 2-manifold (``_drop_internal_faces``).
 
 ``PreparedMesh.state`` says how it came out: ``"closed"`` as read, ``"merged"`` (closed once
 merged by position), ``"repaired"`` (closed by the hole filling) or ``"open"``.
@@ -61,7 +63,10 @@ REMESH_CELLS = 64
 # A file much larger than this per allowed triangle is refused before it is parsed.
 _MAX_BYTES_PER_TRIANGLE = 400
 STATES = ("closed", "merged", "repaired", "open")
-_PREPARED_FORMAT = 1
+_PREPARED_FORMAT = 2  # 2: internal faces dropped
+# A face of a closed mesh with winding number above this on both of its sides is inside the
+# solid (a membrane where two parts meet), not on its surface.
+INTERNAL_WINDING = 0.5
 
 
 class MeshError(ValueError):
@@ -215,6 +220,35 @@ def _fill_holes(vertices: np.ndarray, faces: np.ndarray):
         new_faces += [[loop[k], loop[(k + 1) % len(loop)], centre] for k in range(len(loop))]
     vertices = np.vstack([vertices, *new_vertices]) if new_vertices else vertices
     return vertices, np.vstack([faces, np.array(new_faces, dtype=np.int64).reshape(-1, 3)]), holes
+
+
+def _drop_internal_faces(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int]:
+    """A closed mesh without the faces inside its solid, and how many: where two parts meet
+    along a membrane (robosuite's bottle: a cap on its neck, the hole filling's fan against the
+    file's own disk), edges carry more than two faces, and CoACD's manifold remesh of such a
+    mesh inflated its pieces by 9.8 % of its volume. A face is inside when the generalized
+    winding number (libigl) just off it is above ``INTERNAL_WINDING`` on both sides. The mesh
+    comes back unchanged unless every edge has two faces and it stays closed without them."""
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if (_edge_nets(faces)[2] <= 2).all():
+        return mesh, 0
+    try:
+        import igl
+    except ImportError:
+        return mesh, 0
+    vertices = np.asarray(mesh.vertices, float)
+    centres, normals = mesh.triangles_center, mesh.face_normals
+    offset = 1e-5 * float(mesh.extents.max())
+    V, F = np.ascontiguousarray(vertices), np.ascontiguousarray(faces)
+    sides = [igl.fast_winding_number(V, F, np.ascontiguousarray(centres + s * offset * normals))
+             for s in (1.0, -1.0)]
+    inside = np.minimum(*sides) > INTERNAL_WINDING
+    if not inside.any():
+        return mesh, 0
+    kept = _submesh(vertices, faces[~inside])
+    if not is_closed(kept) or (_edge_nets(np.asarray(kept.faces, np.int64))[2] != 2).any():
+        return mesh, 0
+    return kept, int(inside.sum())
 
 
 def _winding_remesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh | None:
@@ -394,6 +428,9 @@ def read_mesh(path: str | os.PathLike, scale: float = 1.0, size: float | None = 
                 else:
                     notes.append(f"open: {boundary} boundary edges that the repair could not close")
     if state != "open":
+        mesh, inside = _drop_internal_faces(mesh)
+        if inside:
+            notes.append(f"dropped {inside} faces inside the solid (where its parts meet; winding number)")
         volume = _signed_volume(mesh)
         if volume < 0:
             mesh.invert()  # wound inside out: outward normals
