@@ -11,8 +11,9 @@ its bodies, triangles, the mass properties' source, the convex pieces (count, un
 over the mesh's), and the time to build the object cold (empty caches: reading, repair,
 CoACD, the surface) and again from the disk caches in a fresh process's stead (the
 in-process cache cleared). With ``--grasp``, per object file (``tests/data/robosuite/*.yaml``):
-``init`` (seed 0, ``--attempts`` rounds, the DLR/HIT II's ``--fingers``), then corrected SGI
-and the hold check of the final grasp. Times also as a ratio to a cvxpy GFO re-solve in the
+``init`` (seed 0, ``--attempts`` rounds, the DLR/HIT II's ``--fingers``; when it finds none and
+its advice is all the hand's fingers, again with all of them), then corrected SGI and the hold
+check of the final grasp. Times also as a ratio to a cvxpy GFO re-solve in the
 same run. Writes results/bench/meshes.{json,md}; ``--update`` also benchmarks/meshes.{json,md}.
 """
 
@@ -86,6 +87,12 @@ def _grasp(path: Path, attempts: int, fingers: str) -> dict:
     found, tally = find_initial_grasps(spec, block, 0, gravity, count=1, attempts=attempts, time_limit=3600,
                                        fingers=fingers.split(","), models={})
     out = {"init_s": time.perf_counter() - t, "init": tally}
+    if not found and "What to try: all" in tally:  # as init's advice says: all the hand's fingers
+        t = time.perf_counter()
+        found, tally = find_initial_grasps(spec, block, 0, gravity, count=1, attempts=attempts,
+                                           time_limit=3600, models={})
+        out["all_fingers"] = {"init_s": time.perf_counter() - t, "init": tally,
+                              "attempt": found[0][0].attempt if found else None}
     if not found:
         return out
     grasp, data = found[0]
@@ -201,19 +208,33 @@ def _markdown(results: dict, unit: float) -> str:
         g = results["grasp"]
         earlier = " (rows of an earlier run of `--grasp`, kept)" if g.get("from_an_earlier_run") else ""
         lines += ["", f"init (seed 0, {g['attempts']} rounds, DLR/HIT II {g['fingers']}), corrected SGI, "
-                  f"the hold check of the final grasp{earlier}:", "",
+                  f"the hold check of the final grasp{earlier}; where init's advice is all fingers, it is "
+                  "followed:", "",
                   "| object file | init | SGI | z | F [N] | hold (final) |", "|---|---|---|---|---|---|"]
         for name, r in results["objects"].items():
             if "refused" in r:
                 lines.append(f"| {name} | refused: {r['refused']} | | | | |")
             elif "termination" not in r:
-                lines.append(f"| {name} | none in {r['init_s']:.0f} s: {r['init']} | | | | |")
+                none = f"none in {r['init_s']:.0f} s: {r['init']}{_all_fingers(r)}"
+                lines.append(f"| {name} | {none} | | | | |")
             else:
-                lines.append(f"| {name} | {r['init_s']:.0f} s | {r['termination']}, {r['iterations']} it "
+                found = (f"{r['init_s']:.0f} s" if "all_fingers" not in r else
+                         f"none in {r['init_s']:.0f} s{_all_fingers(r)}")
+                lines.append(f"| {name} | {found} | {r['termination']}, {r['iterations']} it "
                              f"({r['sgi_s']:.1f} s) | {r['z'][0]:.3f} → {r['z'][1]:.3f} | "
                              f"{r['F'][0]:.3g} → {r['F'][1]:.3g} | "
                              f"{'held' if r['held'] else 'NOT held'} ({r['drift_mm']:.2f} mm) |")
     return "\n".join(lines) + "\n"
+
+
+def _all_fingers(row: dict) -> str:
+    """The retry with all the hand's fingers that init's advice asked for, in words."""
+    again = row.get("all_fingers")
+    if again is None:
+        return ""
+    if again["attempt"] is None:
+        return f"; all fingers, as its advice says: none in {again['init_s']:.0f} s either: {again['init']}"
+    return f"; all fingers, as its advice says: {again['init_s']:.0f} s (attempt {again['attempt']})"
 
 
 if __name__ == "__main__":
