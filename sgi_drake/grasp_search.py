@@ -90,7 +90,8 @@ class NoGraspFound(RuntimeError):
 
 @dataclass
 class InitialGrasp:
-    """A found grasp: contact points (nc, 3) in O, X_OH as (p_OH, rpy), joints q (n,),
+    """A found grasp: contact points (nc, 3) in O (the scenario's: its charts' centres are the
+    surface points nearest them), X_OH as (p_OH, rpy), joints q (n,),
     the z parts at unit weights, the clearance [m], the seed, the attempt (round) it took and
     the search's wall time until then [s]."""
 
@@ -463,7 +464,9 @@ class GraspSearch:
                 continue
             ev = numbers["evaluation"]
             X_OH = scenario.wrist_xyz, scenario.wrist_rpy
-            out.grasp = InitialGrasp(ev.p_OC, np.array(X_OH[0]), np.array(X_OH[1]), ev.q, ev.F,
+            # The contacts as the verified scenario gives them (its charts are built there), so
+            # that the scenario written is the one verified.
+            out.grasp = InitialGrasp(candidate.points_O, np.array(X_OH[0]), np.array(X_OH[1]), ev.q, ev.F,
                                      ev.inv_manipulability, ev.joint_limit_measure, numbers["clearance"],
                                      seed, attempt, time.perf_counter() - (t0 or t_start))
             break
@@ -512,17 +515,27 @@ def _scenario_data(obj_spec_data: dict, grasp: InitialGrasp, weights, gravity, n
 EDGE_PROBE = 1e-4  # m: a contact's chart must reach this far in every direction
 
 
-def _on_an_edge(charts, fingers) -> str | None:
-    """Why a contact sits on an edge of the surface (a cylinder's rim, say), where its chart
-    cannot move it on, or None: SGI moves every contact in its chart."""
+def _on_an_edge(charts, fingers, surface) -> str | None:
+    """Why a contact sits on an edge of the surface (a cylinder's rim, a mesh's crease), or
+    None. SGI moves every contact in its chart, so each chart must reach ``EDGE_PROBE`` in every
+    direction; and the chart rebuilt at its own centre (``surface.local_chart``, as SGI's
+    re-centring rebuilds it) must have its normal within ``CREASE_ANGLE``: on a mesh's edge the
+    facet a chart takes can flip (robosuite's bottle: a contact on the rim of its bottom's
+    recess read the wall's normal, and the ceiling's 1e-18 m away)."""
     from .objects.charts import ChartError
 
     for finger, chart in zip(fingers, charts, strict=True):
-        for du, dv in ((EDGE_PROBE, 0.0), (-EDGE_PROBE, 0.0), (0.0, EDGE_PROBE), (0.0, -EDGE_PROBE)):
-            try:
+        try:
+            p_OC, R_OC = chart.frame(0.0, 0.0)
+            n_rebuilt = surface.local_chart(p_OC).frame(0.0, 0.0)[1][:, 2]
+            for du, dv in ((EDGE_PROBE, 0.0), (-EDGE_PROBE, 0.0), (0.0, EDGE_PROBE), (0.0, -EDGE_PROBE)):
                 chart.frame(du, dv)
-            except ChartError:
-                return f"the {finger} contact sits on an edge of the surface (its chart cannot move it on)"
+        except ChartError:
+            return f"the {finger} contact sits on an edge of the surface (its chart cannot move it on)"
+        if not n_rebuilt @ R_OC[:, 2] >= np.cos(CREASE_ANGLE):
+            turn = float(np.degrees(np.arccos(np.clip(n_rebuilt @ R_OC[:, 2], -1.0, 1.0))))
+            return (f"the {finger} contact sits on an edge of the surface (its chart rebuilt there turns "
+                    f"{turn:.3g}°)")
     return None
 
 
@@ -560,7 +573,7 @@ def verify(scenario, hold: bool = True, checker=None, kinematics=None) -> tuple[
     numbers = {"F": ev.F, "inv_manipulability": ev.inv_manipulability, "Q": ev.joint_limit_measure,
                "joint_margin": margin, "pad_angle": pad, "clearance": report.min_distance,
                "tip_penetration": report.tip_penetration, "evaluation": ev}
-    edge = _on_an_edge(problem.charts, problem.fingers)
+    edge = _on_an_edge(problem.charts, problem.fingers, problem.object.surface)
     if edge:
         return edge, numbers
     if not ev.torques_within_limits:

@@ -235,3 +235,52 @@ def test_gravity_directions_screen_contact_sets_as_the_validation_will(tmp_path)
         path = tmp_path / f"g{k}.yaml"
         path.write_text(yaml.safe_dump(data, sort_keys=False))
         assert all(feasible_in(evaluate(load_scenario(path)).G))
+
+
+BOTTLE = diagrams_dir().parent / "tests" / "data" / "robosuite" / "bottle.yaml"
+
+
+def test_a_contact_where_a_meshs_facet_flips_is_on_an_edge():
+    """robosuite's bottle: on the rim of its bottom's recess, the chart at the contact takes the
+    wall's facet and the chart rebuilt at that chart's centre (1e-18 m away) the ceiling's, 90°
+    apart; `verify` calls it a contact on an edge. A contact amid a face of its body is not."""
+    from sgi_drake.grasp_search import _on_an_edge
+    from sgi_drake.objects.spec import build_object
+
+    surface = build_object(load_object_file(BOTTLE)[0]).surface
+    rim = np.array([-0.015126083648612778, -0.004009843587180446, -0.06172983781270275])
+    chart = surface.local_chart(rim)
+    assert abs(surface.local_chart(chart.frame(0.0, 0.0)[0]).frame(0.0, 0.0)[1][:, 2]
+               @ chart.frame(0.0, 0.0)[1][:, 2]) < 0.1  # the flip itself
+    why = _on_an_edge([chart], ["index"], surface)
+    assert why is not None and why.startswith("the index contact sits on an edge") and "90°" in why
+    face = surface.closest(np.array([0.05, 0.0, -0.02]))[0]  # the middle of the body's +x face
+    assert _on_an_edge([surface.local_chart(face)], ["index"], surface) is None
+
+
+def test_the_scenario_init_writes_is_the_one_it_verified(tmp_path):
+    """Rounds 1 and 3 of robosuite's bottle (seed 0; thumb, index, middle; no hold check): a
+    grasp a round returns, written as init writes it and read back, passes the same checks at
+    the same joints. Round 1's candidate had its index contact on the recess's rim: written, its
+    chart flipped and the fingertip missed the contact by 2.7 mm; now the round refuses it."""
+    import yaml
+
+    from sgi_drake.grasp_search import _scenario_data, verify
+
+    search = _search(BOTTLE, THREE)
+    block = yaml.safe_load(BOTTLE.read_text())["object"] | {"file": str(search.spec.path)}
+    found = 0
+    for attempt in (1, 3):
+        result = search.run_round(0, attempt)
+        if attempt == 1:
+            assert result.reasons["the index contact sits on an edge of the surface"] == 1
+        if result.grasp is None:
+            continue
+        found += 1
+        data = _scenario_data(block, result.grasp, (1.0, 1.0, 1.0), search.gravity, "bottle", THREE,
+                              subset=True)
+        (tmp_path / "bottle.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+        why, numbers = verify(load_scenario(tmp_path / "bottle.yaml"), hold=False)
+        assert why is None, (attempt, why)
+        np.testing.assert_allclose(numbers["evaluation"].q, result.grasp.q, rtol=0, atol=1e-9)
+    assert found
