@@ -17,11 +17,14 @@ import numpy as np
 from .gfo import GfoResult, GfoSolver
 from .grasp import external_wrench, grasp_matrix
 from .hands.kinematics import FingerJacobians, HandKinematics, manipulability
-from .objects.charts import chart_frames
+from .objects.charts import ChartError, chart_frames
 
 # |τ| may exceed its limit by this fraction and still count as within it (the torque-
 # limited GFO puts active rows on the limit to ~1e-13).
 TORQUE_TOLERANCE = 1e-9
+# A contact normal that turns more than this between a contact's chart and the chart re-centred
+# on it has crossed an edge (init's CREASE_ANGLE): the new chart is another face's.
+RECENTER_MAX_TURN = np.radians(5.0)
 
 
 class GfoInfeasibleError(RuntimeError):
@@ -223,7 +226,10 @@ class GraspProblem:
     def recenter(self, ev: Evaluation) -> Evaluation:
         """Local charts: centre new charts on ev's contacts (e1 along their t1) and return ev
         in them (contact coordinates 0). Global charts: ev itself. If ev cannot be evaluated
-        in the new charts (the error is raised), the charts stay those before."""
+        in the new charts, or a contact's normal turns there by more than RECENTER_MAX_TURN (it
+        sits on an edge: robosuite's cube, a fingertip past a face's border read the next face,
+        and z rose from 2.90 to 3.69), the error is raised (ChartError for the turn) and the
+        charts stay those before."""
         if not self.local_charts:
             return ev
         before = self.charts
@@ -232,7 +238,14 @@ class GraspProblem:
         p = ev.p.copy()
         p[: 2 * self.num_contacts] = 0.0
         try:
-            return self.evaluate(p, ev.q, warm=ev.gfo)
+            new = self.evaluate(p, ev.q, warm=ev.gfo)
+            cos = np.einsum("fi,fi->f", ev.R_OC[:, :, 2], new.R_OC[:, :, 2])
+            if not cos.min() >= np.cos(RECENTER_MAX_TURN):
+                f = int(np.argmin(cos))
+                turn = float(np.degrees(np.arccos(np.clip(cos[f], -1.0, 1.0))))
+                raise ChartError(f"the {self.fingers[f]} contact's normal turns {turn:.3g}° in the chart "
+                                 "re-centred on it: it sits on an edge")
+            return new
         except BaseException:
             self.charts = before
             raise

@@ -517,25 +517,26 @@ EDGE_PROBE = 1e-4  # m: a contact's chart must reach this far in every direction
 
 def _on_an_edge(charts, fingers, surface) -> str | None:
     """Why a contact sits on an edge of the surface (a cylinder's rim, a mesh's crease), or
-    None. SGI moves every contact in its chart, so each chart must reach ``EDGE_PROBE`` in every
-    direction; and the chart rebuilt at its own centre (``surface.local_chart``, as SGI's
-    re-centring rebuilds it) must have its normal within ``CREASE_ANGLE``: on a mesh's edge the
-    facet a chart takes can flip (robosuite's bottle: a contact on the rim of its bottom's
-    recess read the wall's normal, and the ceiling's 1e-18 m away)."""
+    None. SGI moves every contact in its chart and re-centres the chart on it, so each chart
+    must reach ``EDGE_PROBE`` in every direction, and a chart rebuilt there, at its centre or at
+    the probes (``surface.local_chart``, as SGI's re-centring and a written scenario rebuild
+    it), must keep the chart's normal within ``CREASE_ANGLE``: a mesh facet's plane reaches past
+    the facet's border, where the surface turns (robosuite's bottle: a contact on the rim of its
+    bottom's recess read the wall's normal, and the ceiling's 1e-18 m away)."""
     from .objects.charts import ChartError
 
+    probes = ((0.0, 0.0), (EDGE_PROBE, 0.0), (-EDGE_PROBE, 0.0), (0.0, EDGE_PROBE), (0.0, -EDGE_PROBE))
     for finger, chart in zip(fingers, charts, strict=True):
-        try:
-            p_OC, R_OC = chart.frame(0.0, 0.0)
-            n_rebuilt = surface.local_chart(p_OC).frame(0.0, 0.0)[1][:, 2]
-            for du, dv in ((EDGE_PROBE, 0.0), (-EDGE_PROBE, 0.0), (0.0, EDGE_PROBE), (0.0, -EDGE_PROBE)):
-                chart.frame(du, dv)
-        except ChartError:
-            return f"the {finger} contact sits on an edge of the surface (its chart cannot move it on)"
-        if not n_rebuilt @ R_OC[:, 2] >= np.cos(CREASE_ANGLE):
-            turn = float(np.degrees(np.arccos(np.clip(n_rebuilt @ R_OC[:, 2], -1.0, 1.0))))
-            return (f"the {finger} contact sits on an edge of the surface (its chart rebuilt there turns "
-                    f"{turn:.3g}°)")
+        for du, dv in probes:
+            try:
+                p_OC, R_OC = chart.frame(du, dv)
+                n_rebuilt = surface.local_chart(p_OC).frame(0.0, 0.0)[1][:, 2]
+            except ChartError:
+                return f"the {finger} contact sits on an edge of the surface (its chart cannot move it on)"
+            if not n_rebuilt @ R_OC[:, 2] >= np.cos(CREASE_ANGLE):
+                turn = float(np.degrees(np.arccos(np.clip(n_rebuilt @ R_OC[:, 2], -1.0, 1.0))))
+                return (f"the {finger} contact sits on an edge of the surface (the surface's normal turns "
+                        f"{turn:.3g}° within {EDGE_PROBE * 1e3:g} mm of it)")
     return None
 
 
@@ -731,8 +732,8 @@ def _advice(reasons: Counter, names: list, hand_model, spec) -> str:
         tips.append("more --attempts: flat faces with sharp edges leave few contacts inside a face")
     elif "do not all reach" in top:
         extent = build_object(spec).extent
-        tips.append(f"check the object's size (its largest extent {extent * 100:.3g} cm) against the hand's "
-                    "reach, or its units/scale/size")
+        tips.append(f"check the object's size (its surface reaches {extent * 100:.3g} cm from its centre of "
+                    "mass) against the hand's reach, or its units/scale/size")
     tips.append("another --seed or more --attempts")
     return "; ".join(tips)
 

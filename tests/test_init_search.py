@@ -259,28 +259,22 @@ def test_a_contact_where_a_meshs_facet_flips_is_on_an_edge():
 
 
 def test_the_scenario_init_writes_is_the_one_it_verified(tmp_path):
-    """Rounds 1 and 3 of robosuite's bottle (seed 0; thumb, index, middle; no hold check): a
-    grasp a round returns, written as init writes it and read back, passes the same checks at
-    the same joints. Round 1's candidate had its index contact on the recess's rim: written, its
-    chart flipped and the fingertip missed the contact by 2.7 mm; now the round refuses it."""
+    """A round's grasp of robosuite's milk carton (a coarse mesh whose charts are its facets'
+    planes; seed 0, round 1; thumb, index, middle; no hold check), written as init writes it and
+    read back, passes the same checks at the same joints. (Written with its charts' centres
+    instead, a grasp of robosuite's bottle once missed a contact by 2.7 mm when read back.)"""
     import yaml
 
     from sgi_drake.grasp_search import _scenario_data, verify
 
-    search = _search(BOTTLE, THREE)
-    block = yaml.safe_load(BOTTLE.read_text())["object"] | {"file": str(search.spec.path)}
-    found = 0
-    for attempt in (1, 3):
-        result = search.run_round(0, attempt)
-        if attempt == 1:
-            assert result.reasons["the index contact sits on an edge of the surface"] == 1
-        if result.grasp is None:
-            continue
-        found += 1
-        data = _scenario_data(block, result.grasp, (1.0, 1.0, 1.0), search.gravity, "bottle", THREE,
-                              subset=True)
-        (tmp_path / "bottle.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-        why, numbers = verify(load_scenario(tmp_path / "bottle.yaml"), hold=False)
-        assert why is None, (attempt, why)
-        np.testing.assert_allclose(numbers["evaluation"].q, result.grasp.q, rtol=0, atol=1e-9)
-    assert found
+    milk = BOTTLE.parent / "milk.yaml"
+    search = _search(milk, THREE)
+    grasp = search.run_round(0, 1).grasp
+    assert grasp is not None
+    block = yaml.safe_load(milk.read_text())["object"] | {"file": str(search.spec.path)}
+    data = _scenario_data(block, grasp, (1.0, 1.0, 1.0), search.gravity, "milk", THREE, subset=True)
+    (tmp_path / "milk.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    why, numbers = verify(load_scenario(tmp_path / "milk.yaml"), hold=False)
+    assert why is None
+    np.testing.assert_allclose(numbers["evaluation"].q, grasp.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(numbers["evaluation"].F, grasp.F, rtol=1e-12)

@@ -4,6 +4,7 @@ local-chart sensitivities, and the scenarios `sgi-drake init` wrote."""
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -215,6 +216,24 @@ def test_a_step_whose_recentred_charts_refuse_the_grasp_ends_the_run_at_the_last
     assert len(sgi.problem.charts) == 5  # the last grasp's charts, not the refused ones
     assert sgi.problem.charts is sgi.current.charts
     assert result.final.z < result.initial.z
+
+
+@pytest.mark.parametrize("mode", ["corrected", "paper"])
+def test_a_step_across_a_meshs_edge_is_not_taken(mode):
+    """robosuite's cube with five fingers, the little finger's contact on an edge: SGI's first
+    step takes it past the −y face's border, and the chart re-centred there is the top face's
+    (its normal 90° away), another grasp: z there was 3.69 against the start's 3.00, and the
+    run went on from it. Now the step is not taken: the run ends as surface_edge at the start,
+    with its charts."""
+    from sgi_drake.sgi import Sgi
+
+    scenario = load_scenario(Path(__file__).parent / "data" / "cube_edge_grasp.yaml")
+    sgi = Sgi(scenario, mode)
+    result = sgi.run()
+    assert result.termination == "surface_edge", result.detail
+    assert "the little contact's normal turns 90°" in result.detail
+    assert len(result.records) == 1 and result.final.z == result.initial.z
+    assert sgi.problem.charts is sgi.current.charts
 
 
 @pytest.mark.parametrize("edit, message", [
