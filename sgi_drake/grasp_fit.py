@@ -13,7 +13,9 @@ Each iteration solves one convex QP in dx, the model linearised at x (Clarabel):
          d + J_d dx + σ_d ≥ d_min           each pad's cone (its cosine, in CONE_LENGTH units),
                                             each contact off edges and creases (n within 4° of
                                             the surface's normal there, m: a flat face's, which
-                                            turns with the object only),
+                                            turns with the object only; and on a mesh
+                                            EDGE_MARGIN from its crease edges, the contact
+                                            sliding in its facet's plane),
                                             fingertips apart, palm points and finger links off
                                             the object, the hand's parts apart (SceneGraph),
          joint bounds, a trust region, σ ≥ 0,
@@ -48,6 +50,10 @@ LINK_MARGIN = 5.0e-4  # m: what the fit keeps beyond the links' proxy radii
 # there (the search's CREASE_ANGLE, 5°, less a margin): contacts off the edges of flat faces.
 CREASE_COS = float(np.cos(np.radians(4.0)))
 CONE_LENGTH = 0.01  # m: a pad-cone row's cosine shortfall in metres (1 = 1 cm of spacing)
+# The fit keeps each contact this far from a mesh's crease edges (``crease_distances``): the
+# crease rows alone let a contact end on a face's border, where init refuses it (its chart
+# rebuilt 0.1 mm on is the next face's).
+EDGE_MARGIN = 3.0e-4  # m
 NEAR = 0.006  # m: spacing rows of points farther off the surface than their target + this are idle
 MIN_TRUST = 1.0e-4  # the fit stops when the trust region shrinks below this (in units of s)
 STALL = 1.0e-3  # the fit stops when three kept steps in a row lower the merit by less than this fraction
@@ -140,7 +146,8 @@ class ContactFit:
         self.proxy_weights = [link_proxy_weights(len(frames) + 1) for frames in self.link_frames]
         self.cone_cos = np.cos(np.asarray(pad_angles, float))
         self.hand_spacing, self.hand_rows = hand_spacing, hand_rows if hand_spacing else 0
-        m = (2 * self.nc + len(self.tips_needed) + len(self.palm_points) + len(self.link_target)
+        self._creases = getattr(surface, "crease_distances", None)  # a mesh's
+        m = (3 * self.nc + len(self.tips_needed) + len(self.palm_points) + len(self.link_target)
              + self.hand_rows)
         prog = self.prog = MathematicalProgram()
         dx = self.dx = prog.NewContinuousVariables(self.N, "dx")
@@ -238,14 +245,36 @@ class ContactFit:
             J_crease[f, n:n + 3] += CONE_LENGTH * np.cross(m_H, n_H)
             mis[3 * nc:] += OPPOSITION_WEIGHT * n_H
             J_mis[3 * nc:] += OPPOSITION_WEIGHT * J_n
+        edge, J_edge = self._edge_rows(points, surface_normals, R_HO, p_HO, jac)
         spacing, J_spacing = self._spacings(q, R_HO, p_HO, jac)
-        spacing = np.concatenate([cone, crease, spacing])
-        J_spacing = np.vstack([J_cone, J_crease, J_spacing])
+        spacing = np.concatenate([cone, crease, edge, spacing])
+        J_spacing = np.vstack([J_cone, J_crease, J_edge, J_spacing])
         merit = (0.5 * mis @ mis + PENALTY * (np.abs(gaps).sum() + np.maximum(0.0, -spacing).sum()))
         if not all(np.isfinite(a).all() for a in (merit, J_gap, J_mis, J_spacing)):
             raise Degenerate("the fit's terms are not finite there")
         return _Model(float(merit), gaps, J_gap, mis, J_mis, spacing, J_spacing, points, normals,
                       surface_normals, pads)
+
+    def _edge_rows(self, points_O, normals_O, R_HO, p_HO, jac) -> tuple[np.ndarray, np.ndarray]:
+        """Each contact's distance from the mesh's nearest crease edge less EDGE_MARGIN (idle,
+        NEAR and no gradient, farther off or on a surface without creases) and its gradient in
+        x: the contact slides in its facet's plane (normal m) as the fingertip centre moves
+        relative to the object, v_H = J_c dq + [c − p_HO]× δ − dp."""
+        nc, n = self.nc, self.n
+        rows, J = np.full(nc, NEAR), np.zeros((nc, self.N))
+        if self._creases is None:
+            return rows, J
+        d, u_O = self._creases(points_O, EDGE_MARGIN + NEAR, normals_O)
+        for f, s in enumerate(self.kin.slices):
+            if d[f] - EDGE_MARGIN >= NEAR:
+                continue
+            m = normals_O[f]
+            u_H = R_HO @ (u_O[f] - (u_O[f] @ m) * m)
+            rows[f] = d[f] - EDGE_MARGIN
+            J[f, s] = u_H @ jac.J_center[f]
+            J[f, n:n + 3] = u_H @ skew(jac.centers[f] - p_HO)
+            J[f, n + 3:] = -u_H
+        return rows, J
 
     def _spacings(self, q, R_HO, p_HO, jac) -> tuple[np.ndarray, np.ndarray]:
         """d − d_min for each fingertip pair, palm point and finger-link proxy (idle rows,

@@ -260,7 +260,7 @@ def test_a_contact_where_a_meshs_facet_flips_is_on_an_edge():
 
 def test_the_scenario_init_writes_is_the_one_it_verified(tmp_path):
     """A round's grasp of robosuite's milk carton (a coarse mesh whose charts are its facets'
-    planes; seed 0, round 1; thumb, index, middle; no hold check), written as init writes it and
+    planes; seed 0, round 2; thumb, index, middle; no hold check), written as init writes it and
     read back, passes the same checks at the same joints. (Written with its charts' centres
     instead, a grasp of robosuite's bottle once missed a contact by 2.7 mm when read back.)"""
     import yaml
@@ -269,7 +269,7 @@ def test_the_scenario_init_writes_is_the_one_it_verified(tmp_path):
 
     milk = BOTTLE.parent / "milk.yaml"
     search = _search(milk, THREE)
-    grasp = search.run_round(0, 1).grasp
+    grasp = search.run_round(0, 2).grasp
     assert grasp is not None
     block = yaml.safe_load(milk.read_text())["object"] | {"file": str(search.spec.path)}
     data = _scenario_data(block, grasp, (1.0, 1.0, 1.0), search.gravity, "milk", THREE, subset=True)
@@ -278,3 +278,60 @@ def test_the_scenario_init_writes_is_the_one_it_verified(tmp_path):
     assert why is None
     np.testing.assert_allclose(numbers["evaluation"].q, grasp.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(numbers["evaluation"].F, grasp.F, rtol=1e-12)
+
+
+def test_the_fit_keeps_contacts_off_a_boxs_edges():
+    """robosuite's 5 cm cube, five fingers: the mesh's crease distances equal the closed form
+    on a box face (the nearer of its two edges' distances); a fit that closes its gaps and keeps
+    its spacings leaves every contact EDGE_MARGIN or more from the cube's edges (the crease rows
+    alone let contacts end on a face's border); and the edge rows' gradients match central
+    differences where they are active."""
+    from sgi_drake.grasp_fit import EDGE_MARGIN, NEAR
+    from sgi_drake.grasp_search import _rotation
+
+    search = _search(BOTTLE.parent / "cube.yaml")
+    half, nc = 0.025, len(search.names)
+    rng = np.random.default_rng(7)
+    on_faces = rng.uniform(-half, half, (200, 3))
+    axis = rng.integers(0, 3, 200)
+    on_faces[np.arange(200), axis] = np.where(rng.random(200) < 0.5, -half, half)
+    d, _ = search.obj.surface.crease_distances(on_faces, 1.0)
+    in_face = np.where(np.arange(3)[None] == axis[:, None], np.inf, half - np.abs(on_faces))
+    np.testing.assert_allclose(d, in_face.min(axis=1), rtol=0, atol=1e-12)
+
+    fits = []
+    real = search.fitter.fit
+    search.fitter.fit = lambda *a: fits.append(real(*a)) or fits[-1]
+    draws = np.random.default_rng([0, 0])
+    for i in range(16):
+        search._screen(i, draws)
+    closed = 0
+    for fit in fits:
+        model = search.fitter._model(fit.q, fit.R_HO, fit.p_HO)
+        if np.abs(fit.gaps).max() < 1e-5 and model.spacing.min() > -1e-5:
+            closed += 1
+            d, _ = search.obj.surface.crease_distances(fit.points_O, 1.0)
+            assert d.min() >= EDGE_MARGIN - 1e-5, d
+    assert closed >= 4, closed  # 6 of the 16 (1 without the edge rows, whose contacts sat on edges)
+
+    # The gradients: at a fit whose contacts are 0.1 mm or more inside their faces (where x
+    # slides in its facet's plane; on the edge itself d stays 0 whichever way the tip moves).
+    def inside(f):
+        d = search.obj.surface.crease_distances(f.points_O, 1.0)[0]
+        return d.min() > 1e-4 and (d < EDGE_MARGIN + NEAR - 1e-4).any()
+
+    fit = next(f for f in fits if inside(f))
+    q, R, p = fit.q, fit.R_HO, fit.p_HO
+    model = search.fitter._model(q, R, p)
+    rows = slice(2 * nc, 3 * nc)
+    active = model.spacing[rows] < NEAR
+    assert active.any()
+    n, h = q.size, 1e-7
+    F = np.zeros((nc, n + 6))
+    for k in range(n + 6):
+        e = np.zeros(n + 6)
+        e[k] = h
+        plus, minus = (search.fitter._model(q + s * e[:n], _rotation(s * e[n:n + 3]) @ R, p + s * e[n + 3:])
+                       for s in (1.0, -1.0))
+        F[:, k] = (plus.spacing[rows] - minus.spacing[rows]) / (2 * h)
+    np.testing.assert_allclose(model.J_spacing[rows][active], F[active], rtol=0, atol=1e-6)

@@ -56,6 +56,11 @@ FACET_CUTS_MAX = 64  # a large triangle is cut into at most this many² pieces f
 BRUTE_FORCE_PIECES = 2048  # a mesh of up to this many pieces is searched whole, not through its tree
 TIE = 1e-12  # relative: squared distances this close are a tie between facets (see _facing)
 ROUGH_EXACT_BELOW = 0.02  # m: rough distances under this are computed exactly
+# An edge whose two faces' normals differ by more than this is a crease, a feature edge:
+# ``crease_distances`` measures how far a contact is from the nearest one. Coarse meshes of
+# smooth objects have none (robosuite's lemon and sphere8, our rock and bottle: facets at most
+# 24° apart); boxes, a can's or cylinder's rims, robosuite's hexagonal bottle have 57 to 482.
+CREASE_EDGE_ANGLE = math.radians(30.0)
 
 
 
@@ -363,28 +368,16 @@ def _facing(p, x, n):
 
 
 @kernel
-def _near_facet(p, idx, count, V, F, VF, FN):
+def _near_facet(p, idx, count, V, F, VF, FN, FC, FB):
     """(squared distance, facet, point): the closest point to p on the triangles around its
     4 nearest vertices ``idx`` (the usual answer; not always the closest facet of a coarse
-    mesh, whose large triangles may pass nearer p than their corners)."""
-    best = np.inf
-    origin = V[idx[0]].copy()
-    face = VF[idx[0], 0]
-    facing = -np.inf
-    for j in range(min(4, count)):
-        for k in range(VF.shape[1]):
-            f = VF[idx[j], k]
-            if f < 0:
-                break
-            if _dot(FN[f], FN[f]) == 0.0:  # a sliver (no area, no normal): its neighbours hold its points
-                continue
-            d, wa, wb, wc = _squared_distance(p, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
-            if d <= best * (1 + TIE):
-                x = _on_triangle(V[F[f, 0]], V[F[f, 1]], V[F[f, 2]], wa, wb, wc)
-                a = _facing(p, x, FN[f])
-                if d < best * (1 - TIE) or a > facing:
-                    best, face, origin, facing = min(d, best), f, x, a
-    return best, face, origin
+    mesh, whose large triangles may pass nearer p than their corners); the first vertex and one
+    of its facets if all those are slivers."""
+    n = min(4, count)
+    best, face, point, _ = _nearer_facet(p, idx, np.zeros(n), n, V, F, VF, FN, FC, FB, np.inf, 0.0)
+    if face < 0:
+        return best, VF[idx[0], 0], V[idx[0]].copy()
+    return best, face, point
 
 
 @kernel
@@ -410,8 +403,8 @@ def _nearer_facet(p, idx, dist, count, V, F, VF, FN, FC, FB, known, longest_edge
             for m in range(3):
                 r2 += (FC[f, m] - p[m]) ** 2
             reach = np.sqrt(r2) - FB[f]  # no nearer than this: the facet's bounding sphere
-            if (reach > 0 and reach * reach >= best) or _dot(FN[f], FN[f]) == 0.0:
-                continue
+            if (reach > 0 and reach * reach > best * (1 + TIE)) or _dot(FN[f], FN[f]) == 0.0:
+                continue  # (a tie may still win: _exact_facet's rule)
             d, wa, wb, wc = _squared_distance(p, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
             if d <= best * (1 + TIE) and (found >= 0 or d < best):
                 x = _on_triangle(V[F[f, 0]], V[F[f, 1]], V[F[f, 2]], wa, wb, wc)
@@ -484,15 +477,12 @@ def _signed_distances(P, idx, kth, T, centres, bounds, PN, reach, piece_face, V,
 def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, r_min, max_turn, max_rms,
                  cos_feature, slope_weight, n_fits, given_face, given_foot):
     """The fit behind MeshSurface.fit: (origin, basis, coeffs, radius, rms). ``given_face``
-    (≥ 0) and ``given_foot``: the closest facet and point, when not the vertices' (_near_facet)."""
+    and ``given_foot``: the closest facet and point."""
     count = 0
     while count < idx.size and np.isfinite(dist[count]):
         count += 1
-    if given_face >= 0:
-        face = given_face
-        origin = given_foot.copy()
-    else:
-        _, face, origin = _near_facet(p, idx, count, V, F, VF, FN)
+    face = given_face
+    origin = given_foot.copy()
     fallback = np.empty((4, 3))
     for k in range(3):
         fallback[k] = V[F[face, k]]
@@ -692,6 +682,7 @@ class MeshSurface(FittedCharts):
         self._piece_bounds = np.linalg.norm(self._pieces - self._piece_centres[:, None], axis=2).max(axis=1)
         self._piece_reach = float(self._piece_bounds.max())
         self._piece_tree = cKDTree(self._piece_centres)
+        self._all_pieces = np.arange(len(self._pieces), dtype=np.int64)
         self._longest_edge = float(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max())
         self._face_centres = np.ascontiguousarray(T.mean(axis=1))
         self._face_bounds = bounds
@@ -739,15 +730,64 @@ class MeshSurface(FittedCharts):
             d[near] = self.signed_distances(points[near])
         return d
 
+    def crease_distances(self, points_O: np.ndarray, cap: float,
+                         normals_O: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(d (k,) [m], u (k, 3)): each surface point's distance from the nearest crease edge
+        (faces' normals over ``CREASE_EDGE_ANGLE`` apart) and the unit direction in which it
+        grows (from the edge's nearest point to the point; for a point on the edge, into the
+        face whose outward normal is nearest −``normals_O`` (inward, (k, 3)) at right angles to
+        the edge, or 0 without them); ``cap`` [m] and u = 0 where no crease is nearer than
+        ``cap`` (a smooth mesh has none)."""
+        if not hasattr(self, "_crease_a"):
+            mesh = self.mesh
+            sharp = mesh.face_adjacency_angles > CREASE_EDGE_ANGLE
+            edges = mesh.face_adjacency_edges[sharp]
+            self._crease_faces = mesh.face_adjacency[sharp]
+            self._crease_a = self.vertices[edges[:, 0]]
+            self._crease_ab = self.vertices[edges[:, 1]] - self._crease_a
+            self._crease_tree = cKDTree(self._crease_a + self._crease_ab / 2) if len(edges) else None
+            half = np.linalg.norm(self._crease_ab, axis=1) / 2
+            self._crease_reach = float(half.max()) if len(edges) else 0.0
+        P = np.asarray(points_O, dtype=float).reshape(-1, 3)
+        d, u = np.full(len(P), float(cap)), np.zeros((len(P), 3))
+        if self._crease_tree is None:
+            return d, u
+        for i, near in enumerate(self._crease_tree.query_ball_point(P, cap + self._crease_reach)):
+            if not near:
+                continue
+            a, ab = self._crease_a[near], self._crease_ab[near]
+            t = np.clip(np.einsum("ki,ki->k", P[i] - a, ab) / np.einsum("ki,ki->k", ab, ab), 0.0, 1.0)
+            offset = P[i] - (a + t[:, None] * ab)
+            lengths = np.linalg.norm(offset, axis=1)
+            k = int(np.argmin(lengths))
+            if lengths[k] >= d[i]:
+                continue
+            d[i] = lengths[k]
+            if lengths[k] > 1e-12 * max(self._crease_reach, 1e-300):
+                u[i] = offset[k] / lengths[k]
+            elif normals_O is not None:  # on the edge: into the face the point's normal is
+                faces = self._crease_faces[near[k]]
+                face = faces[int(np.argmax(-self.face_normals[faces] @ normals_O[i]))]
+                w = np.cross(self.face_normals[face], ab[k])
+                w /= np.linalg.norm(w)
+                into = self.vertices[self.faces[face]].mean(axis=0) - P[i]
+                u[i] = w if w @ into > 0 else -w
+        return d, u
+
     def closest_facet(self, p_O: np.ndarray) -> tuple[int, np.ndarray, float]:
         """(facet, point (3,), distance [m]): the mesh's exact closest point to ``p_O`` [m, O]."""
         p = self._query(p_O, None)[0]
         return self._closest_facet(p, np.inf)
 
     def _closest_facet(self, p: np.ndarray, known: float) -> tuple[int, np.ndarray, float]:
-        """closest_facet, or facet −1 when nothing is nearer than ``known`` [m]: KD-tree
-        rounds of growing size until no piece left out can be nearer."""
+        """closest_facet, or facet −1 when nothing is nearer than ``known`` [m]: one pass over
+        every piece of a mesh of up to BRUTE_FORCE_PIECES, else KD-tree rounds of growing size
+        until no piece left out can be nearer."""
         total = len(self._pieces)
+        if total <= BRUTE_FORCE_PIECES:  # one pass over every piece: cheaper than tree rounds
+            best, i, x = _exact_facet(p, self._all_pieces, self._pieces, self._piece_centres,
+                                      self._piece_bounds, self._piece_normals, known * known)
+            return (int(self._piece_face[i]) if i >= 0 else -1), x, math.sqrt(best)
         k, best, found, point = min(16, total), known * known, -1, np.zeros(3)
         while True:
             dist, idx = self._piece_tree.query(p, k=k)
@@ -768,8 +808,8 @@ class MeshSurface(FittedCharts):
         dist = np.atleast_1d(dist)
         idx = np.atleast_1d(idx).astype(np.int64, copy=False)
         count = int(np.isfinite(dist).sum())
-        near, _, _ = _near_facet(p, idx, count, self.vertices, self.faces, self.vertex_faces,
-                                 self.face_normals)
+        near, near_face, near_foot = _near_facet(p, idx, count, self.vertices, self.faces, self.vertex_faces,
+                                                 self.face_normals, self._face_centres, self._face_bounds)
         # A facet nearer than the nearest vertices' (by more than rounding): the fit starts
         # there, with the vertices nearest that point.
         known = math.sqrt(near) * (1.0 - 1e-9)
@@ -782,6 +822,8 @@ class MeshSurface(FittedCharts):
             dist, idx = self.tree.query(foot, k=self.k_max)
             dist = np.atleast_1d(dist)
             idx = np.atleast_1d(idx).astype(np.int64, copy=False)
+        else:
+            face, foot = near_face, near_foot
         origin, basis, coeffs, radius, rms = _local_chart(
             p, hint, has_hint, idx, dist, self.vertices, self.normals, self.faces, self.vertex_faces,
             self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
