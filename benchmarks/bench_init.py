@@ -3,6 +3,9 @@ per object and hand, in-process (models built once) and through the CLI.
 
     python benchmarks/bench_init.py [--grasps 3] [--attempts 8] [--rows "NAME;…"] [--no-cli] [--update]
 
+``--rows`` re-measures those rows and keeps the others as the committed run measured them
+(marked, with that run's yardstick).
+
 Each row searches ``--grasps`` grasps (``find_initial_grasps(count=…)``, seed 0) and reports
 the median and p90 wall time per accepted grasp (the search and its static checks; the hold
 check, which `init` runs last on every candidate that passes them, separately), the fraction
@@ -144,17 +147,23 @@ def main() -> None:
     parser.add_argument("--no-cli", action="store_true")
     parser.add_argument("--update", action="store_true")
     args = parser.parse_args()
-    rows = [r for r in ROWS if args.rows is None or r[0] in args.rows.split(";")]
+    chosen = None if args.rows is None else args.rows.split(";")
     unit = yardstick()
     results = {"yardstick_cvxpy_gfo_s": unit, "grasps_asked": args.grasps, "attempts": args.attempts,
                "complete": False, "rows": {}}
-    for name, path, hand, fingers in rows:
+    earlier = _earlier_rows() if chosen is not None else {}
+    for name, path, hand, fingers in ROWS:
+        if chosen is not None and name not in chosen:  # kept as the committed run measured it
+            if name in earlier:
+                results["rows"][name] = earlier[name]
+            continue
         if hand == "shadow":
             import importlib.util
 
             if importlib.util.find_spec("gymnasium_robotics") is None:
                 continue
         row = in_process(path, hand, fingers, args.grasps, args.attempts)
+        row["yardstick_s"] = unit
         if not args.no_cli:
             row["cli"] = cli(path, hand, fingers, args.attempts)
         results["rows"][name] = row
@@ -162,6 +171,19 @@ def main() -> None:
         _write(results, unit, args.update)  # a run stopped early keeps its rows
     results["complete"] = True
     _write(results, unit, args.update)
+
+
+def _earlier_rows() -> dict:
+    """The committed run's rows, each with its own run's yardstick, marked as earlier."""
+    committed = ROOT / "benchmarks" / "init.json"
+    if not committed.is_file():
+        return {}
+    before = json.loads(committed.read_text())
+    rows = before.get("rows", {})
+    for row in rows.values():
+        row.setdefault("yardstick_s", before["yardstick_cvxpy_gfo_s"])
+        row["earlier_run"] = True
+    return rows
 
 
 def _write(results: dict, unit: float, update: bool) -> None:
@@ -174,10 +196,15 @@ def _write(results: dict, unit: float, update: bool) -> None:
              "|---|---|---|---|---|---|---|"]
     for name, r in results["rows"].items():
         cli_s = f"{r['cli']['wall_s']:.1f} (exit {r['cli']['exit']})" if "cli" in r else "–"
-        lines.append(f"| {name} | {r['grasps']} / {r['rounds']} "
-                     f"| {r['median_s']:.1f} ({r['median_s'] / unit:.0f}) "
-                     f"| {r['p90_s']:.1f} | {r['search_median_s']:.2f} ({r['search_median_s'] / unit:.0f}) "
+        u = r.get("yardstick_s", unit)
+        mark = f" † ({u * 1e3:.1f} ms)" if r.get("earlier_run") else ""
+        lines.append(f"| {name}{mark} | {r['grasps']} / {r['rounds']} "
+                     f"| {r['median_s']:.1f} ({r['median_s'] / u:.0f}) "
+                     f"| {r['p90_s']:.1f} | {r['search_median_s']:.2f} ({r['search_median_s'] / u:.0f}) "
                      f"| {r['hold_checks']} ({r['hold_s_median']:.1f}) | {cli_s} |")
+    if any(r.get("earlier_run") for r in results["rows"].values()):
+        lines += ["", "† A row of an earlier run (`--rows` re-measured the others), with that run's "
+                  "yardstick: its × column is over that."]
     lines += ["", "Per grasp: the wall time from one accepted grasp to the next, in-process (models built "
               "once), "
               "the hold checks of every candidate that passed the static checks included (their count and "

@@ -72,6 +72,10 @@ AIM_DAMPING = 1e-4  # m²: the aim's damping (joint steps in units of their rang
 POSTURE = (0.0, 0.5)  # a draw's joints, as fractions of the search's bounds
 ALIGNED_FRACTION = 0.5  # draws that put the object's longest axis across the pads
 CREASE_ANGLE = np.radians(5.0)  # a contact's surface normal this far off the fingertip's direction: an edge
+# A contact's surface turns this much within EDGE_PROBE of it: a feature edge there (a box's, a
+# rim; the fit keeps contacts off them, mesh.CREASE_EDGE_ANGLE). A coarse mesh's facets meet at
+# less (robosuite's can: 15° around its side), where SGI's re-centring stops a run instead.
+FEATURE_ANGLE = np.radians(30.0)
 FIT_GAP_TOLERANCE = 1e-4  # m: the largest fingertip gap a fit may leave (IK closes it exactly)
 HAND_QUERY = 0.01  # m: hand parts farther apart than this are not weighed by the fit
 SURFACE_POOL = 128  # surface points whose distances from the COM are the aimed spheres' radii
@@ -518,22 +522,23 @@ EDGE_PROBE = 1e-4  # m: a contact's chart must reach this far in every direction
 def _on_an_edge(charts, fingers, surface) -> str | None:
     """Why a contact sits on an edge of the surface (a cylinder's rim, a mesh's crease), or
     None. SGI moves every contact in its chart and re-centres the chart on it, so each chart
-    must reach ``EDGE_PROBE`` in every direction, and a chart rebuilt there, at its centre or at
-    the probes (``surface.local_chart``, as SGI's re-centring and a written scenario rebuild
-    it), must keep the chart's normal within ``CREASE_ANGLE``: a mesh facet's plane reaches past
-    the facet's border, where the surface turns (robosuite's bottle: a contact on the rim of its
-    bottom's recess read the wall's normal, and the ceiling's 1e-18 m away)."""
+    must reach ``EDGE_PROBE`` in every direction; rebuilt at its own centre
+    (``surface.local_chart``, as SGI's re-centring rebuilds it) it must keep its normal within
+    ``CREASE_ANGLE`` (on a mesh's edge the facet a chart takes can flip: robosuite's bottle, a
+    contact on the rim of its bottom's recess read the wall's normal, and the ceiling's 1e-18 m
+    away); and rebuilt at the probes, within ``FEATURE_ANGLE`` (a facet's plane reaches past
+    the facet's border, where the surface turns: robosuite's cube, a contact on a face's border)."""
     from .objects.charts import ChartError
 
     probes = ((0.0, 0.0), (EDGE_PROBE, 0.0), (-EDGE_PROBE, 0.0), (0.0, EDGE_PROBE), (0.0, -EDGE_PROBE))
     for finger, chart in zip(fingers, charts, strict=True):
-        for du, dv in probes:
+        for k, (du, dv) in enumerate(probes):
             try:
                 p_OC, R_OC = chart.frame(du, dv)
                 n_rebuilt = surface.local_chart(p_OC).frame(0.0, 0.0)[1][:, 2]
             except ChartError:
                 return f"the {finger} contact sits on an edge of the surface (its chart cannot move it on)"
-            if not n_rebuilt @ R_OC[:, 2] >= np.cos(CREASE_ANGLE):
+            if not n_rebuilt @ R_OC[:, 2] >= np.cos(CREASE_ANGLE if k == 0 else FEATURE_ANGLE):
                 turn = float(np.degrees(np.arccos(np.clip(n_rebuilt @ R_OC[:, 2], -1.0, 1.0))))
                 return (f"the {finger} contact sits on an edge of the surface (the surface's normal turns "
                         f"{turn:.3g}° within {EDGE_PROBE * 1e3:g} mm of it)")

@@ -304,6 +304,27 @@ def test_a_signal_at_any_moment_leaves_the_old_or_the_new_run_whole(tmp_path, de
     assert leftovers == []
 
 
+def test_an_interrupt_that_c_code_turned_into_another_error_exits_130(monkeypatch, capsys):
+    """A SIGTERM while numba loaded a cached kernel came out as "SystemError: CPUDispatcher(…)
+    returned a result with an exception set", a traceback and exit 1 (a clean CI run, the
+    signal at 2.5 s): an error whose causes or contexts hold a KeyboardInterrupt is the
+    interrupt, exit 130, and any other error is not."""
+    from sgi_drake import cli
+
+    def load(command):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise SystemError("CPUDispatcher(<function _forward>) returned a result with an exception set")  # noqa: B904 (as numba: the interrupt its context)
+
+    monkeypatch.setattr(cli, "_load_heavy_modules", load)
+    assert cli.main(["run", "x.yaml"]) == 130
+    assert capsys.readouterr().err.strip() == "sgi-drake: interrupted"
+    monkeypatch.setattr(cli, "_load_heavy_modules", lambda command: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        cli.main(["run", "x.yaml"])
+
+
 def test_a_second_run_into_a_busy_folder_is_refused(tmp_path):
     out = tmp_path / "cyl"
     old = _old_run(out)

@@ -75,6 +75,9 @@ def main(argv: list[str] | None = None) -> int:
         print("sgi-drake: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as err:
+        if _interrupted(err):  # an interrupt inside C code that re-raised it as another error
+            print("sgi-drake: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
         report = sys.modules.get("sgi_drake.report")
         if report is not None and isinstance(err, report.OutputError):  # an output path
             print(f"sgi-drake: {err}", file=sys.stderr)
@@ -84,6 +87,19 @@ def main(argv: list[str] | None = None) -> int:
         where = getattr(args, "scenario", None) or "the scenario"
         print(f"sgi-drake: {where}: its initial grasp is not valid: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+
+
+def _interrupted(err: BaseException) -> bool:
+    """Whether ``err`` came of an interrupt: a KeyboardInterrupt among its causes and
+    contexts (a SIGTERM while numba loads a cached kernel comes out as "SystemError:
+    CPUDispatcher(…) returned a result with an exception set", the interrupt its context)."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
 
 
 def run() -> None:
