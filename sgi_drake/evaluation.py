@@ -17,14 +17,14 @@ import numpy as np
 from .gfo import GfoResult, GfoSolver
 from .grasp import external_wrench, grasp_matrix
 from .hands.kinematics import FingerJacobians, HandKinematics, manipulability
-from .objects.charts import ChartError, chart_frames
+from .objects.charts import CREASE_ANGLE, ChartError, chart_frames
 
 # |τ| may exceed its limit by this fraction and still count as within it (the torque-
 # limited GFO puts active rows on the limit to ~1e-13).
 TORQUE_TOLERANCE = 1e-9
 # A contact normal that turns more than this between a contact's chart and the chart re-centred
-# on it has crossed an edge (init's CREASE_ANGLE): the new chart is another face's.
-RECENTER_MAX_TURN = np.radians(5.0)
+# on it has crossed an edge: the new chart is another face's.
+RECENTER_MAX_TURN = CREASE_ANGLE
 
 
 class GfoInfeasibleError(RuntimeError):

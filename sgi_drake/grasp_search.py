@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .grasp_fit import link_proxies
+from .objects.charts import CREASE_ANGLE, FEATURE_EDGE_ANGLE
 
 JOINT_MARGIN = 0.13  # rad: the search's joint bounds (what a found grasp keeps is ACCEPT_MARGIN)
 ACCEPT_MARGIN = 0.10  # rad: what a found grasp keeps from every joint limit
@@ -71,11 +72,10 @@ AIM_ITERATIONS = 6  # Newton steps aiming the pads at one centre
 AIM_DAMPING = 1e-4  # m²: the aim's damping (joint steps in units of their range)
 POSTURE = (0.0, 0.5)  # a draw's joints, as fractions of the search's bounds
 ALIGNED_FRACTION = 0.5  # draws that put the object's longest axis across the pads
-CREASE_ANGLE = np.radians(5.0)  # a contact's surface normal this far off the fingertip's direction: an edge
-# A contact's surface turns this much within EDGE_PROBE of it: a feature edge there (a box's, a
-# rim; the fit keeps contacts off them, mesh.CREASE_EDGE_ANGLE). A coarse mesh's facets meet at
-# less (robosuite's can: 15° around its side), where SGI's re-centring stops a run instead.
-FEATURE_ANGLE = np.radians(30.0)
+# CREASE_ANGLE (charts): a contact's surface normal this far off the fingertip's direction is an
+# edge. FEATURE_EDGE_ANGLE (charts): the surface turning this much within EDGE_PROBE of a contact
+# is a feature edge there; a coarse mesh's facets meet at less (robosuite's can: 15° around its
+# side), where SGI's re-centring stops a run instead.
 FIT_GAP_TOLERANCE = 1e-4  # m: the largest fingertip gap a fit may leave (IK closes it exactly)
 HAND_QUERY = 0.01  # m: hand parts farther apart than this are not weighed by the fit
 SURFACE_POOL = 128  # surface points whose distances from the COM are the aimed spheres' radii
@@ -526,7 +526,7 @@ def _on_an_edge(charts, fingers, surface) -> str | None:
     (``surface.local_chart``, as SGI's re-centring rebuilds it) it must keep its normal within
     ``CREASE_ANGLE`` (on a mesh's edge the facet a chart takes can flip: robosuite's bottle, a
     contact on the rim of its bottom's recess read the wall's normal, and the ceiling's 1e-18 m
-    away); and rebuilt at the probes, within ``FEATURE_ANGLE`` (a facet's plane reaches past
+    away); and rebuilt at the probes, within ``FEATURE_EDGE_ANGLE`` (a facet's plane reaches past
     the facet's border, where the surface turns: robosuite's cube, a contact on a face's border)."""
     from .objects.charts import ChartError
 
@@ -538,7 +538,7 @@ def _on_an_edge(charts, fingers, surface) -> str | None:
                 n_rebuilt = surface.local_chart(p_OC).frame(0.0, 0.0)[1][:, 2]
             except ChartError:
                 return f"the {finger} contact sits on an edge of the surface (its chart cannot move it on)"
-            if not n_rebuilt @ R_OC[:, 2] >= np.cos(CREASE_ANGLE if k == 0 else FEATURE_ANGLE):
+            if not n_rebuilt @ R_OC[:, 2] >= np.cos(CREASE_ANGLE if k == 0 else FEATURE_EDGE_ANGLE):
                 turn = float(np.degrees(np.arccos(np.clip(n_rebuilt @ R_OC[:, 2], -1.0, 1.0))))
                 return (f"the {finger} contact sits on an edge of the surface (the surface's normal turns "
                         f"{turn:.3g}° within {EDGE_PROBE * 1e3:g} mm of it)")

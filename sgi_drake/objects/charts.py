@@ -24,6 +24,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# A surface whose normal turns more than this between two charts a step apart has an edge
+# there (init's crease checks, SGI's re-centring).
+CREASE_ANGLE = np.radians(5.0)
+# Faces more than this apart meet at a feature edge (a box's, a rim), which init's fit keeps
+# contacts off. Coarse meshes of smooth objects have none (robosuite's lemon and sphere8, our
+# rock and bottle: facets at most 24° apart); boxes, a can's or cylinder's rims, robosuite's
+# hexagonal bottle have 57 to 482.
+FEATURE_EDGE_ANGLE = np.radians(30.0)
+
 
 def normalized(v):
     """v / ‖v‖ (generic scalar)."""

@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from ..jit import kernel
 from .cache import cache_roots, create_unique, usable_dir
-from .charts import FittedCharts, HeightFieldChart
+from .charts import FEATURE_EDGE_ANGLE, FittedCharts, HeightFieldChart
 from .mesh_file import (  # noqa: F401  (the reading's names, public here too)
     MAX_SCALE,
     MAX_TRIANGLES,
@@ -56,11 +56,6 @@ FACET_CUTS_MAX = 64  # a large triangle is cut into at most this many² pieces f
 BRUTE_FORCE_PIECES = 2048  # a mesh of up to this many pieces is searched whole, not through its tree
 TIE = 1e-12  # relative: squared distances this close are a tie between facets (see _facing)
 ROUGH_EXACT_BELOW = 0.02  # m: rough distances under this are computed exactly
-# An edge whose two faces' normals differ by more than this is a crease, a feature edge:
-# ``crease_distances`` measures how far a contact is from the nearest one. Coarse meshes of
-# smooth objects have none (robosuite's lemon and sphere8, our rock and bottle: facets at most
-# 24° apart); boxes, a can's or cylinder's rims, robosuite's hexagonal bottle have 57 to 482.
-CREASE_EDGE_ANGLE = math.radians(30.0)
 
 
 
@@ -368,13 +363,13 @@ def _facing(p, x, n):
 
 
 @kernel
-def _near_facet(p, idx, count, V, F, VF, FN, FC, FB):
+def _near_facet(p, idx, dist, count, V, F, VF, FN, FC, FB):
     """(squared distance, facet, point): the closest point to p on the triangles around its
-    4 nearest vertices ``idx`` (the usual answer; not always the closest facet of a coarse
+    4 nearest vertices ``idx`` (``dist`` away; the usual answer; not always the closest facet of a coarse
     mesh, whose large triangles may pass nearer p than their corners); the first vertex and one
     of its facets if all those are slivers."""
     n = min(4, count)
-    best, face, point, _ = _nearer_facet(p, idx, np.zeros(n), n, V, F, VF, FN, FC, FB, np.inf, 0.0)
+    best, face, point, _ = _nearer_facet(p, idx, dist, n, V, F, VF, FN, FC, FB, np.inf, 0.0)
     if face < 0:
         return best, VF[idx[0], 0], V[idx[0]].copy()
     return best, face, point
@@ -733,14 +728,14 @@ class MeshSurface(FittedCharts):
     def crease_distances(self, points_O: np.ndarray, cap: float,
                          normals_O: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(d (k,) [m], u (k, 3)): each surface point's distance from the nearest crease edge
-        (faces' normals over ``CREASE_EDGE_ANGLE`` apart) and the unit direction in which it
+        (faces' normals over ``charts.FEATURE_EDGE_ANGLE`` apart) and the unit direction in which it
         grows (from the edge's nearest point to the point; for a point on the edge, into the
         face whose outward normal is nearest −``normals_O`` (inward, (k, 3)) at right angles to
         the edge, or 0 without them); ``cap`` [m] and u = 0 where no crease is nearer than
         ``cap`` (a smooth mesh has none)."""
         if not hasattr(self, "_crease_a"):
             mesh = self.mesh
-            sharp = mesh.face_adjacency_angles > CREASE_EDGE_ANGLE
+            sharp = mesh.face_adjacency_angles > FEATURE_EDGE_ANGLE
             edges = mesh.face_adjacency_edges[sharp]
             self._crease_faces = mesh.face_adjacency[sharp]
             self._crease_a = self.vertices[edges[:, 0]]
@@ -808,8 +803,9 @@ class MeshSurface(FittedCharts):
         dist = np.atleast_1d(dist)
         idx = np.atleast_1d(idx).astype(np.int64, copy=False)
         count = int(np.isfinite(dist).sum())
-        near, near_face, near_foot = _near_facet(p, idx, count, self.vertices, self.faces, self.vertex_faces,
-                                                 self.face_normals, self._face_centres, self._face_bounds)
+        near, near_face, near_foot = _near_facet(p, idx, dist, count, self.vertices, self.faces,
+                                                 self.vertex_faces, self.face_normals, self._face_centres,
+                                                 self._face_bounds)
         # A facet nearer than the nearest vertices' (by more than rounding): the fit starts
         # there, with the vertices nearest that point.
         known = math.sqrt(near) * (1.0 - 1e-9)
