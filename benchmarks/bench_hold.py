@@ -17,11 +17,18 @@ benchmarks/hold.{json,md}. The committed study's histories are benchmarks/hold_r
 (every direction's 2 s history, 10 ms apart): ``gunzip -c benchmarks/hold_rows.jsonl.gz >
 results/bench/hold_rows.jsonl`` and ``--resume`` re-make the tables without simulating (for
 trying another verdict rule on them, ``hold.verdict``).
+
+``--time-step H`` holds the same grasps with the plant's step H instead of the library's
+(``hold.TIME_STEP``, 0.25 ms) and compares each direction's 2 s verdict with the committed
+study's (``--reference``, default benchmarks/hold_rows.jsonl.gz): whether a cheaper step gives
+the same verdicts. Writes results/bench/hold_step_<H in µs>.{json,md} (``--update``: also in
+benchmarks/), its histories in results/bench/hold_rows_<H in µs>.jsonl.
 """
 
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import sys
 import tempfile
@@ -58,15 +65,17 @@ def _scenario(entry: dict):
         Path(f.name).unlink()
 
 
-def hold_grasp(entry: dict, duration: float = REFERENCE_S) -> dict:
-    """The 6 directions of one grasp: per direction feasible, dropped, the history, wall s."""
+def hold_grasp(entry: dict, duration: float = REFERENCE_S, time_step: float | None = None) -> dict:
+    """The 6 directions of one grasp: per direction feasible, dropped, the history, wall s
+    (the plant's step ``time_step``, default the library's)."""
     from sgi_drake.evaluation import evaluate
-    from sgi_drake.hold import InfeasibleDirection, hold_check_directions
+    from sgi_drake.hold import TIME_STEP, InfeasibleDirection, hold_check_directions
 
     scenario = _scenario(entry)
     ev = evaluate(scenario)
     t0 = time.perf_counter()
-    reports = hold_check_directions(scenario, ev, "initial", 6, duration=duration, stop_when_decided=True)
+    reports = hold_check_directions(scenario, ev, "initial", 6, duration=duration, stop_when_decided=True,
+                                    time_step=TIME_STEP if time_step is None else time_step)
     wall = time.perf_counter() - t0
     out = []
     for r in reports:
@@ -105,8 +114,13 @@ def main() -> None:
                         help="every grasp's histories, one JSON line each, written as they come")
     parser.add_argument("--resume", action="store_true", help="keep the rows --rows has, run the rest")
     parser.add_argument("--update", action="store_true")
+    parser.add_argument("--time-step", type=float, default=None,
+                        help="hold with this plant step [s] and compare with --reference's verdicts")
+    parser.add_argument("--reference", type=Path, default=ROOT / "benchmarks" / "hold_rows.jsonl.gz")
     args = parser.parse_args()
     entries = json.loads(args.grasps.read_text())[: args.limit]
+    if args.time_step is not None:
+        return step_study(args, entries)
     args.rows.parent.mkdir(parents=True, exist_ok=True)
     rows = ([json.loads(line) for line in args.rows.read_text().splitlines()]
             if args.resume and args.rows.exists() else [])
@@ -136,6 +150,73 @@ def main() -> None:
                                                                          for d in r["directions"]]}
                                                        for r in rows]}
     write_results("hold", results, _table(results, rows, unit), args.update)
+
+
+def _read_rows(path: Path) -> list[dict]:
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "rt") as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def step_study(args, entries: list) -> None:
+    """``--time-step``: the grasp set held at another plant step, its 2 s verdicts against the
+    reference study's, and the wall time against the reference's, direction by direction."""
+    from functools import partial
+
+    reference = _read_rows(args.reference)[: len(entries)]
+    tag = f"{args.time_step * 1e6:.0f}us"
+    rows_path = ROOT / "results" / "bench" / f"hold_rows_{tag}.jsonl"
+    rows_path.parent.mkdir(parents=True, exist_ok=True)
+    rows = _read_rows(rows_path) if args.resume and rows_path.exists() else []
+    hold = partial(hold_grasp, duration=REFERENCE_S, time_step=args.time_step)
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool, \
+            open(rows_path, "a" if rows else "w") as out:
+        for k, row in enumerate(pool.map(hold, entries[len(rows):]), start=len(rows)):
+            rows.append(row)
+            out.write(json.dumps(row) + "\n")
+            out.flush()
+            print(f"{k + 1}/{len(entries)} {row['set']}: {row['wall_s']:.1f} s", flush=True)
+    study_s = time.perf_counter() - t0
+    unit = yardstick()
+    pairs = []  # (set, reference verdict, this step's verdict, reference wall, this wall)
+    for ref, row in zip(reference, rows, strict=True):
+        if ref["set"] != row["set"]:
+            raise SystemExit(f"--reference row {ref['set']!r} is not this set's {row['set']!r}")
+        for a, b in zip(ref["directions"], row["directions"], strict=True):
+            key = str(REFERENCE_S)
+            pairs.append((row["set"], prefix_verdicts(a)[key], prefix_verdicts(b)[key],
+                          a.get("wall_s", 0.0), b.get("wall_s", 0.0)))
+    held_ref = sum(p[1] for p in pairs)
+    held = sum(p[2] for p in pairs)
+    agree = sum(p[1] == p[2] for p in pairs)
+    only_here = sum(p[2] and not p[1] for p in pairs)
+    only_ref = sum(p[1] and not p[2] for p in pairs)
+    grasps_agree = sum(all(p[1] == p[2] for p in pairs[6 * i : 6 * i + 6]) for i in range(len(rows)))
+    wall_ref = sum(p[3] for p in pairs)
+    wall = sum(p[4] for p in pairs)
+    results = {"time_step_s": args.time_step, "reference": str(args.reference.relative_to(ROOT)),
+               "grasps": len(rows), "directions": len(pairs), "held_reference": held_ref, "held": held,
+               "agree": agree, "held_only_here": only_here, "held_only_at_reference": only_ref,
+               "grasps_all_directions_agree": grasps_agree, "wall_s": wall, "wall_reference_s": wall_ref,
+               "study_wall_s": study_s, "yardstick_cvxpy_gfo_s": unit,
+               "disagreements": [{"grasp": i // 6, "direction": i % 6, "set": p[0], "reference": p[1],
+                                  "here": p[2]} for i, p in enumerate(pairs) if p[1] != p[2]]}
+    text = "\n".join([
+        f"# The hold check at a plant step of {args.time_step * 1e3:g} ms against the library's "
+        f"0.25 ms (`python benchmarks/bench_hold.py --time-step {args.time_step:g}`)", "",
+        f"{len(rows)} grasps × 6 gravity directions = {len(pairs)} directions, each held 2 s as "
+        f"`hold --gravity-directions 6` does (stopped once out of bounds); the reference is "
+        f"`{results['reference']}` (the library's step).", "",
+        "| step | held | agree with 0.25 ms | held only here | held only at 0.25 ms "
+        "| grasps whose 6 verdicts all agree |",
+        "|---|---|---|---|---|---|",
+        f"| 0.25 ms | {held_ref} | {len(pairs)} | 0 | 0 | {len(rows)} |",
+        f"| {args.time_step * 1e3:g} ms | {held} | {agree} | {only_here} | {only_ref} | {grasps_agree} |", "",
+        f"Simulated wall time, all directions: {wall:.0f} s here, {wall_ref:.0f} s in the reference study "
+        f"(another run, so the ratio carries the machines' difference too); this run's yardstick, a cvxpy "
+        f"GFO re-solve: {unit * 1e3:.2f} ms.", ""])
+    write_results(f"hold_step_{tag}", results, text, args.update)
 
 
 def _table(results: dict, rows: list, unit: float) -> str:

@@ -39,13 +39,32 @@ class CollisionReport:
         return self.min_distance < margin or self.tip_penetration > self.tip_tolerance
 
 
+# check_near's movers beside the used fingers (0, 1, …): the palm and the object.
+PALM, OBJECT = -2, -1
+
+
+@dataclass
+class _NearPairs:
+    """check_near's reference: joints q, object pose X_HO, the weighed pairs then (finger or
+    None, id_A, id_B, distance), each pair's two movers (n, 2) and distances (n,) [m]."""
+
+    q: np.ndarray
+    X_HO: object
+    pairs: list
+    movers: np.ndarray
+    distances: np.ndarray
+
+
 class CollisionChecker:
     """Hand (palm welded at the world = H) and a free object posed at X_HO."""
 
-    def __init__(self, obj, query_distance: float = 0.05, hand=None, fingers=None):
+    def __init__(self, obj, query_distance: float = 0.05, hand=None, fingers=None,
+                 reach: tuple[float, float] | None = None):
         """``obj``: the scenario's ``ObjectSpec`` or its ``GraspedObject``; ``hand`` a
         ``hands.Hand`` (default the DLR/HIT II) and ``fingers`` the names of those in use (the
-        others stay at rest, and their tips count as links, not as touching fingertips)."""
+        others stay at rest, and their tips count as links, not as touching fingertips).
+        ``reach`` = (hand, finger) [m], ``HandKinematics.reach``: what ``check_near`` bounds
+        the motion of the hand's points with (without it, ``check_near`` is ``check``)."""
         from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
         from pydrake.systems.framework import DiagramBuilder
 
@@ -79,6 +98,13 @@ class CollisionChecker:
         self.query_distance = query_distance
         self._index = finger_position_indices(plant, self.fingers)
         self._rest = resting_fingers(plant, self.hand, self.fingers)
+        self.reach = reach
+        # The moving part of every geometry for check_near: the object, the palm (with the
+        # fingers at rest, fixed in H), or a used finger, by its index in ``fingers``.
+        used = {f.name: i for i, f in enumerate(self.fingers)}
+        self._mover = {g: (OBJECT if b == self.object_body.name() else used.get(self._finger_of.get(b), PALM))
+                       for g, b in self._body_of.items()}
+        self._near = None  # check_near's reference: the last configuration it queried in full
 
     def set_state(self, q: np.ndarray, X_HO) -> None:
         set_finger_positions(self.plant, self.plant_context, q, self.fingers, self._index, self._rest)
@@ -105,7 +131,82 @@ class CollisionChecker:
 
     def check(self, q: np.ndarray, X_HO) -> CollisionReport:
         """Signed distances at joints q (n,) with the object at X_HO (RigidTransform)."""
+        return self._report(*self._weighed_pairs(q, X_HO))
+
+    def check_near(self, q: np.ndarray, X_HO) -> CollisionReport:
+        """``check(q, X_HO)``, the same report, from a few pair queries instead of all pairs.
+
+        At its last full query (the reference) it keeps every weighed pair's distance d₀.
+        Since then no point of finger f moved more than m_f = reach_finger·Σ|Δq_f| and no
+        point of the object within reach of the hand (‖p_HP‖ ≤ reach_hand + query distance)
+        more than m_O = ‖t‖ + θ·(reach_hand + query distance), (θ, t) the rotation and
+        translation that take the object's old pose to its new one in H; so a pair's distance
+        is at least d₀ − m_A − m_B, and a pair farther than the query distance at the
+        reference at least the query distance − the largest such sum. Pairs are then queried
+        in the order of these bounds until the next bound is above the least distance found:
+        that least distance, the pair it belongs to and the fingertips' penetration are the
+        full query's. When the pairs left out could come closer than that, it queries all
+        pairs (a new reference)."""
+        if self.reach is None:
+            return self.check(q, X_HO)
+        q = np.asarray(q, float)
+        near = self._near
+        if near is not None:
+            report = self._check_from(near, q, X_HO)
+            if report is not None:
+                return report
         query, pairs = self._weighed_pairs(q, X_HO)
+        movers = np.array([(self._mover[a], self._mover[b]) for _, a, b, _ in pairs], dtype=int)
+        self._near = _NearPairs(q.copy(), X_HO, pairs, movers.reshape(-1, 2),
+                                np.array([d for *_, d in pairs]))
+        return self._report(query, pairs)
+
+    def _check_from(self, near: _NearPairs, q: np.ndarray, X_HO) -> CollisionReport | None:
+        """check_near from the reference ``near``, or None when a full query is needed."""
+        hand_reach, finger_reach = self.reach
+        reach = hand_reach + self.query_distance
+        X = X_HO.multiply(near.X_HO.inverse())  # the object's motion in H
+        theta = X.rotation().ToAngleAxis().angle()
+        moved = np.empty(len(self.fingers) + 2)  # [fingers…, palm, object]
+        dq = np.abs(q - near.q)
+        start = 0
+        for i, f in enumerate(self.fingers):
+            moved[i] = finger_reach * dq[start : start + f.num_joints].sum()
+            start += f.num_joints
+        moved[PALM] = 0.0
+        moved[OBJECT] = np.linalg.norm(X.translation()) + theta * reach
+        order = np.sort(moved)
+        farthest = self.query_distance - (order[-1] + order[-2])
+        if farthest <= 0.0:
+            return None
+        bounds = near.distances - moved[near.movers].sum(axis=1)
+        self.set_state(q, X_HO)
+        query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
+        checked = []
+        tips = [k for k, pair in enumerate(near.pairs) if pair[0] is not None and bounds[k] < 0.0]
+        for k in tips:  # a touching fingertip's overlap: only where it can be above zero
+            checked.append(self._pair(query, near.pairs[k]))
+        least = self.query_distance
+        for k in np.argsort(bounds):
+            if bounds[k] >= least:
+                break
+            if near.pairs[k][0] is None:
+                checked.append(self._pair(query, near.pairs[k]))
+                least = min(least, checked[-1][3])
+        if farthest < least:
+            return None  # a pair not in the reference's list could be the closest
+        return self._report(query, checked)
+
+    def _pair(self, query, pair):
+        """(finger, id_A, id_B, signed distance) of one pair, now (``_distances``' fallback)."""
+        tip, id_A, id_B, _ = pair
+        try:
+            distance = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
+        except RuntimeError:
+            distance = -self.query_distance
+        return tip, id_A, id_B, distance
+
+    def _report(self, query, pairs) -> CollisionReport:
         inspector = query.inspector()
         best = (self.query_distance, ("", ""))
         tip_penetration = 0.0

@@ -200,7 +200,7 @@ class GraspProblem:
         checker = self._checkers.get(query_distance)
         if checker is None:
             checker = CollisionChecker(self.scenario.object, query_distance=query_distance, hand=self.hand,
-                                       fingers=self.fingers)
+                                       fingers=self.fingers, reach=self.kinematics.reach())
             self._checkers[query_distance] = checker
         return checker
 

@@ -207,8 +207,12 @@ def _kinematic_sensitivity(problem, ev: Evaluation, frames: Frames | None = None
     dt, dd = target_derivatives(problem, ev.p, frames)
     jac = ev.jacobians
     dq = ik_derivative(jac, dt, ev.q, kin.ik_start, kin.slices)
-    dJ = contact_jacobian_derivative(jac, kin.radius, ev.directions, dq, dd, kin.slices)
-    dlogM = log_manipulability_derivative(jac.J_contact, dJ)
+    if jac.padded is not None and kin.chains is not None:  # compiled, from the chains' arrays
+        radii = np.broadcast_to(np.asarray(kin.radius, float), (len(jac.axes),))
+        dJ, dlogM = kin.chains.jacobian_derivative(*jac.padded, radii, ev.directions, dq, dd)
+    else:
+        dJ = contact_jacobian_derivative(jac, kin.radius, ev.directions, dq, dd, kin.slices)
+        dlogM = log_manipulability_derivative(jac.J_contact, dJ)
     dinvM = -ev.inv_manipulability * dlogM
     dQ = kin.joint_limit_gradient(ev.q) @ dq
     return dq, dinvM, dQ, dJ

@@ -142,25 +142,12 @@ class Sgi:
         self.delta = scenario.sgi.delta
         self.joint_margin = scenario.sgi.joint_margin
         self.collision_margin = scenario.sgi.collision_margin
-        self.reach = self.problem.kinematics.reach()
 
     # --- checks -----------------------------------------------------------------------
     def clearance(self, p, q) -> float:
-        return self.checker.check(q, object_pose_in_hand(p)).clearance
-
-    def _clearance_after(self, ev: Evaluation, ev_new: Evaluation, dp) -> float:
-        """The clearance at ev_new, or a lower bound when a motion bound vouches for it: no
-        point of the hand moves more than d = ‖Δp_xyz‖ + R_hand·Σ|Δrpy| + R_finger·Σ|Δq|
-        (the hand's reach from the wrist and a finger's from its joints, HandKinematics.reach;
-        the DLR/HIT II's description says 0.3 m and 0.12 m), so the clearance falls by at most
-        2d. The SceneGraph query runs when the bound comes within 2 mm of the margin."""
-        hand, finger = self.reach
-        d = (np.linalg.norm(dp[-6:-3]) + hand * np.abs(dp[-3:]).sum()
-             + finger * np.abs(ev_new.q - ev.q).sum())
-        bound = self.records[-1].min_collision_distance - 2 * d
-        if bound > self.collision_margin + 0.002:
-            return bound
-        return self.clearance(ev_new.p, ev_new.q)
+        """The clearance [m] at (p, q): SceneGraph's, from the pairs near enough to matter
+        (``CollisionChecker.check_near``: the same value as a query of all pairs)."""
+        return self.checker.check_near(q, object_pose_in_hand(p)).clearance
 
     def margin(self, q) -> float:
         return float(self.problem.kinematics.limit_margin(q).min())
@@ -427,7 +414,7 @@ class Sgi:
                 reasons.append(("solver_failure", str(err)))
             else:
                 q_trial = ev_new.q
-                clearance = self._clearance_after(ev, ev_new, dp)
+                clearance = self.clearance(ev_new.p, ev_new.q)
                 if self.margin(ev_new.q) < self.joint_margin:
                     reasons.append(("joint_limit", "every shortened step leaves the joint-limit margin"))
                 elif clearance < self.collision_margin:

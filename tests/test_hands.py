@@ -296,3 +296,32 @@ def test_the_closed_form_chains_give_the_plants_kinematics(name):
     broken = FingerChains(chains.fixed_R, chains.fixed_p, chains.axes[:, :, ::-1].copy(), chains.counts,
                           chains.p_DC, kin.couplings, [f.offset for f in kin.fingers], kin.slices)
     assert not broken.matches(kin)
+
+
+@pytest.mark.parametrize("name", ["dlr_hit_ii", "shadow"])
+def test_the_compiled_jacobian_derivative_is_the_numpy_one(name):
+    """``FingerChains.jacobian_derivative`` (compiled, the sensitivities' path) against the NumPy
+    ``contact_jacobian_derivative`` and ``log_manipulability_derivative`` (a Hessian einsum and
+    matrix inverses, written independently) at random joints, contact directions and
+    changes: dJ and d log M to 1e-13 relative, square and redundant fingers."""
+    from sgi_drake.hands.kinematics import (HandKinematics, contact_jacobian_derivative,
+                                            log_manipulability_derivative)
+
+    if name == "shadow":
+        pytest.importorskip("gymnasium_robotics")
+    kin = HandKinematics(load_hand(name))
+    rng = np.random.default_rng(11)
+    nf, m = len(kin.fingers), 9
+    for _ in range(5):
+        q = rng.uniform(kin.lower, kin.upper)
+        d = rng.normal(size=(nf, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        jac = kin.jacobians(q, d)
+        dq, dd = rng.normal(size=(kin.num_joints, m)), rng.normal(size=(nf, 3, m))
+        reference = contact_jacobian_derivative(jac, kin.radius, d, dq, dd, kin.slices)
+        dJ, dlogM = kin.chains.jacobian_derivative(*jac.padded, kin.radius, d, dq, dd)
+        for a, b in zip(reference, dJ, strict=True):
+            assert a.shape == b.shape
+            assert np.abs(a - b).max() <= 1e-13 * np.abs(a).max()
+        expected = log_manipulability_derivative(jac.J_contact, reference)
+        assert np.abs(dlogM - expected).max() <= 1e-13 * np.abs(expected).max()

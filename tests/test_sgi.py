@@ -186,3 +186,61 @@ def test_cost_figure_shows_true_z_in_paper_mode_and_says_when_nothing_ran():
     texts = [t.get_text() for t in fig.axes[0].texts]
     assert any(t.startswith("0 iterations: collision") for t in texts)
     plt.close(fig)
+
+
+@pytest.mark.parametrize("name", ["cylinder", "bottle"])
+def test_check_near_gives_the_full_querys_report(name):
+    """``CollisionChecker.check_near`` (a few pair queries, bounded by the motion since its last
+    full query) against ``check`` (SceneGraph's query of all pairs), the oracle: along a random
+    walk of the joints and the object pose from the scenario's grasp, small steps and jumps
+    that force new full queries, the least distance, its pair and the fingertips' penetration
+    are the same, to the last bit; most reports come from a few pairs."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from sgi_drake.evaluation import evaluate
+    from sgi_drake.sgi import object_pose_in_hand
+
+    s = _scenario(name)
+    checker = s.problem().collision_checker()
+    ev = evaluate(s)
+    rng = np.random.default_rng(3)
+    q, X = ev.q.copy(), object_pose_in_hand(ev.p)
+    full = 0
+    for k in range(120):
+        scale = 5.0 if k % 25 == 24 else 1.0  # now and then a jump past the bounds
+        q = q + rng.normal(0, 0.004 * scale, q.size)
+        X = RigidTransform(RollPitchYaw(rng.normal(0, 0.003 * scale, 3)), rng.normal(0, 4e-4 * scale, 3)) @ X
+        reference = checker._near
+        near, whole = checker.check_near(q, X), checker.check(q, X)
+        full += checker._near is not reference
+        assert (near.min_distance, near.pair, near.tip_penetration) == (
+            whole.min_distance, whole.pair, whole.tip_penetration), k
+    assert 5 <= full <= 60, full
+
+
+def test_a_fingers_motion_bound_holds_for_its_collision_geometry():
+    """check_near's bound: no point of a finger's collision geometry (the capsules, spheres and
+    boxes SceneGraph measures) moves more than reach_finger·Σ|Δq_f| over that finger's joints,
+    and the palm's and the resting fingers' geometry does not move."""
+    from sgi_drake.collision import PALM, _shape_grid
+
+    s = _scenario("cylinder")
+    checker = s.problem().collision_checker()
+    kin = s.problem().kinematics
+    finger_reach = checker.reach[1]
+    inspector = checker.scene_graph.model_inspector()
+    grids = [(g, checker._mover[g]) for g, b in checker._body_of.items()
+             if b != checker.object_body.name() and _shape_grid(inspector.GetShape(g), 6) is not None]
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = kin.lower + rng.uniform(0.1, 0.9, kin.num_joints) * (kin.upper - kin.lower)
+        dq = rng.normal(0, 0.05, kin.num_joints)
+        before, after = checker.hand_surfaces(q), checker.hand_surfaces(q + dq)
+        assert len(before) == len(grids)
+        for (_, mover), a, b in zip(grids, before, after, strict=True):
+            moved = np.linalg.norm(b - a, axis=0).max()
+            if mover == PALM:
+                assert moved == 0.0
+                continue
+            f = kin.slices[mover]
+            assert moved <= finger_reach * np.abs(dq[f]).sum(), (mover, moved)

@@ -82,6 +82,85 @@ def _forward(fixed_R, fixed_p, axes, counts, theta, p_DC, offsets):
     return R_HD, centers, axes_H, J_center, J_point
 
 
+@kernel
+def _jacobian_derivative(axes, J_point, counts, C, n_counts, starts, radii, directions, dq, dd):
+    """dJ (nf, 3, N, m) of the contact points' Jacobians in independent joints, and d log M (m,),
+    for m changes at once: dq (n, m) of the joints, dd (nf, 3, m) of the contact directions d
+    (in H). ``axes`` and ``J_point`` (nf, J, 3) are ``_forward``'s a_k and a_k × (P − o_k), C
+    (nf, J, N) the couplings (padded), ``starts`` each finger's first joint in q.
+
+    For a point fixed in the distal link, ∂J_k/∂θ_j = a_min(j,k) × J_max(j,k); moving the point
+    by δP adds a_k × δP, and the contact point moves in the distal link by r·(dd − ω × d),
+    ω = Σ a_j dθ_j. d log M = Σ_f tr(J_f⁺ dJ_f), J⁺ = J⁻¹ (square) or Jᵀ(JJᵀ)⁻¹."""
+    nf, J = axes.shape[0], axes.shape[1]
+    N, m = C.shape[2], dq.shape[1]
+    dJ = np.zeros((nf, 3, N, m))
+    dlogM = np.zeros(m)
+    dtheta = np.zeros((J, m))
+    dJp = np.zeros((3, J, m))
+    shift = np.zeros((3, m))
+    Jc = np.zeros((3, N))
+    for f in range(nf):
+        M, n, s = counts[f], n_counts[f], starts[f]
+        for k in range(M):  # dθ = C dq
+            for c in range(m):
+                acc = 0.0
+                for j in range(n):
+                    acc += C[f, k, j] * dq[s + j, c]
+                dtheta[k, c] = acc
+        dJp[:, :M, :] = 0.0
+        for k in range(M):
+            for j in range(M):
+                lo, hi = min(j, k), max(j, k)
+                ax, ay, az = axes[f, lo, 0], axes[f, lo, 1], axes[f, lo, 2]
+                bx, by, bz = J_point[f, hi, 0], J_point[f, hi, 1], J_point[f, hi, 2]
+                hx, hy, hz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+                for c in range(m):
+                    dJp[0, k, c] += hx * dtheta[j, c]
+                    dJp[1, k, c] += hy * dtheta[j, c]
+                    dJp[2, k, c] += hz * dtheta[j, c]
+        dx, dy, dz = directions[f, 0], directions[f, 1], directions[f, 2]
+        for c in range(m):
+            wx = wy = wz = 0.0
+            for j in range(M):
+                wx += axes[f, j, 0] * dtheta[j, c]
+                wy += axes[f, j, 1] * dtheta[j, c]
+                wz += axes[f, j, 2] * dtheta[j, c]
+            shift[0, c] = radii[f] * (dd[f, 0, c] - (wy * dz - wz * dy))
+            shift[1, c] = radii[f] * (dd[f, 1, c] - (wz * dx - wx * dz))
+            shift[2, c] = radii[f] * (dd[f, 2, c] - (wx * dy - wy * dx))
+        for k in range(M):
+            ax, ay, az = axes[f, k, 0], axes[f, k, 1], axes[f, k, 2]
+            for c in range(m):
+                sx, sy, sz = shift[0, c], shift[1, c], shift[2, c]
+                dJp[0, k, c] += ay * sz - az * sy
+                dJp[1, k, c] += az * sx - ax * sz
+                dJp[2, k, c] += ax * sy - ay * sx
+        for i in range(3):  # dJ_f = dJp C, and J_f = J_point C
+            for j in range(n):
+                acc = 0.0
+                for k in range(M):
+                    acc += J_point[f, k, i] * C[f, k, j]
+                Jc[i, j] = acc
+                for c in range(m):
+                    acc = 0.0
+                    for k in range(M):
+                        acc += dJp[i, k, c] * C[f, k, j]
+                    dJ[f, i, j, c] = acc
+        A = np.ascontiguousarray(Jc[:, :n])
+        if n == 3:
+            inverse = np.linalg.inv(A)  # (n, 3)
+        else:
+            inverse = np.ascontiguousarray(A.T) @ np.linalg.inv(A @ np.ascontiguousarray(A.T))
+        for c in range(m):
+            acc = 0.0
+            for i in range(3):
+                for j in range(n):
+                    acc += inverse[j, i] * dJ[f, i, j, c]
+            dlogM[c] += acc
+    return dJ, dlogM
+
+
 class FingerChains:
     """The used fingers' chains as arrays for ``_forward``; ``theta(q)`` maps the independent
     joints q to the padded plant joint angles (couplings and offsets applied)."""
@@ -99,6 +178,22 @@ class FingerChains:
             self._b[f * J : f * J + m] = c
         self._shape = (nf, J)
         self._zero = np.zeros((nf, 3))
+        n_max = max(C.shape[1] for C in couplings)
+        self.couplings = np.zeros((nf, J, n_max))  # padded, for _jacobian_derivative
+        for f, C in enumerate(couplings):
+            self.couplings[f, : C.shape[0], : C.shape[1]] = C
+        self.n_counts = np.array([C.shape[1] for C in couplings], dtype=np.int64)
+        self.starts = np.array([s.start for s in slices], dtype=np.int64)
+
+    def jacobian_derivative(self, axes_H, J_point, radii, directions, dq, dd):
+        """(dJ_f (3, n_f, m) per finger, d log M (m,)): ``_jacobian_derivative`` at the axes and
+        point Jacobian columns (nf, J, 3) that ``forward`` gave."""
+        dJ, dlogM = _jacobian_derivative(axes_H, J_point, self.counts, self.couplings, self.n_counts,
+                                         self.starts, np.ascontiguousarray(radii, dtype=float),
+                                         np.ascontiguousarray(directions, dtype=float),
+                                         np.ascontiguousarray(dq, dtype=float),
+                                         np.ascontiguousarray(dd, dtype=float))
+        return [dJ[f, :, :n] for f, n in enumerate(self.n_counts)], dlogM
 
     def theta(self, q: np.ndarray) -> np.ndarray:
         return (self._A @ q + self._b).reshape(self._shape)

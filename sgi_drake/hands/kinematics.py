@@ -54,6 +54,7 @@ class FingerJacobians:
     J_point: list
     couplings: list
     J_center_plant: list
+    padded: tuple | None = None  # the chains' (axes, J_point) (nf, J, 3), when they answered
 
     @property
     def J_contact(self) -> list:
@@ -227,7 +228,8 @@ class HandKinematics:
             J_point.append(J_point_all[f, :m].T)
             J_plant.append(J_center_all[f, :m].T)
             J_center.append(J_plant[-1] @ C)
-        return FingerJacobians(centers, J_center, axes, J_point, list(self.couplings), J_plant)
+        return FingerJacobians(centers, J_center, axes, J_point, list(self.couplings), J_plant,
+                               (axes_H, J_point_all))
 
     # --- inverse kinematics ---------------------------------------------------------
     def solve_ik(self, targets: np.ndarray, q0: np.ndarray, tol: float = 1e-13,
@@ -440,6 +442,11 @@ def contact_jacobian_derivative(jac: FingerJacobians, radii, directions: np.ndar
     link; moving the point by δP (in H) adds a_k × δP. The contact point moves within
     the distal link by r·dd − ω × r·d, with ω = Σ a_j dq_j.
     """
+    return _contact_jacobian_derivative(jac, radii, directions, dq, d_directions, slices)
+
+
+def _contact_jacobian_derivative(jac: FingerJacobians, radii, directions, dq, d_directions, slices) -> list:
+    """``contact_jacobian_derivative`` in NumPy (the reference of the chains' compiled one)."""
     out = []
     radii = np.broadcast_to(np.asarray(radii, float), (len(jac.axes),))
     for f, (a, J, C) in enumerate(zip(jac.axes, jac.J_point, jac.couplings, strict=True)):
