@@ -457,6 +457,62 @@ def scaled_problem(G, w):
     return Gs, ws, force, length
 
 
+@kernel
+def sensitivity(f, lam, mu, G, friction, states, dG, ill_conditioned):
+    """``sensitivities.gfo_sensitivity``'s linear algebra: (df (3nc, 2nc), dλ (6, 2nc), dμ (nc, 2nc),
+    κ₁, ill conditioned?) from ∂G_i/∂(u_i, v_i) ``dG`` (nc, 2, 6, 3), K dx = −∂r with the active
+    set ``states`` held (when κ₁ > ``ill_conditioned`` the derivatives are left at zero: the
+    caller solves in least squares)."""
+    nc = friction.size
+    m = 2 * nc
+    force_indices, active = _layout(states)
+    K = _matrix(_pack(f, lam, mu, force_indices, active), G, friction, force_indices, active)
+    A, piv, singular = _lu(K)
+    condition = _condition(K, A, piv, singular)
+    n_f = force_indices.size
+    dr = np.zeros((K.shape[0], m))
+    for k in range(n_f):  # ∂(Gᵀλ) on the loaded rows
+        i, c = force_indices[k] // 3, force_indices[k] % 3
+        for j in range(2):
+            acc = 0.0
+            for r in range(6):
+                acc += dG[i, j, r, c] * lam[r]
+            dr[k, 2 * i + j] = acc
+    for r in range(6):  # ∂G f
+        for i in range(nc):
+            for j in range(2):
+                acc = 0.0
+                for c in range(3):
+                    acc += dG[i, j, r, c] * f[3 * i + c]
+                dr[n_f + r, 2 * i + j] = acc
+    df = np.zeros((3 * nc, m))
+    dlam = np.zeros((6, m))
+    dmu = np.zeros((nc, m))
+    if not condition <= ill_conditioned:
+        return df, dlam, dmu, condition, True
+    for col in range(m):
+        dx = _lu_solve(A, piv, dr[:, col])
+        for k in range(n_f):
+            df[force_indices[k], col] = -dx[k]
+        for r in range(6):
+            dlam[r, col] = -dx[n_f + r]
+        for k in range(active.size):
+            dmu[active[k], col] = -dx[n_f + 6 + k]
+    for i in range(nc):  # a contact at the apex: μ_i = (G_iᵀλ)_n / μ
+        if states[i] == _ZERO:
+            for col in range(m):
+                acc = 0.0
+                for r in range(6):
+                    acc += G[r, 3 * i + 2] * dlam[r, col]
+                dmu[i, col] = acc / friction[i]
+            for j in range(2):
+                acc = 0.0
+                for r in range(6):
+                    acc += dG[i, j, r, 2] * lam[r]
+                dmu[i, 2 * i + j] += acc / friction[i]
+    return df, dlam, dmu, condition, False
+
+
 def codes(states) -> np.ndarray:
     return np.array([STATE_CODES[s] for s in states], dtype=np.int64)
 

@@ -145,6 +145,15 @@ def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None, frames: Frames |
     uv, _, _ = split_parameters(np.asarray(p, dtype=float))
     dG = grasp_matrix_derivatives(frame_derivatives(problem.charts, uv) if frames is None else frames)
     G = problem.grasp_matrix(p) if G is None else G
+    if getattr(problem.gfo, "compiled", False):
+        from . import kkt_compiled
+
+        df, dlam, dmu, condition, least_squares = kkt_compiled.sensitivity(
+            np.ascontiguousarray(f, dtype=float).reshape(-1), np.asarray(lam, dtype=float),
+            np.asarray(mu, dtype=float), np.ascontiguousarray(G, dtype=float), problem.friction,
+            kkt_compiled.codes(active_set.states), dG, ILL_CONDITIONED)
+        if not least_squares:
+            return df, dlam, dmu, condition, least_squares
     K = kkt_matrix(f, lam, mu, G, problem.friction, active_set)
     m = 2 * nc
     contact = np.repeat(np.arange(nc), 2)  # column 2i + k belongs to contact i

@@ -192,3 +192,31 @@ def test_chained_derivatives_equal_autodiff_through_everything(scenario):
     dt, dd = target_derivatives(problem, ev.p)
     np.testing.assert_allclose(dt, ExtractGradient(t_ad.reshape(-1)).reshape(5, 3, 16), rtol=0, atol=1e-13)
     np.testing.assert_allclose(dd, ExtractGradient(d_ad.reshape(-1)).reshape(5, 3, 16), rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("state", [ACTIVE, INACTIVE, ZERO_FORCE])
+def test_the_compiled_gfo_sensitivity_is_the_numpy_one(state):
+    """``gfo_sensitivity``'s compiled linear algebra (``kkt_compiled.sensitivity``: its own K, LU
+    and condition estimate) against the NumPy path (``kkt_matrix``, LAPACK's LU and dgecon) at
+    grasps with a contact in each state: the derivatives to 1e-12 relative, κ₁ within 3×
+    (both are estimates of the 1-norm condition)."""
+    from sgi_drake.evaluation import split_parameters
+    from sgi_drake.sensitivities import frame_derivatives, gfo_sensitivity
+
+    scenario = load_scenario(DIAGRAMS / "cylinder.yaml")
+    p = scenario.initial_parameters if state == ACTIVE else _find_grasp_with_state(scenario, state)
+    problem = scenario.problem()
+    ev = problem.evaluate(p)
+    assert state in ev.gfo.contacts
+    f, lam, mu, active = ev.forces_local.reshape(-1), ev.lam, ev.mu, ev.gfo.active_set
+    frames = frame_derivatives(problem.charts, split_parameters(ev.p)[0])
+    compiled = gfo_sensitivity(problem, ev.p, f, lam, mu, active, ev.G, frames)
+    problem.gfo.compiled = False
+    try:
+        reference = gfo_sensitivity(problem, ev.p, f, lam, mu, active, ev.G, frames)
+    finally:
+        problem.gfo.compiled = True
+    for a, b in zip(compiled[:3], reference[:3], strict=True):
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+    assert compiled[4] is reference[4] is False
+    assert reference[3] / 3 <= compiled[3] <= 3 * reference[3]
