@@ -219,11 +219,12 @@ def summary(result, verification: dict | None = None, scenario=None) -> dict:
 
 
 def verify_final(scenario, result) -> dict:
-    """Re-solve GFO and IK at the final p from scratch (a new model, cold start) and
-    compare with the logged final state."""
+    """Re-solve GFO and IK at the final p from scratch (a new problem: its own GFO program,
+    cold start; IK from the scenario's first guess) and compare with the logged final state.
+    The hand's kinematics, a pure function of q, is the run's (building it parses the hand)."""
     from .evaluation import GraspProblem
 
-    fresh = GraspProblem(scenario).evaluate(result.final.p)
+    fresh = GraspProblem(scenario, scenario.problem().kinematics).evaluate(result.final.p)
     last = result.records[-1]
     return {
         "z_error": abs(fresh.z - result.final.z),

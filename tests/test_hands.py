@@ -325,3 +325,33 @@ def test_the_compiled_jacobian_derivative_is_the_numpy_one(name):
             assert np.abs(a - b).max() <= 1e-13 * np.abs(a).max()
         expected = log_manipulability_derivative(jac.J_contact, reference)
         assert np.abs(dlogM - expected).max() <= 1e-13 * np.abs(expected).max()
+
+
+def test_the_compiled_newton_ik_is_the_numpy_one():
+    """``FingerChains.newton_ik`` (compiled, every finger square) against HandKinematics' NumPy
+    Newton (the same chains' Jacobians, batched LAPACK solves), the same iteration: from the same
+    start, reachable targets (random joint angles' centres) give the same joints to 1e-12 rad
+    and remaining distances below the tolerance, targets out of reach the same distances to
+    1e-12 m after the same iterations."""
+    from sgi_drake.hands.kinematics import HandKinematics
+
+    kin = HandKinematics(load_hand("dlr_hit_ii"))
+    chains = kin.chains
+    assert chains.square
+    rng = np.random.default_rng(13)
+    for far in (0.0, 0.0, 0.0, 0.05):
+        q_true = rng.uniform(kin.lower, kin.upper)
+        targets = kin.centers(q_true) + far * rng.normal(size=(5, 3))
+        q0 = np.clip(q_true + rng.normal(0, 0.2, q_true.size), kin.lower, kin.upper)
+        compiled = chains.newton_ik(targets, q0, 1e-13, 40)
+        chains.square = False  # HandKinematics' NumPy iteration on the same chains
+        try:
+            reference = kin.newton_ik(targets, q0, 1e-13, 40)
+        finally:
+            chains.square = True
+        assert np.abs(compiled[0] - reference[0]).max() <= 1e-12
+        np.testing.assert_allclose(compiled[1], reference[1], rtol=0, atol=1e-12)
+        if far == 0.0:
+            assert compiled[1].max() <= 1e-13
+        else:
+            assert compiled[1].max() > 1e-6  # some out of reach (the others may still reach)

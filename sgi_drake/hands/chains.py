@@ -161,6 +161,67 @@ def _jacobian_derivative(axes, J_point, counts, C, n_counts, starts, radii, dire
     return dJ, dlogM
 
 
+@kernel
+def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, targets, q0, tol,
+               max_iterations):
+    """``HandKinematics.newton_ik`` for fingers of 3 independent joints each: Newton on every
+    finger whose sphere centre is farther than ``tol`` from its target, its step scaled to at
+    most 0.3 rad. Returns (q, each finger's remaining distance, ok); ok is False when a
+    finger's Jacobian was singular (the caller then runs the NumPy iteration)."""
+    nf, J = axes.shape[0], axes.shape[1]
+    q = q0.copy()
+    zero = np.zeros((nf, 3))
+    err = np.full(nf, np.inf)
+    Jc = np.empty((3, 3))
+    converged = False
+    for _ in range(max_iterations):
+        theta = (A @ q + b).reshape((nf, J))
+        _, centers, _, J_center, _ = _forward(fixed_R, fixed_p, axes, counts, theta, p_DC, zero)
+        worst = 0.0
+        for f in range(nf):
+            e = 0.0
+            for i in range(3):
+                e += (centers[f, i] - targets[f, i]) ** 2
+            err[f] = np.sqrt(e)
+            worst = max(worst, err[f])
+        if worst <= tol:
+            converged = True
+            break
+        q_new = q.copy()
+        for f in range(nf):
+            if not err[f] > tol:
+                continue
+            for i in range(3):
+                for j in range(3):
+                    acc = 0.0
+                    for k in range(counts[f]):
+                        acc += J_center[f, k, i] * C[f, k, j]
+                    Jc[i, j] = acc
+            det = (Jc[0, 0] * (Jc[1, 1] * Jc[2, 2] - Jc[1, 2] * Jc[2, 1])
+                   - Jc[0, 1] * (Jc[1, 0] * Jc[2, 2] - Jc[1, 2] * Jc[2, 0])
+                   + Jc[0, 2] * (Jc[1, 0] * Jc[2, 1] - Jc[1, 1] * Jc[2, 0]))
+            if det == 0.0 or not np.isfinite(det):
+                return q, err, False
+            step = np.linalg.solve(Jc, centers[f] - targets[f])
+            biggest = max(np.abs(step).max(), 1e-300)
+            scale = min(1.0, 0.3 / biggest)
+            for j in range(3):
+                q_new[starts[f] + j] = q[starts[f] + j] - step[j] * scale
+        if not np.all(np.isfinite(q_new)):
+            converged = True  # as the NumPy iteration: stop, err from the last evaluation
+            break
+        q = q_new
+    if not converged:
+        theta = (A @ q + b).reshape((nf, J))
+        _, centers, _, _, _ = _forward(fixed_R, fixed_p, axes, counts, theta, p_DC, zero)
+        for f in range(nf):
+            e = 0.0
+            for i in range(3):
+                e += (centers[f, i] - targets[f, i]) ** 2
+            err[f] = np.sqrt(e)
+    return q, err, True
+
+
 class FingerChains:
     """The used fingers' chains as arrays for ``_forward``; ``theta(q)`` maps the independent
     joints q to the padded plant joint angles (couplings and offsets applied)."""
@@ -184,6 +245,18 @@ class FingerChains:
             self.couplings[f, : C.shape[0], : C.shape[1]] = C
         self.n_counts = np.array([C.shape[1] for C in couplings], dtype=np.int64)
         self.starts = np.array([s.start for s in slices], dtype=np.int64)
+        self.square = bool(np.all(self.n_counts == 3))
+
+    def newton_ik(self, targets: np.ndarray, q: np.ndarray, tol: float, max_iterations: int):
+        """(q, remaining distances) of ``_newton_ik``, or None when the fingers are not all of
+        3 independent joints or a Jacobian was singular (then HandKinematics' NumPy Newton)."""
+        if not self.square:
+            return None
+        q, err, ok = _newton_ik(self.fixed_R, self.fixed_p, self.axes, self.counts, self.p_DC, self._A,
+                                self._b, self.couplings, self.n_counts, self.starts,
+                                np.ascontiguousarray(targets, dtype=float), np.asarray(q, dtype=float),
+                                float(tol), int(max_iterations))
+        return (q, err) if ok else None
 
     def jacobian_derivative(self, axes_H, J_point, radii, directions, dq, dd):
         """(dJ_f (3, n_f, m) per finger, d log M (m,)): ``_jacobian_derivative`` at the axes and

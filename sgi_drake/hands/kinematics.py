@@ -259,6 +259,11 @@ class HandKinematics:
         """Newton on each finger from q; returns q and each finger's remaining distance
         (a redundant finger's counts its distance from optimality too, in m·rad⁻¹ units of
         its null-space residual times 0.1 m)."""
+        if self.chains is not None:  # compiled, when every finger is square
+            done = self.chains.newton_ik(targets, q, tol, max_iterations)
+            if done is not None:
+                self.set(done[0])  # the plant's context at the answer, as below
+                return done
         q = q.copy()
         nc = len(self.fingers)
         err = np.full(nc, np.inf)
