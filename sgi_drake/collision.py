@@ -1,5 +1,13 @@
 """Collision checks with real geometry: SceneGraph signed distances between the hand's
-links and between hand and object, with the hand frame H as the world frame."""
+links and between hand and object, with the hand frame H as the world frame.
+
+Capsule–capsule distances are computed here, in closed form, not taken from SceneGraph: for
+that pair Drake 1.51 goes through FCL's GJK, whose answers along SGI runs of the DLR/HIT II
+were up to 16 mm too large (a pair of proximal links 2.87 mm apart reported at 18.9 mm, and
+so left out of a query with a 1 cm limit; 27 % of the pairs within 2 cm off by more than
+1 µm). The distance of two capsules is that of their segments minus both radii, exact, with
+the segments' closest points as in Ericson, Real-Time Collision Detection, §5.1.9.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .hands.kinematics import finger_position_indices, resting_fingers, set_finger_positions
+from .jit import kernel
 from .models import add_hand, add_object, make_parser
 from .objects.spec import MESH_TIP_TOLERANCE, TIP_TOLERANCE, build_object  # noqa: F401  (their old home)
 
@@ -39,20 +48,61 @@ class CollisionReport:
         return self.min_distance < margin or self.tip_penetration > self.tip_tolerance
 
 
+@kernel
+def _capsule_distances(centers, axes, halves, radii, pairs):
+    """Signed distances (n,) [m] of capsule pairs (n, 2) (indices): capsule k is the segment
+    centers[k] ± halves[k]·axes[k] (axes unit) thickened by radii[k]. The segments' closest
+    points minimise a convex quadratic over [0, 1]²: the unclamped minimiser clamped on one
+    segment, the other's parameter from it, clamped and the first recomputed (parallel
+    segments: any point of the first, s = 0)."""
+    n = pairs.shape[0]
+    out = np.empty(n)
+    for k in range(n):
+        i, j = pairs[k, 0], pairs[k, 1]
+        d1 = 2.0 * halves[i] * axes[i]
+        d2 = 2.0 * halves[j] * axes[j]
+        p1 = centers[i] - 0.5 * d1
+        p2 = centers[j] - 0.5 * d2
+        r = p1 - p2
+        a, e, f = d1 @ d1, d2 @ d2, d2 @ r
+        if a <= 1e-300 and e <= 1e-300:
+            s = t = 0.0
+        elif a <= 1e-300:
+            s, t = 0.0, min(max(f / e, 0.0), 1.0)
+        else:
+            c = d1 @ r
+            if e <= 1e-300:
+                s, t = min(max(-c / a, 0.0), 1.0), 0.0
+            else:
+                b = d1 @ d2
+                denom = a * e - b * b
+                s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-14 * a * e else 0.0
+                t = (b * s + f) / e
+                if t < 0.0:
+                    s, t = min(max(-c / a, 0.0), 1.0), 0.0
+                elif t > 1.0:
+                    s, t = min(max((b - c) / a, 0.0), 1.0), 1.0
+        gap = r + s * d1 - t * d2
+        out[k] = np.sqrt(gap @ gap) - radii[i] - radii[j]
+    return out
+
+
 # check_near's movers beside the used fingers (0, 1, …): the palm and the object.
 PALM, OBJECT = -2, -1
 
 
 @dataclass
 class _NearPairs:
-    """check_near's reference: joints q, object pose X_HO, the weighed pairs then (finger or
-    None, id_A, id_B, distance), each pair's two movers (n, 2) and distances (n,) [m]."""
+    """check_near's state: joints q, object pose X_HO, the weighed pairs of its last full query
+    (finger or None, id_A, id_B, distance), each pair's two movers (n, 2), lower bounds of their
+    distances at (q, X_HO) (n,) and of every other pair's, ``farthest`` [m]."""
 
     q: np.ndarray
     X_HO: object
     pairs: list
     movers: np.ndarray
     distances: np.ndarray
+    farthest: float
 
 
 class CollisionChecker:
@@ -99,12 +149,21 @@ class CollisionChecker:
         self._index = finger_position_indices(plant, self.fingers)
         self._rest = resting_fingers(plant, self.hand, self.fingers)
         self.reach = reach
+        self._capsules = _Capsules.of(inspector, self._weighed)
         # The moving part of every geometry for check_near: the object, the palm (with the
         # fingers at rest, fixed in H), or a used finger, by its index in ``fingers``.
         used = {f.name: i for i, f in enumerate(self.fingers)}
         self._mover = {g: (OBJECT if b == self.object_body.name() else used.get(self._finger_of.get(b), PALM))
                        for g, b in self._body_of.items()}
-        self._near = None  # check_near's reference: the last configuration it queried in full
+        self._near = None  # check_near's state (_NearPairs)
+        self.full_queries = self.pair_queries = 0  # check_near's counts of each kind of query
+
+    def _weighed(self, id_A, id_B) -> bool:
+        """Whether the checks weigh the pair: hand–object, or links of different fingers (or a
+        finger's and the palm's)."""
+        a, b = self._body_of[id_A], self._body_of[id_B]
+        obj = self.object_body.name()
+        return obj in (a, b) or self._finger_of.get(a, "palm") != self._finger_of.get(b, "palm")
 
     def set_state(self, q: np.ndarray, X_HO) -> None:
         set_finger_positions(self.plant, self.plant_context, q, self.fingers, self._index, self._rest)
@@ -136,17 +195,16 @@ class CollisionChecker:
     def check_near(self, q: np.ndarray, X_HO) -> CollisionReport:
         """``check(q, X_HO)``, the same report, from a few pair queries instead of all pairs.
 
-        At its last full query (the reference) it keeps every weighed pair's distance d₀.
-        Since then no point of finger f moved more than m_f = reach_finger·Σ|Δq_f| and no
-        point of the object within reach of the hand (‖p_HP‖ ≤ reach_hand + query distance)
-        more than m_O = ‖t‖ + θ·(reach_hand + query distance), (θ, t) the rotation and
-        translation that take the object's old pose to its new one in H; so a pair's distance
-        is at least d₀ − m_A − m_B, and a pair farther than the query distance at the
-        reference at least the query distance − the largest such sum. Pairs are then queried
-        in the order of these bounds until the next bound is above the least distance found:
-        that least distance, the pair it belongs to and the fingertips' penetration are the
-        full query's. When the pairs left out could come closer than that, it queries all
-        pairs (a new reference)."""
+        It keeps a lower bound of every weighed pair's distance at the configuration it last
+        saw (exact at a full query), and of all other pairs' (the query distance). Since then
+        no point of finger f moved more than m_f = reach_finger·Σ|Δq_f| and no point of the
+        object within reach of the hand (‖p_HP‖ ≤ reach_hand + query distance) more than
+        m_O = ‖t‖ + θ·(reach_hand + query distance), (θ, t) the rotation and translation that
+        take the object's old pose to its new one in H; so a pair's distance fell by at most
+        m_A + m_B. Pairs are queried in the order of their bounds until the next bound is above
+        the least distance found: that least distance, its pair and the fingertips'
+        penetration are a full query's. The queried pairs' bounds become their distances.
+        When the pairs left out could come closer than the least found, it queries all pairs."""
         if self.reach is None:
             return self.check(q, X_HO)
         q = np.asarray(q, float)
@@ -155,10 +213,11 @@ class CollisionChecker:
             report = self._check_from(near, q, X_HO)
             if report is not None:
                 return report
+        self.full_queries += 1
         query, pairs = self._weighed_pairs(q, X_HO)
         movers = np.array([(self._mover[a], self._mover[b]) for _, a, b, _ in pairs], dtype=int)
         self._near = _NearPairs(q.copy(), X_HO, pairs, movers.reshape(-1, 2),
-                                np.array([d for *_, d in pairs]))
+                                np.array([d for *_, d in pairs]), self.query_distance)
         return self._report(query, pairs)
 
     def _check_from(self, near: _NearPairs, q: np.ndarray, X_HO) -> CollisionReport | None:
@@ -176,30 +235,37 @@ class CollisionChecker:
         moved[PALM] = 0.0
         moved[OBJECT] = np.linalg.norm(X.translation()) + theta * reach
         order = np.sort(moved)
-        farthest = self.query_distance - (order[-1] + order[-2])
+        farthest = near.farthest - (order[-1] + order[-2])
         if farthest <= 0.0:
             return None
         bounds = near.distances - moved[near.movers].sum(axis=1)
         self.set_state(q, X_HO)
         query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         checked = []
-        tips = [k for k, pair in enumerate(near.pairs) if pair[0] is not None and bounds[k] < 0.0]
-        for k in tips:  # a touching fingertip's overlap: only where it can be above zero
-            checked.append(self._pair(query, near.pairs[k]))
+        for k, pair in enumerate(near.pairs):  # a touching fingertip's overlap, where it can be > 0
+            if pair[0] is not None and bounds[k] < 0.0:
+                checked.append(self._pair(query, pair))
+                bounds[k] = checked[-1][3]
         least = self.query_distance
         for k in np.argsort(bounds):
             if bounds[k] >= least:
                 break
             if near.pairs[k][0] is None:
                 checked.append(self._pair(query, near.pairs[k]))
-                least = min(least, checked[-1][3])
+                bounds[k] = checked[-1][3]
+                least = min(least, bounds[k])
         if farthest < least:
-            return None  # a pair not in the reference's list could be the closest
+            return None  # a pair not in the list could be the closest
+        self._near = _NearPairs(q.copy(), X_HO, near.pairs, near.movers, bounds, farthest)
         return self._report(query, checked)
 
     def _pair(self, query, pair):
         """(finger, id_A, id_B, signed distance) of one pair, now (``_distances``' fallback)."""
         tip, id_A, id_B, _ = pair
+        self.pair_queries += 1
+        k = self._capsules.index.get((id_A, id_B))
+        if k is not None:
+            return tip, id_A, id_B, self._capsules.distance(query, k)
         try:
             distance = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
         except RuntimeError:
@@ -248,25 +314,82 @@ class CollisionChecker:
         return out
 
     def _distances(self, query):
-        """(id_A, id_B, signed distance) of the pairs closer than the query distance.
+        """(id_A, id_B, signed distance) of the pairs closer than the query distance, the
+        capsule pairs' in closed form (module notes).
 
         Drake's batch query throws for some deeply penetrating pairs (capsule–cylinder
         in libccd); then each pair is asked alone, and a pair that still throws counts
         as penetrating by the query distance (conservative)."""
+        capsules = self._capsules
         try:
-            return [(p.id_A, p.id_B, p.distance)
-                    for p in query.ComputeSignedDistancePairwiseClosestPoints(self.query_distance)]
+            out = [(p.id_A, p.id_B, p.distance)
+                   for p in query.ComputeSignedDistancePairwiseClosestPoints(self.query_distance)
+                   if (p.id_A, p.id_B) not in capsules.index]
         except RuntimeError:
-            pass
-        out = []
-        for id_A, id_B in query.inspector().GetCollisionCandidates():
-            try:
-                distance = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
-            except RuntimeError:
-                distance = -self.query_distance
-            if distance < self.query_distance:
-                out.append((id_A, id_B, distance))
+            out = []
+            for id_A, id_B in query.inspector().GetCollisionCandidates():
+                if (id_A, id_B) in capsules.index:
+                    continue
+                try:
+                    distance = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
+                except RuntimeError:
+                    distance = -self.query_distance
+                if distance < self.query_distance:
+                    out.append((id_A, id_B, distance))
+        distances = capsules.distances(query)
+        out += [(*pair, d) for pair, d in zip(capsules.pairs, distances, strict=True)
+                if d < self.query_distance]
         return out
+
+
+@dataclass
+class _Capsules:
+    """The capsule pairs the checks weigh: ``pairs`` [(id_A, id_B)] (Drake's candidate order),
+    ``index`` {pair, either order: k}, the capsules' ids and shapes' half lengths and radii, and each pair's
+    two capsule indices (n, 2)."""
+
+    ids: list
+    halves: np.ndarray
+    radii: np.ndarray
+    pairs: list
+    index: dict
+    members: np.ndarray
+
+    @classmethod
+    def of(cls, inspector, weighed) -> _Capsules:
+        from pydrake.geometry import Capsule
+
+        ids = [g for g in inspector.GetAllGeometryIds() if isinstance(inspector.GetShape(g), Capsule)
+               and inspector.GetProximityProperties(g) is not None]
+        slot = {g: k for k, g in enumerate(ids)}
+        pairs = [(a, b) for a, b in inspector.GetCollisionCandidates()
+                 if a in slot and b in slot and weighed(a, b)]
+        index = {pair: k for k, pair in enumerate(pairs)} | {pair[::-1]: k for k, pair in enumerate(pairs)}
+        return cls(ids, np.array([inspector.GetShape(g).length() / 2 for g in ids]),
+                   np.array([inspector.GetShape(g).radius() for g in ids]), pairs, index,
+                   np.array([(slot[a], slot[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2))
+
+    def distances(self, query, members: np.ndarray | None = None) -> np.ndarray:
+        """The signed distances [m] of the pairs (or of ``members`` (n, 2) only) at ``query``."""
+        members = self.members if members is None else members
+        if not len(members):
+            return np.zeros(0)
+        poses = [query.GetPoseInWorld(g) for g in self.ids]
+        centers = np.array([X.translation() for X in poses])
+        axes = np.array([X.rotation().matrix()[:, 2] for X in poses])
+        return _capsule_distances(centers, axes, self.halves, self.radii, members)
+
+    def distance(self, query, k: int) -> float:
+        """The signed distance [m] of pair k at ``query``."""
+        i, j = self.members[k]
+        X_i, X_j = query.GetPoseInWorld(self.ids[i]), query.GetPoseInWorld(self.ids[j])
+        centers = np.array([X_i.translation(), X_j.translation()])
+        axes = np.array([X_i.rotation().matrix()[:, 2], X_j.rotation().matrix()[:, 2]])
+        return float(_capsule_distances(centers, axes, self.halves[[i, j]], self.radii[[i, j]],
+                                        _ONE_PAIR)[0])
+
+
+_ONE_PAIR = np.array([[0, 1]], dtype=np.int64)
 
 
 def _fingers_of_bodies(plant, hand) -> dict:

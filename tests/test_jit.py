@@ -22,7 +22,7 @@ import build_kernel_cache  # noqa: E402
 # then prints every kernel's compilations (cache misses) and cache hits.
 PROBE = """
 import sgi_drake.gfo_ipm, sgi_drake.kkt_compiled, sgi_drake.objects.mesh as mesh  # before numba
-import sgi_drake.hands.chains
+import sgi_drake.hands.chains, sgi_drake.collision
 import json, numba
 from sgi_drake.scenario import load_scenario
 from sgi_drake.sensitivities import sensitivity
@@ -34,7 +34,7 @@ for name in ("diagrams/cylinder.yaml", "diagrams/bottle.yaml"):
 cylinder = load_scenario("diagrams/cylinder.yaml")
 sensitivity(cylinder, cylinder.initial_parameters)
 out = {}
-for module in (sgi_drake.gfo_ipm, sgi_drake.kkt_compiled, mesh, sgi_drake.hands.chains):
+for module in (sgi_drake.gfo_ipm, sgi_drake.kkt_compiled, mesh, sgi_drake.hands.chains, sgi_drake.collision):
     for key, value in vars(module).items():
         if isinstance(value, numba.core.registry.CPUDispatcher) and value.__module__ == module.__name__:
             misses, hits = value.stats.cache_misses, value.stats.cache_hits
@@ -71,6 +71,8 @@ def test_a_fresh_process_loads_every_kernel_it_runs_from_the_shipped_cache(tmp_p
     # The probe ran the interior point, the polish, the mesh charts and the finger chains: all
     # from the cache.
     for name in ("sgi_drake.gfo_ipm.ipm_solve", "sgi_drake.kkt_compiled.polish_and_check",
-                 "sgi_drake.objects.mesh._local_chart", "sgi_drake.hands.chains._forward"):
+                 "sgi_drake.objects.mesh._local_chart", "sgi_drake.hands.chains._forward",
+                 "sgi_drake.hands.chains._newton_ik", "sgi_drake.hands.chains._jacobian_derivative",
+                 "sgi_drake.kkt_compiled.sensitivity", "sgi_drake.collision._capsule_distances"):
         assert name in loaded, (name, sorted(loaded))
     assert list((tmp_path / "empty").rglob("*.nbi")), "nothing was seeded into numba's cache folder"

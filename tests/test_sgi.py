@@ -205,17 +205,14 @@ def test_check_near_gives_the_full_querys_report(name):
     ev = evaluate(s)
     rng = np.random.default_rng(3)
     q, X = ev.q.copy(), object_pose_in_hand(ev.p)
-    full = 0
     for k in range(120):
         scale = 5.0 if k % 25 == 24 else 1.0  # now and then a jump past the bounds
         q = q + rng.normal(0, 0.004 * scale, q.size)
         X = RigidTransform(RollPitchYaw(rng.normal(0, 0.003 * scale, 3)), rng.normal(0, 4e-4 * scale, 3)) @ X
-        reference = checker._near
         near, whole = checker.check_near(q, X), checker.check(q, X)
-        full += checker._near is not reference
         assert (near.min_distance, near.pair, near.tip_penetration) == (
             whole.min_distance, whole.pair, whole.tip_penetration), k
-    assert 5 <= full <= 60, full
+    assert 5 <= checker.full_queries <= 60, checker.full_queries
 
 
 def test_a_fingers_motion_bound_holds_for_its_collision_geometry():
@@ -244,3 +241,67 @@ def test_a_fingers_motion_bound_holds_for_its_collision_geometry():
                 continue
             f = kin.slices[mover]
             assert moved <= finger_reach * np.abs(dq[f]).sum(), (mover, moved)
+
+
+def _segment_gap(a0, a1, b0, b1, n=801) -> float:
+    """Brute force: the least distance between two segments over n × n sampled points, then
+    refined around the best pair (the oracle of the checker's closed form)."""
+    s = np.linspace(0, 1, n)
+    A, B = a0 + s[:, None] * (a1 - a0), b0 + s[:, None] * (b1 - b0)
+    d = np.linalg.norm(A[:, None] - B[None], axis=2)
+    i, j = np.unravel_index(np.argmin(d), d.shape)
+    fine = np.linspace(-1.0 / (n - 1), 1.0 / (n - 1), 201)
+    sa, sb = np.clip(s[i] + fine, 0, 1), np.clip(s[j] + fine, 0, 1)
+    A, B = a0 + sa[:, None] * (a1 - a0), b0 + sb[:, None] * (b1 - b0)
+    return float(np.linalg.norm(A[:, None] - B[None], axis=2).min())
+
+
+def test_capsule_pairs_are_measured_exactly_where_scenegraph_errs():
+    """The checker's capsule–capsule distances (closed form) against brute-force sampling of
+    the two segments, where Drake's own answer (FCL's GJK) is 16 mm too large: the stored
+    configuration of an SGI run on the rounded box (tests/data/capsule_pair_config.json),
+    where a pair 2.87 mm apart is reported at 18.9 mm and so missing from a 1 cm query; and
+    at random joint angles every weighed capsule pair within 2 cm, to 1e-9 m."""
+    import json
+
+    from pydrake.math import RigidTransform
+
+    data = json.loads((Path(__file__).parent / "data" / "capsule_pair_config.json").read_text())
+    s = _scenario("rounded_box")
+    checker = s.problem().collision_checker()
+    q, X = np.array(data["q"]), RigidTransform(np.array(data["X_HO"]))
+    capsules = checker._capsules
+    inspector = checker.scene_graph.model_inspector()
+
+    def segments(query, k):
+        ends = []
+        for m in capsules.members[k]:
+            X_G = query.GetPoseInWorld(capsules.ids[m])
+            axis = capsules.halves[m] * X_G.rotation().matrix()[:, 2]
+            ends += [X_G.translation() - axis, X_G.translation() + axis]
+        return ends, capsules.radii[capsules.members[k]].sum()
+
+    checker.set_state(q, X)
+    query = checker.scene_graph.get_query_output_port().Eval(checker.sg_context)
+    k = next(k for k, (a, b) in enumerate(capsules.pairs)
+             if {inspector.GetName(a), inspector.GetName(b)} == set(data["pair"]))
+    drake = query.ComputeSignedDistancePairClosestPoints(*capsules.pairs[k]).distance
+    ends, radii = segments(query, k)
+    truth = _segment_gap(*ends) - radii
+    assert drake > truth + 0.015  # SceneGraph's error, as stored
+    assert capsules.distances(query)[k] == pytest.approx(truth, abs=1e-9)
+    pairs = {(a, b): d for _, a, b, d in checker._weighed_pairs(q, X)[1]}
+    assert pairs[capsules.pairs[k]] == pytest.approx(truth, abs=1e-9)  # in the full query too
+
+    kin = s.problem().kinematics
+    rng = np.random.default_rng(17)
+    checked = 0
+    for _ in range(4):
+        checker.set_state(rng.uniform(kin.lower, kin.upper), X)
+        query = checker.scene_graph.get_query_output_port().Eval(checker.sg_context)
+        ours = capsules.distances(query)
+        for k in np.flatnonzero(ours < 0.02):
+            ends, radii = segments(query, k)
+            assert ours[k] == pytest.approx(_segment_gap(*ends) - radii, abs=1e-9)
+            checked += 1
+    assert checked >= 40
