@@ -304,8 +304,11 @@ def test_the_compiled_jacobian_derivative_is_the_numpy_one(name):
     ``contact_jacobian_derivative`` and ``log_manipulability_derivative`` (a Hessian einsum and
     matrix inverses, written independently) at random joints, contact directions and
     changes: dJ and d log M to 1e-13 relative, square and redundant fingers."""
-    from sgi_drake.hands.kinematics import (HandKinematics, contact_jacobian_derivative,
-                                            log_manipulability_derivative)
+    from sgi_drake.hands.kinematics import (
+        HandKinematics,
+        contact_jacobian_derivative,
+        log_manipulability_derivative,
+    )
 
     if name == "shadow":
         pytest.importorskip("gymnasium_robotics")

@@ -3,8 +3,9 @@
 the generic CPU, and keep what they compiled, with a manifest of the sources it was built from.
 
 Run it after changing a kernel (``sgi_drake/kkt_compiled.py``, ``gfo_ipm.py``,
-``objects/mesh.py``, ``objects/point_cloud.py``, ``hands/chains.py``, ``collision.py``) or upgrading numba: ``make kernels``
-(``tests/test_jit.py`` fails on a stale cache). Takes ~2.5 min on a 2-core machine.
+``objects/mesh.py``, ``objects/point_cloud.py``, ``hands/chains.py``, ``collision.py``) or
+upgrading numba: ``make kernels`` (``tests/test_jit.py`` fails on a stale cache). Takes
+~1–2.5 min on a 2-core machine.
 """
 
 from __future__ import annotations
