@@ -11,7 +11,7 @@ the segments' closest points as in Ericson, Real-Time Collision Detection, §5.1
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -93,16 +93,22 @@ PALM, OBJECT = -2, -1
 
 @dataclass
 class _NearPairs:
-    """check_near's state: joints q, object pose X_HO, the weighed pairs of its last full query
-    (finger or None, id_A, id_B, distance), each pair's two movers (n, 2), lower bounds of their
-    distances at (q, X_HO) (n,) and of every other pair's, ``farthest`` [m]."""
+    """check_near's state: the joints q and object pose X_HO it last saw, the weighed pairs of
+    its last full query (finger or None, id_A, id_B, distance), each pair's two movers (n, 2),
+    lower bounds of their distances at (q, X_HO) (n,) [m]; the full query's configuration
+    (``q_full``, ``X_full``: every other pair was at least the query distance away there);
+    each pair's index among the capsule pairs (−1: not one), and whether it is a touching
+    fingertip's (n,)."""
 
     q: np.ndarray
     X_HO: object
     pairs: list
     movers: np.ndarray
     distances: np.ndarray
-    farthest: float
+    q_full: np.ndarray
+    X_full: object
+    capsule: np.ndarray
+    tips: np.ndarray
 
 
 class CollisionChecker:
@@ -216,48 +222,60 @@ class CollisionChecker:
         self.full_queries += 1
         query, pairs = self._weighed_pairs(q, X_HO)
         movers = np.array([(self._mover[a], self._mover[b]) for _, a, b, _ in pairs], dtype=int)
-        self._near = _NearPairs(q.copy(), X_HO, pairs, movers.reshape(-1, 2),
-                                np.array([d for *_, d in pairs]), self.query_distance)
+        capsule = np.array([self._capsules.index.get((a, b), -1) for _, a, b, _ in pairs], dtype=np.int64)
+        distances = np.array([d for *_, d in pairs])
+        tips = np.array([tip is not None for tip, *_ in pairs], dtype=bool)
+        self._near = _NearPairs(q.copy(), X_HO, pairs, movers.reshape(-1, 2), distances, q.copy(), X_HO,
+                                capsule, tips)
         return self._report(query, pairs)
 
-    def _check_from(self, near: _NearPairs, q: np.ndarray, X_HO) -> CollisionReport | None:
-        """check_near from the reference ``near``, or None when a full query is needed."""
+    def _moved(self, q0: np.ndarray, X0, q: np.ndarray, X_HO) -> np.ndarray:
+        """How far [m] any point of each mover went from (q0, X0) to (q, X_HO): the used
+        fingers in order, then the palm (0) and the object (check_near's bounds)."""
         hand_reach, finger_reach = self.reach
-        reach = hand_reach + self.query_distance
-        X = X_HO.multiply(near.X_HO.inverse())  # the object's motion in H
-        theta = X.rotation().ToAngleAxis().angle()
+        X = X_HO.multiply(X0.inverse())  # the object's motion in H
         moved = np.empty(len(self.fingers) + 2)  # [fingers…, palm, object]
-        dq = np.abs(q - near.q)
+        dq = np.abs(q - q0)
         start = 0
         for i, f in enumerate(self.fingers):
             moved[i] = finger_reach * dq[start : start + f.num_joints].sum()
             start += f.num_joints
         moved[PALM] = 0.0
-        moved[OBJECT] = np.linalg.norm(X.translation()) + theta * reach
-        order = np.sort(moved)
-        farthest = near.farthest - (order[-1] + order[-2])
+        moved[OBJECT] = (np.linalg.norm(X.translation())
+                         + X.rotation().ToAngleAxis().angle() * (hand_reach + self.query_distance))
+        return moved
+
+    def _check_from(self, near: _NearPairs, q: np.ndarray, X_HO) -> CollisionReport | None:
+        """check_near from its state ``near``, or None when a full query is needed."""
+        order = np.sort(self._moved(near.q_full, near.X_full, q, X_HO))
+        farthest = self.query_distance - (order[-1] + order[-2])  # any pair not in the list
         if farthest <= 0.0:
             return None
-        bounds = near.distances - moved[near.movers].sum(axis=1)
+        bounds = near.distances - self._moved(near.q, near.X_HO, q, X_HO)[near.movers].sum(axis=1)
         self.set_state(q, X_HO)
         query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        checked = []
-        for k, pair in enumerate(near.pairs):  # a touching fingertip's overlap, where it can be > 0
-            if pair[0] is not None and bounds[k] < 0.0:
-                checked.append(self._pair(query, pair))
-                bounds[k] = checked[-1][3]
-        least = self.query_distance
+        # The capsule pairs that could matter, in one batch (closed form).
+        exact = (near.capsule >= 0) & (bounds < self.query_distance)
+        if exact.any():
+            bounds[exact] = self._capsules.distances(query, near.capsule[exact])
+            self.pair_queries += int(exact.sum())
+        tips = near.tips & ~exact & (bounds < 0.0)  # a touching fingertip's overlap, where it can be > 0
+        for k in np.flatnonzero(tips):
+            bounds[k] = self._pair(query, near.pairs[k])[3]
+        exact |= tips
+        weighed = exact & ~near.tips
+        least = min(self.query_distance, bounds[weighed].min(initial=np.inf))
         for k in np.argsort(bounds):
             if bounds[k] >= least:
                 break
-            if near.pairs[k][0] is None:
-                checked.append(self._pair(query, near.pairs[k]))
-                bounds[k] = checked[-1][3]
+            if not exact[k] and not near.tips[k]:
+                bounds[k] = self._pair(query, near.pairs[k])[3]
+                exact[k] = True
                 least = min(least, bounds[k])
         if farthest < least:
             return None  # a pair not in the list could be the closest
-        self._near = _NearPairs(q.copy(), X_HO, near.pairs, near.movers, bounds, farthest)
-        return self._report(query, checked)
+        self._near = replace(near, q=q.copy(), X_HO=X_HO, distances=bounds)
+        return self._report(query, [(*near.pairs[k][:3], bounds[k]) for k in np.flatnonzero(exact)])
 
     def _pair(self, query, pair):
         """(finger, id_A, id_B, signed distance) of one pair, now (``_distances``' fallback)."""
@@ -369,27 +387,22 @@ class _Capsules:
                    np.array([inspector.GetShape(g).radius() for g in ids]), pairs, index,
                    np.array([(slot[a], slot[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2))
 
-    def distances(self, query, members: np.ndarray | None = None) -> np.ndarray:
-        """The signed distances [m] of the pairs (or of ``members`` (n, 2) only) at ``query``."""
-        members = self.members if members is None else members
+    def distances(self, query, pairs: np.ndarray | None = None) -> np.ndarray:
+        """The signed distances [m] of every pair (or of the pairs with indices ``pairs``) at
+        ``query``, from the poses of the capsules they involve."""
+        members = self.members if pairs is None else self.members[pairs]
         if not len(members):
             return np.zeros(0)
-        poses = [query.GetPoseInWorld(g) for g in self.ids]
+        used, slots = np.unique(members, return_inverse=True)
+        poses = [query.GetPoseInWorld(self.ids[g]) for g in used]
         centers = np.array([X.translation() for X in poses])
         axes = np.array([X.rotation().matrix()[:, 2] for X in poses])
-        return _capsule_distances(centers, axes, self.halves, self.radii, members)
+        return _capsule_distances(centers, axes, self.halves[used], self.radii[used],
+                                  slots.reshape(members.shape))
 
     def distance(self, query, k: int) -> float:
         """The signed distance [m] of pair k at ``query``."""
-        i, j = self.members[k]
-        X_i, X_j = query.GetPoseInWorld(self.ids[i]), query.GetPoseInWorld(self.ids[j])
-        centers = np.array([X_i.translation(), X_j.translation()])
-        axes = np.array([X_i.rotation().matrix()[:, 2], X_j.rotation().matrix()[:, 2]])
-        return float(_capsule_distances(centers, axes, self.halves[[i, j]], self.radii[[i, j]],
-                                        _ONE_PAIR)[0])
-
-
-_ONE_PAIR = np.array([[0, 1]], dtype=np.int64)
+        return float(self.distances(query, np.array([k]))[0])
 
 
 def _fingers_of_bodies(plant, hand) -> dict:
