@@ -156,6 +156,12 @@ class CollisionChecker:
         self._rest = resting_fingers(plant, self.hand, self.fingers)
         self.reach = reach
         self._capsules = _Capsules.of(inspector, self._weighed)
+        # SceneGraph need not measure the hand's capsule pairs (this class does, exactly).
+        from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+
+        hand_capsules = [g for g in self._capsules.ids if self._body_of[g] != self.object_body.name()]
+        scene_graph.collision_filter_manager(self.sg_context).Apply(
+            CollisionFilterDeclaration().ExcludeWithin(GeometrySet(hand_capsules)))
         # The moving part of every geometry for check_near: the object, the palm (with the
         # fingers at rest, fixed in H), or a used finger, by its index in ``fingers``.
         used = {f.name: i for i, f in enumerate(self.fingers)}
