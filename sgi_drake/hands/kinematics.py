@@ -445,13 +445,9 @@ def contact_jacobian_derivative(jac: FingerJacobians, radii, directions: np.ndar
 
     Revolute chains: ∂J_k/∂q_j = a_min(j,k) × J_max(j,k) for a point fixed in the distal
     link; moving the point by δP (in H) adds a_k × δP. The contact point moves within
-    the distal link by r·dd − ω × r·d, with ω = Σ a_j dq_j.
+    the distal link by r·dd − ω × r·d, with ω = Σ a_j dq_j. (NumPy: the reference of the
+    compiled ``FingerChains.jacobian_derivative``, and the path of plant-answered kinematics.)
     """
-    return _contact_jacobian_derivative(jac, radii, directions, dq, d_directions, slices)
-
-
-def _contact_jacobian_derivative(jac: FingerJacobians, radii, directions, dq, d_directions, slices) -> list:
-    """``contact_jacobian_derivative`` in NumPy (the reference of the chains' compiled one)."""
     out = []
     radii = np.broadcast_to(np.asarray(radii, float), (len(jac.axes),))
     for f, (a, J, C) in enumerate(zip(jac.axes, jac.J_point, jac.couplings, strict=True)):
