@@ -58,6 +58,7 @@ NEAR = 0.006  # m: spacing rows of points farther off the surface than their tar
 MIN_TRUST = 1.0e-4  # the fit stops when the trust region shrinks below this (in units of s)
 STALL = 1.0e-3  # the fit stops when three kept steps in a row lower the merit by less than this fraction
 CONVERGED_GAP = 1.0e-7  # m: … and the gaps are closed
+NULL_WEIGHT = 100.0  # per rad: a redundant finger's distance from its IK's solution, as misalignment
 
 
 def link_proxy_weights(points: int) -> np.ndarray:
@@ -109,7 +110,7 @@ class _Model:
     merit: float
     gaps: np.ndarray
     J_gap: np.ndarray
-    misalign: np.ndarray  # (3nc + 3,) the pads' misalignments, then W_opp Σn
+    misalign: np.ndarray  # (3nc + 3 + …,) the pads' misalignments, W_opp Σn, the redundant fingers' null rows
     J_misalign: np.ndarray
     spacing: np.ndarray  # d − d_min (≥ 0 wanted)
     J_spacing: np.ndarray
@@ -245,6 +246,8 @@ class ContactFit:
             J_crease[f, n:n + 3] += CONE_LENGTH * np.cross(m_H, n_H)
             mis[3 * nc:] += OPPOSITION_WEIGHT * n_H
             J_mis[3 * nc:] += OPPOSITION_WEIGHT * J_n
+        null, J_null = self._null_rows(q, jac)
+        mis, J_mis = np.concatenate([mis, null]), np.vstack([J_mis, J_null])
         edge, J_edge = self._edge_rows(points, surface_normals, R_HO, p_HO, jac)
         spacing, J_spacing = self._spacings(q, R_HO, p_HO, jac)
         spacing = np.concatenate([cone, crease, edge, spacing])
@@ -254,6 +257,39 @@ class ContactFit:
             raise Degenerate("the fit's terms are not finite there")
         return _Model(float(merit), gaps, J_gap, mis, J_mis, spacing, J_spacing, points, normals,
                       surface_normals, pads)
+
+    def _null_rows(self, q, jac) -> tuple[np.ndarray, np.ndarray]:
+        """A redundant finger's distance from its IK's stated problem (``HandKinematics``: the
+        solution nearest its ``ik_start`` q_ref), r = NULL_WEIGHT·N(q_f − q_ref) with N = I − J⁺J
+        (J the centre's Jacobian in the finger's joints), and its Jacobian in q_f:
+        ∂r/∂q_k = NULL_WEIGHT·(N e_k − ∂P/∂q_k (q_f − q_ref)), P = J⁺J, ∂P = N ∂Jᵀ J⁺ᵀ + J⁺ ∂J N.
+        Without it the fit leaves the finger anywhere along its null space, and the exact IK
+        that follows (and that SGI uses) moves it to the stated solution, often past a joint's
+        margin (the Shadow hand's thumb: 167 rejections in 8 rounds)."""
+        from .hands.kinematics import _point_hessian
+
+        kin = self.kin
+        rows, J = [], []
+        for f, s in enumerate(kin.slices):
+            J_c = jac.J_center[f]
+            n_f = J_c.shape[1]
+            if n_f <= 3:
+                continue
+            C = jac.couplings[f]
+            pinv = np.linalg.pinv(J_c)
+            null = np.eye(n_f) - pinv @ J_c
+            offset = q[s] - kin.ik_start[s]
+            hessian = _point_hessian(jac.axes[f], jac.J_center_plant[f])  # ∂J_plant[:, k]/∂θ_j
+            block = np.zeros((n_f, self.N))
+            for k in range(n_f):
+                dJ = np.einsum("xmj,j->xm", hessian, C[:, k]) @ C  # ∂J_c/∂q_k (3, n_f)
+                dP = null @ dJ.T @ pinv.T + pinv @ dJ @ null
+                block[:, s.start + k] = NULL_WEIGHT * (null[:, k] - dP @ offset)
+            rows.append(NULL_WEIGHT * null @ offset)
+            J.append(block)
+        if not rows:
+            return np.zeros(0), np.zeros((0, self.N))
+        return np.concatenate(rows), np.vstack(J)
 
     def _edge_rows(self, points_O, normals_O, R_HO, p_HO, jac) -> tuple[np.ndarray, np.ndarray]:
         """Each contact's distance from the mesh's nearest crease edge less EDGE_MARGIN (idle,

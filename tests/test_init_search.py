@@ -335,3 +335,44 @@ def test_the_fit_keeps_contacts_off_a_boxs_edges():
                        for s in (1.0, -1.0))
         F[:, k] = (plus.spacing[rows] - minus.spacing[rows]) / (2 * h)
     np.testing.assert_allclose(model.J_spacing[rows][active], F[active], rtol=0, atol=1e-6)
+
+
+def test_the_fit_leaves_redundant_fingers_where_their_ik_puts_them():
+    """The Shadow hand's thumb (5 joints) and little finger (4): the fit's null rows
+    (``ContactFit._null_rows``: the distance from the IK's stated problem, nearest the finger's
+    ``ik_start``) have the Jacobian of central differences, and the fits end where the exact IK
+    that follows (and that SGI uses) leaves the joints: within 0.03 rad, the room between the
+    fit's joint bounds and the acceptance margin. Without the rows the IK moved them 0.22–0.42
+    rad, past a joint's margin in 8 of 12 draws on the bottle."""
+    pytest.importorskip("gymnasium_robotics")
+    from sgi_drake.grasp_search import ACCEPT_MARGIN, JOINT_MARGIN, GraspSearch
+
+    spec, _, gravity = load_object_file(diagrams_dir() / "objects" / "bottle.yaml")
+    search = GraspSearch(spec, load_hand("shadow"), None, gravity, hold=False)
+    kin, fit = search.kin, search.fitter
+    rng = np.random.default_rng(1)
+    q = rng.uniform(kin.lower + 0.2, kin.upper - 0.2)
+    rows, J = fit._null_rows(q, kin.jacobians(q))
+    assert rows.size == 5 + 4
+    h, F = 1e-6, np.zeros((rows.size, kin.num_joints))
+    for k in range(kin.num_joints):
+        e = np.zeros(kin.num_joints)
+        e[k] = h
+        F[:, k] = (fit._null_rows(q + e, kin.jacobians(q + e))[0]
+                   - fit._null_rows(q - e, kin.jacobians(q - e))[0]) / (2 * h)
+    np.testing.assert_allclose(J[:, :kin.num_joints], F, rtol=0, atol=1e-7 * np.abs(F).max())
+    assert not J[:, kin.num_joints:].any()
+
+    moves, real = [], kin.newton_ik
+
+    def ik(targets, q0, *args, **kwargs):
+        q1, err = real(targets, q0, *args, **kwargs)
+        if err.max() <= 1e-9:
+            moves.append(np.abs(q1 - q0).max())
+        return q1, err
+
+    kin.newton_ik = ik
+    draws = np.random.default_rng([0, 0])
+    reasons = [search._screen(i, draws)[1] for i in range(8)]
+    assert len(moves) >= 4 and max(moves) <= JOINT_MARGIN - ACCEPT_MARGIN, moves
+    assert "a joint is too near its limit" not in reasons, reasons
