@@ -50,13 +50,15 @@ class CollisionReport:
 
 @kernel
 def _capsule_distances(centers, axes, halves, radii, pairs):
-    """Signed distances (n,) [m] of capsule pairs (n, 2) (indices): capsule k is the segment
+    """Signed distances (n,) [m] of capsule pairs (n, 2) (indices), and the parameters (n, 2) of
+    the closest points on the two segments (from −half to +half: 0 to 1): capsule k is the segment
     centers[k] ± halves[k]·axes[k] (axes unit) thickened by radii[k]. The segments' closest
     points minimise a convex quadratic over [0, 1]²: the unclamped minimiser clamped on one
     segment, the other's parameter from it, clamped and the first recomputed (parallel
     segments: any point of the first, s = 0)."""
     n = pairs.shape[0]
     out = np.empty(n)
+    params = np.empty((n, 2))  # the closest points' parameters s, t along each segment
     for k in range(n):
         i, j = pairs[k, 0], pairs[k, 1]
         d1 = 2.0 * halves[i] * axes[i]
@@ -84,7 +86,8 @@ def _capsule_distances(centers, axes, halves, radii, pairs):
                     s, t = min(max((b - c) / a, 0.0), 1.0), 1.0
         gap = r + s * d1 - t * d2
         out[k] = np.sqrt(gap @ gap) - radii[i] - radii[j]
-    return out
+        params[k, 0], params[k, 1] = s, t
+    return out, params
 
 
 # check_near's movers beside the used fingers (0, 1, …): the palm and the object.
@@ -307,6 +310,12 @@ class CollisionChecker:
                 best = (distance, (inspector.GetName(id_A), inspector.GetName(id_B)))
         return CollisionReport(best[0], best[1], tip_penetration, self.tip_tolerance)
 
+    def capsule_witnesses(self, query) -> list:
+        """The capsule pairs the checks weigh at ``query`` (this checker's), measured here:
+        [(id_A, id_B, signed distance, p_WCa, p_WCb, n̂_BA_W)] (``_Capsules.witnesses``), for
+        callers that read SceneGraph's pairs, which leave the hand's capsule pairs out."""
+        return self._capsules.witnesses(query)
+
     def pair_distances(self, q: np.ndarray, X_HO) -> dict:
         """{(id_A, id_B): signed distance [m]} of the pairs ``check`` weighs, closer than the
         query distance; a touching distal link and the object are keyed ("tip", finger) with
@@ -399,12 +408,38 @@ class _Capsules:
         members = self.members if pairs is None else self.members[pairs]
         if not len(members):
             return np.zeros(0)
+        return self._closest(query, members)[0]
+
+    def _closest(self, query, members: np.ndarray):
+        """(distances, parameters (n, 2), centres, axes, slots) of the pairs ``members`` (n, 2)."""
         used, slots = np.unique(members, return_inverse=True)
         poses = [query.GetPoseInWorld(self.ids[g]) for g in used]
         centers = np.array([X.translation() for X in poses])
         axes = np.array([X.rotation().matrix()[:, 2] for X in poses])
-        return _capsule_distances(centers, axes, self.halves[used], self.radii[used],
-                                  slots.reshape(members.shape))
+        slots = slots.reshape(members.shape)
+        distances, params = _capsule_distances(centers, axes, self.halves[used], self.radii[used], slots)
+        return distances, params, centers, axes, slots, used
+
+    def witnesses(self, query) -> list:
+        """[(id_A, id_B, signed distance, p_WCa, p_WCb, n̂_BA_W)] of every pair, as SceneGraph's
+        SignedDistancePair gives them (world frame): the witness points on A's and B's
+        surfaces and the unit direction from B to A along which the distance grows fastest
+        (zero where the segments meet: no direction is defined there)."""
+        if not len(self.members):
+            return []
+        distances, params, centers, axes, slots, used = self._closest(query, self.members)
+        out = []
+        for k, (id_A, id_B) in enumerate(self.pairs):
+            ends = []
+            for m, u in zip(slots[k], params[k], strict=True):
+                half = self.halves[used[m]]
+                ends.append(centers[m] + (2.0 * u - 1.0) * half * axes[m])
+            gap = ends[0] - ends[1]
+            norm = float(np.linalg.norm(gap))
+            n_BA = gap / norm if norm > 1e-12 else np.zeros(3)
+            r_A, r_B = self.radii[used[slots[k, 0]]], self.radii[used[slots[k, 1]]]
+            out.append((id_A, id_B, float(distances[k]), ends[0] - r_A * n_BA, ends[1] + r_B * n_BA, n_BA))
+        return out
 
     def distance(self, query, k: int) -> float:
         """The signed distance [m] of pair k at ``query``."""

@@ -286,20 +286,26 @@ class GraspSearch:
         plant, ctx, W = ch.plant, ch.plant_context, ch.plant.world_frame()
         distance = np.full(len(self.hand_groups), HAND_QUERY)
         gradient = np.zeros((len(self.hand_groups), n))
-        for pair in query.ComputeSignedDistancePairwiseClosestPoints(HAND_QUERY):
-            a, b = ch._body_of[pair.id_A], ch._body_of[pair.id_B]
+        # SceneGraph's pairs (witness points in the geometries' frames), then the capsule pairs,
+        # which the checker measures itself (exactly; witness points in W).
+        pairs = [(p.id_A, p.id_B, p.distance, inspector.GetPoseInFrame(p.id_A).multiply(p.p_ACa),
+                  inspector.GetPoseInFrame(p.id_B).multiply(p.p_BCb), p.nhat_BA_W, False)
+                 for p in query.ComputeSignedDistancePairwiseClosestPoints(HAND_QUERY)]
+        pairs += [(*w, True) for w in ch.capsule_witnesses(query)]
+        for id_A, id_B, d, p_A, p_B, n_BA, in_world in pairs:
+            a, b = ch._body_of[id_A], ch._body_of[id_B]
             key = tuple(sorted((ch._finger_of.get(a, "palm"), ch._finger_of.get(b, "palm"))))
             row = self.hand_groups.get(key)
-            if row is None or pair.distance >= distance[row]:
+            if row is None or d >= distance[row]:
                 continue
-            distance[row] = pair.distance
+            distance[row] = d
             J = []
-            for geometry, p_GC in ((pair.id_A, pair.p_ACa), (pair.id_B, pair.p_BCb)):
+            for geometry, p_C in ((id_A, p_A), (id_B, p_B)):
                 body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
-                p_BC = inspector.GetPoseInFrame(geometry).multiply(p_GC)
+                p_BC = body.EvalPoseInWorld(ctx).inverse().multiply(p_C) if in_world else p_C
                 J.append(plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kQDot,
                                                                  body.body_frame(), p_BC, W, W))
-            dphi = pair.nhat_BA_W @ (J[0] - J[1])
+            dphi = n_BA @ (J[0] - J[1])
             gradient[row] = np.concatenate([dphi[idx] @ C for idx, C in zip(ch._index, self.kin.couplings,
                                                                              strict=True)])
         return distance, gradient

@@ -300,8 +300,17 @@ def test_capsule_pairs_are_measured_exactly_where_scenegraph_errs():
         checker.set_state(rng.uniform(kin.lower, kin.upper), X)
         query = checker.scene_graph.get_query_output_port().Eval(checker.sg_context)
         ours = capsules.distances(query)
+        witnesses = checker.capsule_witnesses(query)
         for k in np.flatnonzero(ours < 0.02):
             ends, radii = segments(query, k)
             assert ours[k] == pytest.approx(_segment_gap(*ends) - radii, abs=1e-9)
+            # The witness points (what the fit's gradients use): on each capsule's surface,
+            # the distance apart along n̂_BA.
+            _, _, d, p_A, p_B, n_BA = witnesses[k]
+            assert d == ours[k]
+            np.testing.assert_allclose(p_A - p_B, d * n_BA, atol=1e-12)
+            for (a0, a1), p_C, m in ((ends[:2], p_A, 0), (ends[2:], p_B, 1)):
+                radius = capsules.radii[capsules.members[k][m]]
+                assert _segment_gap(a0, a1, p_C, p_C) == pytest.approx(radius, abs=1e-9)
             checked += 1
     assert checked >= 40
