@@ -121,18 +121,8 @@ def main() -> None:
     entries = json.loads(args.grasps.read_text())[: args.limit]
     if args.time_step is not None:
         return step_study(args, entries)
-    args.rows.parent.mkdir(parents=True, exist_ok=True)
-    rows = ([json.loads(line) for line in args.rows.read_text().splitlines()]
-            if args.resume and args.rows.exists() else [])
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool, \
-            open(args.rows, "a" if rows else "w") as out:
-        for k, row in enumerate(pool.map(hold_grasp, entries[len(rows):]), start=len(rows)):
-            rows.append(row)
-            out.write(json.dumps(row) + "\n")
-            out.flush()
-            shown = [d.get("held", "infeasible") for d in row["directions"]]
-            print(f"{k + 1}/{len(entries)} {row['set']}: {shown} {row['wall_s']:.1f} s", flush=True)
+    rows = _hold_all(hold_grasp, entries, args.rows, args.resume, args.workers)
     study_s = time.perf_counter() - t0
     for row in rows:
         for d in row["directions"]:
@@ -152,6 +142,22 @@ def main() -> None:
     write_results("hold", results, _table(results, rows, unit), args.update)
 
 
+def _hold_all(hold, entries: list, rows_path: Path, resume: bool, workers: int) -> list[dict]:
+    """Every entry's ``hold(entry)`` row on ``workers`` processes, each written to ``rows_path``
+    (one JSON line) as it comes; with ``resume`` the rows the file has are kept, the rest run."""
+    rows_path.parent.mkdir(parents=True, exist_ok=True)
+    rows = _read_rows(rows_path) if resume and rows_path.exists() else []
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool, \
+            open(rows_path, "a" if rows else "w") as out:
+        for k, row in enumerate(pool.map(hold, entries[len(rows):]), start=len(rows)):
+            rows.append(row)
+            out.write(json.dumps(row) + "\n")
+            out.flush()
+            shown = [d.get("held", "infeasible") for d in row["directions"]]
+            print(f"{k + 1}/{len(entries)} {row['set']}: {shown} {row['wall_s']:.1f} s", flush=True)
+    return rows
+
+
 def _read_rows(path: Path) -> list[dict]:
     opener = gzip.open if path.suffix == ".gz" else open
     with opener(path, "rt") as f:
@@ -165,26 +171,18 @@ def step_study(args, entries: list) -> None:
 
     reference = _read_rows(args.reference)[: len(entries)]
     tag = f"{args.time_step * 1e6:.0f}us"
-    rows_path = ROOT / "results" / "bench" / f"hold_rows_{tag}.jsonl"
-    rows_path.parent.mkdir(parents=True, exist_ok=True)
-    rows = _read_rows(rows_path) if args.resume and rows_path.exists() else []
     hold = partial(hold_grasp, duration=REFERENCE_S, time_step=args.time_step)
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool, \
-            open(rows_path, "a" if rows else "w") as out:
-        for k, row in enumerate(pool.map(hold, entries[len(rows):]), start=len(rows)):
-            rows.append(row)
-            out.write(json.dumps(row) + "\n")
-            out.flush()
-            print(f"{k + 1}/{len(entries)} {row['set']}: {row['wall_s']:.1f} s", flush=True)
+    rows = _hold_all(hold, entries, ROOT / "results" / "bench" / f"hold_rows_{tag}.jsonl", args.resume,
+                     args.workers)
     study_s = time.perf_counter() - t0
     unit = yardstick()
     pairs = []  # (set, reference verdict, this step's verdict, reference wall, this wall)
+    key = str(REFERENCE_S)
     for ref, row in zip(reference, rows, strict=True):
         if ref["set"] != row["set"]:
             raise SystemExit(f"--reference row {ref['set']!r} is not this set's {row['set']!r}")
         for a, b in zip(ref["directions"], row["directions"], strict=True):
-            key = str(REFERENCE_S)
             pairs.append((row["set"], prefix_verdicts(a)[key], prefix_verdicts(b)[key],
                           a.get("wall_s", 0.0), b.get("wall_s", 0.0)))
     held_ref = sum(p[1] for p in pairs)

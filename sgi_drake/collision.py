@@ -194,13 +194,11 @@ class CollisionChecker:
         obj = self.object_body.name()
         out = []
         for id_A, id_B, distance in self._distances(query):
+            if not self._weighed(id_A, id_B):
+                continue
             a, b = self._body_of[id_A], self._body_of[id_B]
-            if obj in (a, b):
-                link = b if a == obj else a
-                tip = self._tip_of.get(link)
-                out.append((tip, id_A, id_B, distance))
-            elif self._finger_of.get(a, "palm") != self._finger_of.get(b, "palm"):
-                out.append((None, id_A, id_B, distance))
+            tip = self._tip_of.get(b if a == obj else a) if obj in (a, b) else None
+            out.append((tip, id_A, id_B, distance))
         return query, out
 
     def check(self, q: np.ndarray, X_HO) -> CollisionReport:
@@ -310,11 +308,12 @@ class CollisionChecker:
                 best = (distance, (inspector.GetName(id_A), inspector.GetName(id_B)))
         return CollisionReport(best[0], best[1], tip_penetration, self.tip_tolerance)
 
-    def capsule_witnesses(self, query) -> list:
-        """The capsule pairs the checks weigh at ``query`` (this checker's), measured here:
-        [(id_A, id_B, signed distance, p_WCa, p_WCb, n̂_BA_W)] (``_Capsules.witnesses``), for
-        callers that read SceneGraph's pairs, which leave the hand's capsule pairs out."""
-        return self._capsules.witnesses(query)
+    def capsule_witnesses(self, query, within: float = np.inf) -> list:
+        """The capsule pairs the checks weigh at ``query`` (this checker's) closer than
+        ``within`` [m], measured here: [(id_A, id_B, signed distance, p_WCa, p_WCb, n̂_BA_W)]
+        (``_Capsules.witnesses``), for callers that read SceneGraph's pairs, which leave the
+        hand's capsule pairs out."""
+        return self._capsules.witnesses(query, within)
 
     def pair_distances(self, q: np.ndarray, X_HO) -> dict:
         """{(id_A, id_B): signed distance [m]} of the pairs ``check`` weighs, closer than the
@@ -420,16 +419,17 @@ class _Capsules:
         distances, params = _capsule_distances(centers, axes, self.halves[used], self.radii[used], slots)
         return distances, params, centers, axes, slots, used
 
-    def witnesses(self, query) -> list:
-        """[(id_A, id_B, signed distance, p_WCa, p_WCb, n̂_BA_W)] of every pair, as SceneGraph's
-        SignedDistancePair gives them (world frame): the witness points on A's and B's
-        surfaces and the unit direction from B to A along which the distance grows fastest
-        (zero where the segments meet: no direction is defined there)."""
+    def witnesses(self, query, within: float = np.inf) -> list:
+        """[(id_A, id_B, signed distance, p_WCa, p_WCb, n̂_BA_W)] of every pair closer than
+        ``within`` [m], as SceneGraph's SignedDistancePair gives them (world frame): the
+        witness points on A's and B's surfaces and the unit direction from B to A along which
+        the distance grows fastest (zero where the segments meet: no direction is defined)."""
         if not len(self.members):
             return []
         distances, params, centers, axes, slots, used = self._closest(query, self.members)
         out = []
-        for k, (id_A, id_B) in enumerate(self.pairs):
+        for k in np.flatnonzero(distances < within):
+            id_A, id_B = self.pairs[k]
             ends = []
             for m, u in zip(slots[k], params[k], strict=True):
                 half = self.halves[used[m]]

@@ -291,7 +291,7 @@ class GraspSearch:
         pairs = [(p.id_A, p.id_B, p.distance, inspector.GetPoseInFrame(p.id_A).multiply(p.p_ACa),
                   inspector.GetPoseInFrame(p.id_B).multiply(p.p_BCb), p.nhat_BA_W, False)
                  for p in query.ComputeSignedDistancePairwiseClosestPoints(HAND_QUERY)]
-        pairs += [(*w, True) for w in ch.capsule_witnesses(query)]
+        pairs += [(*w, True) for w in ch.capsule_witnesses(query, HAND_QUERY)]
         for id_A, id_B, d, p_A, p_B, n_BA, in_world in pairs:
             a, b = ch._body_of[id_A], ch._body_of[id_B]
             key = tuple(sorted((ch._finger_of.get(a, "palm"), ch._finger_of.get(b, "palm"))))
