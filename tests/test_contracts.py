@@ -325,6 +325,24 @@ def test_an_interrupt_that_c_code_turned_into_another_error_exits_130(monkeypatc
         cli.main(["run", "x.yaml"])
 
 
+def test_a_signal_inside_a_callback_from_c_is_delivered_once_it_has_returned():
+    """A SIGTERM 1.5 s into `run` arrived inside llvmlite's object-cache callback (numba loading
+    a kernel): raised there, the KeyboardInterrupt was "ignored" by ctypes and the interpreter
+    crashed (exit −11, a clean CI run). The handler, called from a frame of llvmlite's code,
+    raises nothing and sends the signal again; delivered outside, the real signal raises."""
+    from sgi_drake.cli.common import _on_sigterm
+
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        callback = compile("_on_sigterm(signal.SIGTERM, sys._getframe())", "/site-packages/llvmlite/binding/"
+                           "executionengine.py", "exec")
+        exec(callback, {"_on_sigterm": _on_sigterm, "signal": signal, "sys": sys})  # returns: deferred
+        with pytest.raises(KeyboardInterrupt):
+            time.sleep(2.0)  # the signal comes back within ~5 ms, here
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def test_a_second_run_into_a_busy_folder_is_refused(tmp_path):
     out = tmp_path / "cyl"
     old = _old_run(out)

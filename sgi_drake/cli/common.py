@@ -139,7 +139,8 @@ def _print_result(result, files) -> None:
 # Signals: SIGTERM and SIGINT end a command as Ctrl-C does (KeyboardInterrupt: exit 130,
 # the atomic writes clean up). While the heavy modules load they are only recorded, then
 # raised: a KeyboardInterrupt inside pydrake's C++ module initialisation comes out as
-# "ImportError: initialization failed" (measured), a traceback instead of exit 130.
+# "ImportError: initialization failed" (measured), a traceback instead of exit 130. One that
+# arrives inside a callback from C (numba loading a kernel) is sent again once it has returned.
 _SIGNALS = {"deferring": False, "pending": None}
 
 
@@ -159,7 +160,26 @@ def _on_sigterm(signum, frame):
     if _SIGNALS["deferring"]:
         _SIGNALS["pending"] = signum
         return
+    if _in_native_callback(frame):
+        # Delivered again a moment later, when the callback has returned to C and C to Python.
+        import os
+        import threading
+
+        threading.Timer(0.005, os.kill, (os.getpid(), signum)).start()
+        return
     raise KeyboardInterrupt
+
+
+def _in_native_callback(frame) -> bool:
+    """Whether llvmlite's Python code is on the stack: the object-cache callbacks that C calls
+    while numba loads or compiles a kernel. A KeyboardInterrupt raised there is "ignored" by
+    ctypes, and the C side then crashed the interpreter (measured: exit −11 from a SIGTERM
+    1.5 s into `run`)."""
+    while frame is not None:
+        if "llvmlite" in frame.f_code.co_filename:
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _load_heavy_modules(command: str) -> None:
