@@ -15,6 +15,37 @@ def run_cli(*args, stdin: str | None = None, timeout: float = 120):
                           capture_output=True, text=True, timeout=timeout)
 
 
+def cli(*args, stdin: str | None = None) -> subprocess.CompletedProcess:
+    """``sgi-drake ARGS`` called in this interpreter (``sgi_drake.cli.main``, what the entry
+    point runs), capturing what it prints and its exit code; the signal handlers it installs
+    are put back. For the tests of what a command refuses: a fresh interpreter's start
+    (~1.2 s of pydrake, numba and kernel loading) would cost more than the check itself. What
+    needs a process of its own (signals, exit codes of the script, a fast start) uses run_cli."""
+    import contextlib
+    import io
+    import signal
+
+    from sgi_drake.cli import main
+
+    handlers = {signum: signal.getsignal(signum) for signum in (signal.SIGTERM, signal.SIGINT)}
+    # Streams with a binary buffer beneath, as sys.stdout has (``gfo`` writes bytes to it).
+    out, err = (io.TextIOWrapper(io.BytesIO(), encoding="utf-8", write_through=True) for _ in range(2))
+    stdin_before = sys.stdin
+    sys.stdin = io.StringIO(stdin or "")
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as exit:  # argparse's refusals
+                code = exit.code if isinstance(exit.code, int) else 1
+    finally:
+        sys.stdin = stdin_before
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+    text = [stream.buffer.getvalue().decode() for stream in (out, err)]
+    return subprocess.CompletedProcess(list(args), code, *text)
+
+
 def interruptible() -> None:
     """``preexec_fn`` of a child the test will interrupt: SIGINT back to its default. A child
     inherits an ignored SIGINT (from a test worker or runner that ignores it), and Python, and

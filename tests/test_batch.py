@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import interruptible, run_cli
+from conftest import cli, interruptible, run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SPHERE = ROOT / "diagrams" / "sphere.yaml"
@@ -74,7 +74,7 @@ def test_bad_manifests_are_refused_before_any_work(tmp_path, text, fragment):
     bad.write_text("object: {shape: cube, mass: 0.2, friction: 0.8}\n")
     manifest = tmp_path / "m.yaml"
     manifest.write_text(text.format(sphere=SPHERE, bad=bad))
-    proc = run_cli("batch", manifest, "--out", tmp_path / "out", "--quiet")
+    proc = cli("batch", manifest, "--out", tmp_path / "out", "--quiet")
     assert proc.returncode == 2, proc.stderr
     assert fragment in proc.stderr and str(manifest) in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "out").exists()

@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli, run_cli
 
 GOOD = {"mass": 0.2, "gravity": [0, 0, -9.81], "com": [0, 0, 0], "friction": 0.8,
         "contacts": [{"position": [0.03, 0, 0], "normal": [-1, 0, 0]},
@@ -93,7 +93,7 @@ def test_bad_input_exits_2_naming_the_field(tmp_path, case):
     grasp, message = BAD_CASES[case]
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(grasp))
-    out = run("gfo", str(path))
+    out = cli("gfo", str(path))
     assert out.returncode == 2
     assert out.stdout == ""
     assert f"{path}:1: {message}" in out.stderr
@@ -108,7 +108,7 @@ def test_non_finite_and_malformed_json(tmp_path, text, message):
     path = tmp_path / "bad.json"
     full = text if "NaN" not in text else json.dumps({**GOOD, "mass": float("nan")})
     path.write_text(full)
-    out = run("gfo", str(path))
+    out = cli("gfo", str(path))
     assert out.returncode == 2 and message in out.stderr and out.stdout == ""
 
 

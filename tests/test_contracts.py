@@ -15,7 +15,7 @@ from pathlib import Path
 
 import jsonschema
 import pytest
-from conftest import interruptible, run_cli
+from conftest import cli, interruptible, run_cli
 
 from sgi_drake.resources import schemas_dir
 
@@ -185,7 +185,7 @@ BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
 ])
 def test_bad_scenario_files(tmp_path, case, text, fragment):
     start = time.perf_counter()
-    proc = run_cli("run", _scenario(tmp_path, text), "--out", tmp_path / "o")
+    proc = cli("run", _scenario(tmp_path, text), "--out", tmp_path / "o")
     _refused(proc, fragment)
     assert time.perf_counter() - start < 30
     assert not (tmp_path / "o").exists()
@@ -196,7 +196,7 @@ def test_initial_q_outside_the_limits(tmp_path):
 
     data = yaml.safe_load(CYLINDER.read_text())
     data["initial_q"][4] = 5.0
-    proc = run_cli("run", _scenario(tmp_path, yaml.safe_dump(data)), "--out", tmp_path / "o")
+    proc = cli("run", _scenario(tmp_path, yaml.safe_dump(data)), "--out", tmp_path / "o")
     _refused(proc, "initial_q[4]", "outside the joint's limits")
 
 
@@ -207,14 +207,14 @@ def test_an_unreachable_initial_grasp_is_bad_input(tmp_path, command):
 
     data = yaml.safe_load(CYLINDER.read_text())
     data["wrist_xyz"][0] += 0.8
-    proc = run_cli(command, _scenario(tmp_path, yaml.safe_dump(data)))
+    proc = cli(command, _scenario(tmp_path, yaml.safe_dump(data)))
     _refused(proc, "thumb: fingertip cannot reach its contact point (remaining distance 7")
 
 
 def test_initial_grasp_breaking_the_margins(tmp_path):
-    proc = run_cli("run", _scenario(tmp_path, _edited(sgi__joint_margin=0.3)), "--out", tmp_path / "o")
+    proc = cli("run", _scenario(tmp_path, _edited(sgi__joint_margin=0.3)), "--out", tmp_path / "o")
     _refused(proc, "joint_margin")
-    proc = run_cli("run", _scenario(tmp_path, _edited(sgi__collision_margin=0.004)), "--out", tmp_path / "o")
+    proc = cli("run", _scenario(tmp_path, _edited(sgi__collision_margin=0.004)), "--out", tmp_path / "o")
     _refused(proc, "collision_margin")
     assert not (tmp_path / "o").exists()
 
@@ -222,17 +222,17 @@ def test_initial_grasp_breaking_the_margins(tmp_path):
 def test_output_paths_are_checked_before_the_run(tmp_path):
     a_file = tmp_path / "file"
     a_file.write_text("x")
-    _refused(run_cli("run", CYLINDER, "--out", ""), "--out: an empty path")
-    _refused(run_cli("run", CYLINDER, "--out", a_file), "is a file")
-    _refused(run_cli("run", CYLINDER, "--out", a_file / "sub"), "cannot write there")
-    _refused(run_cli("run", CYLINDER, "--out", "/proc/sgi-drake-test"), "cannot write there")
+    _refused(cli("run", CYLINDER, "--out", ""), "--out: an empty path")
+    _refused(cli("run", CYLINDER, "--out", a_file), "is a file")
+    _refused(cli("run", CYLINDER, "--out", a_file / "sub"), "cannot write there")
+    _refused(cli("run", CYLINDER, "--out", "/proc/sgi-drake-test"), "cannot write there")
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("keep me")
-    _refused(run_cli("run", CYLINDER, "--out", foreign), "not a run's")
+    _refused(cli("run", CYLINDER, "--out", foreign), "not a run's")
     assert (foreign / "notes.txt").read_text() == "keep me"
-    _refused(run_cli("hold", CYLINDER, "--html", tmp_path), "is a directory")
-    _refused(run_cli("hold", CYLINDER, "--html", a_file / "x.html"), "cannot write there")
+    _refused(cli("hold", CYLINDER, "--html", tmp_path), "is a directory")
+    _refused(cli("hold", CYLINDER, "--html", a_file / "x.html"), "cannot write there")
 
 
 @pytest.mark.parametrize("option, value, fragment", [
@@ -244,20 +244,20 @@ def test_output_paths_are_checked_before_the_run(tmp_path):
     ("--gravity-directions", "7", "--gravity-directions: expected 1 to 6"),
 ])
 def test_hold_values_out_of_range(option, value, fragment):
-    _refused(run_cli("hold", CYLINDER, option, value), fragment)
+    _refused(cli("hold", CYLINDER, option, value), fragment)
 
 
 def test_sensitivity_messages_and_negative_p(tmp_path):
-    proc = run_cli("sensitivity", _scenario(tmp_path, _edited(wrist_xyz=[1.0, 1.0, 1.0])))
+    proc = cli("sensitivity", _scenario(tmp_path, _edited(wrist_xyz=[1.0, 1.0, 1.0])))
     line = _refused(proc, "its initial grasp is not valid")
     assert "--p" not in line
     p = [-0.54, 0.0149, 1.33, 0.0448, 1.776, 0.0242, 1.818, -0.0117, 1.592, -0.0407,
          0.1731, 0.0917, -0.0642, 1.0874, 0.2704, -1.5962]
     text = ",".join(map(str, p))
-    ok = run_cli("sensitivity", CYLINDER, "--p", text, "--json")
+    ok = cli("sensitivity", CYLINDER, "--p", text, "--json")
     assert ok.returncode == 0, ok.stderr
     assert json.loads(ok.stdout)["p"][0] == -0.54
-    nan = run_cli("sensitivity", CYLINDER, "--p", text.replace("-0.54", "nan", 1))
+    nan = cli("sensitivity", CYLINDER, "--p", text.replace("-0.54", "nan", 1))
     _refused(nan, "--p: value 1 (nan) is not a finite number")
 
 

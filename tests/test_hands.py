@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import run_cli
+from conftest import cli
 from test_sensitivity import assert_close, finite_differences
 
 from sgi_drake.hands import HandError, load_hand
@@ -130,7 +130,7 @@ def test_unknown_hands_and_fingers_are_refused_with_exit_2(tmp_path):
         path.write_text(yaml.safe_dump({**scenario, key: value}))
         with pytest.raises(ScenarioError, match=fragment):
             load_scenario(path)
-        proc = run_cli("sensitivity", path)
+        proc = cli("sensitivity", path)
         assert proc.returncode == 2 and fragment in proc.stderr and "Traceback" not in proc.stderr
     obj = tmp_path / "o.yaml"
     obj.write_text("object: {shape: sphere, radius: 0.02, mass: 0.2, friction: 0.8}\n")
@@ -138,7 +138,7 @@ def test_unknown_hands_and_fingers_are_refused_with_exit_2(tmp_path):
     for option, value, fragment in (("--hand", "shadw", "--hand: hand: unknown hand"),
                                     ("--hand", bad_hand, "fingers.index.tip_frame: no frame 'nowhere'"),
                                     ("--fingers", "thumb,pinky", "--fingers: fingers: 'pinky'")):
-        proc = run_cli("init", obj, "--out", tmp_path / "s.yaml", option, value, "--quiet")
+        proc = cli("init", obj, "--out", tmp_path / "s.yaml", option, value, "--quiet")
         assert proc.returncode == 2, proc.stderr
         assert fragment in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "s.yaml").exists()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli, run_cli
 
 from sgi_drake.grasp import external_wrench
 from sgi_drake.hold import (
@@ -231,7 +231,7 @@ def test_cli_scenario_whose_grasp_cannot_hold_is_bad_input(tmp_path, command):
     path = tmp_path / "slippery.yaml"
     path.write_text(text)
     extra = ["--out", str(tmp_path / "out"), "--quiet"] if command == "run" else []
-    proc = run_cli(command, path, *extra, timeout=300)
+    proc = cli(command, path, *extra)
     assert proc.returncode == 2
     assert f"{path}: its initial grasp is not valid: GFO infeasible" in proc.stderr
     assert "Traceback" not in proc.stderr
@@ -247,7 +247,7 @@ def test_cli_scenario_whose_grasp_cannot_hold_is_bad_input(tmp_path, command):
     (["--grasp", "initial", "--friction-margin", "40"], "--friction-margin 40: no grasp forces hold"),
 ])
 def test_cli_bad_input_exits_2(args, message):
-    proc = _cli(str(DIAGRAMS / "cylinder.yaml"), *args)
+    proc = cli("hold", DIAGRAMS / "cylinder.yaml", *args)
     assert proc.returncode == 2
     assert message in proc.stderr
     assert "Traceback" not in proc.stderr

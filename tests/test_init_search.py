@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli, run_cli
 
 from sgi_drake.hands import load_hand
 from sgi_drake.resources import diagrams_dir
@@ -194,12 +194,12 @@ def test_troubled_draws_are_counted_never_a_crash(tmp_path):
 def test_count_refuses_a_file_as_its_folder(tmp_path):
     target = tmp_path / "a.yaml"
     target.write_text("x")
-    proc = run_cli("init", SPHERE, "--count", 2, "--out", target, "--quiet")
+    proc = cli("init", SPHERE, "--count", 2, "--out", target, "--quiet")
     assert proc.returncode == 2 and "with --count, --out is a folder" in proc.stderr
     for option, value, fragment in (("--count", 0, "--count: must be between 1 and 10000"),
                                     ("--workers", 0, "--workers: must be between 1 and 256"),
                                     ("--gravity-directions", 7, "--gravity-directions: expected 0 to 6")):
-        proc = run_cli("init", SPHERE, option, value, "--out", tmp_path / "d", "--quiet")
+        proc = cli("init", SPHERE, option, value, "--out", tmp_path / "d", "--quiet")
         assert proc.returncode == 2 and fragment in proc.stderr and "Traceback" not in proc.stderr
 
 

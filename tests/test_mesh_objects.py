@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
+from conftest import cli
 
 from sgi_drake.objects.mesh import write_obj
 from sgi_drake.objects.mesh_shapes import tessellated_cylinder, tessellated_sphere
@@ -98,9 +99,6 @@ def _mesh_scenario(folder, obj: dict):
 @pytest.mark.parametrize("case", ["missing", "not a mesh", "two bodies apart", "flat", "absurd scale",
                                   "com without inertia"])
 def test_bad_meshes_are_exit_2_naming_the_file(tmp_path, case):
-    import subprocess
-    import sys
-
     import trimesh
 
     box = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
@@ -122,8 +120,7 @@ def test_bad_meshes_are_exit_2_naming_the_file(tmp_path, case):
         obj["com"] = [0.0, 0.0, 0.0]
     if case == "missing":
         obj["file"] = "nowhere.obj"
-    proc = subprocess.run([sys.executable, "-m", "sgi_drake.cli", "run", str(_mesh_scenario(tmp_path, obj)),
-                           "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    proc = cli("run", _mesh_scenario(tmp_path, obj), "--out", tmp_path / "o")
     assert proc.returncode == 2, proc.stderr[-800:]
     assert "Traceback" not in proc.stderr
     line = proc.stderr.strip()

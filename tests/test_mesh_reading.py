@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from conftest import cli
 
 from sgi_drake.objects import mesh_file
 from sgi_drake.objects.mesh_file import MeshError, is_closed, mass_properties, prepare_mesh, read_mesh
@@ -295,7 +296,7 @@ def test_object_command_describes_a_robosuite_mesh(tmp_path):
 ])
 def test_bad_mesh_files_exit_2_naming_the_file(tmp_path, content, fragment):
     (tmp_path / "bad.obj").write_bytes(content)
-    proc = _cli("object", _object(tmp_path, "file: bad.obj"))
+    proc = cli("object", _object(tmp_path, "file: bad.obj"))
     assert proc.returncode == 2 and fragment in proc.stderr and "bad.obj" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import cli
 
 from sgi_drake.objects.analytic import Capsule, Cylinder, Ellipsoid, RoundedBox, Sphere
 from sgi_drake.objects.spec import ObjectSpec, build_object
@@ -59,17 +60,30 @@ def test_local_charts_are_on_the_surface_and_their_autodiff_matches_differences(
 
 
 def test_ellipsoid_closest_point_matches_an_optimiser():
+    """Against SLSQP on the implicit surface Σ (x_i / a_i)² = 1 in Cartesian coordinates (not
+    the shape's chart), started from the three nearest of 4 000 points spread over it."""
     from scipy.optimize import minimize
 
-    e = Ellipsoid((0.035, 0.03, 0.05))
+    a = np.array((0.035, 0.03, 0.05))
+    e = Ellipsoid(tuple(a))
+    k = np.arange(4000) + 0.5  # a Fibonacci lattice on the unit sphere, stretched by a
+    polar, azimuth = np.arccos(1 - 2 * k / k.size), np.pi * (1 + 5**0.5) * k
+    samples = a * np.column_stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar),
+                                   np.cos(polar)])
+    surface = {"type": "eq", "fun": lambda y: np.sum((y / a) ** 2) - 1, "jac": lambda y: 2 * y / a**2}
     rng = np.random.default_rng(3)
     for _ in range(20):
         p = rng.normal(size=3) * 0.06
         x, n = e.closest(p)
-        runs = [minimize(lambda uv, p=p: np.sum((e.frame(*uv)[0] - p) ** 2), x0, method="Nelder-Mead",
-                         options=dict(xatol=1e-12, fatol=1e-22, maxiter=5000))
-                for x0 in ([0.5, 1.0], [2.0, 2.0], [-2.0, 1.0], [4.0, 0.5])]
-        assert np.linalg.norm(x - p) <= np.sqrt(min(r.fun for r in runs)) + 1e-12
+        best = np.inf
+        for x0 in samples[np.argsort(np.linalg.norm(samples - p, axis=1))[:3]]:
+            r = minimize(lambda y, p=p: np.sum((y - p) ** 2), x0, jac=lambda y, p=p: 2 * (y - p),
+                         method="SLSQP", constraints=surface, options=dict(ftol=1e-16, maxiter=200))
+            if abs(surface["fun"](r.x)) < 1e-12:
+                best = min(best, np.linalg.norm(r.x - p))
+        assert np.isfinite(best)
+        assert np.linalg.norm(x - p) <= best + 1e-12
+        assert abs(np.sum((x / a) ** 2) - 1) < 1e-12  # on the surface
         # The global chart and the closest point agree on the normal.
         _, R = e.frame(*e.coordinates_of(x))
         assert np.allclose(R[:, 2], n, atol=1e-9)
@@ -315,7 +329,7 @@ def test_init_exits_3_with_the_reasons_when_it_finds_nothing(tmp_path):
 def test_init_refuses_bad_object_files(tmp_path, text, fragment):
     obj = tmp_path / "o.yaml"
     obj.write_text(text)
-    proc = _cli("init", obj, "--out", tmp_path / "s.yaml", "--quiet")
+    proc = cli("init", obj, "--out", tmp_path / "s.yaml", "--quiet")
     assert proc.returncode == 2, proc.stderr
     assert fragment in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "s.yaml").exists()

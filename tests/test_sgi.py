@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli, run_cli
 
 from sgi_drake.scenario import load_scenario
 from sgi_drake.sgi import TERMINATIONS, Sgi
@@ -134,9 +134,9 @@ def test_sigterm_leaves_no_half_written_file(tmp_path):
 def test_bad_scenario_and_options_exit_2(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\n")
-    proc = _run_cli("run", str(bad))
+    proc = cli("run", str(bad))
     assert proc.returncode == 2 and "missing" in proc.stderr and "Traceback" not in proc.stderr
-    proc = _run_cli("run", str(DIAGRAMS / "cylinder.yaml"), "--max-iterations", "0")
+    proc = cli("run", str(DIAGRAMS / "cylinder.yaml"), "--max-iterations", "0")
     assert proc.returncode == 2 and "--max-iterations" in proc.stderr
 
 
@@ -243,21 +243,21 @@ def test_a_fingers_motion_bound_holds_for_its_collision_geometry():
             assert moved <= finger_reach * np.abs(dq[f]).sum(), (mover, moved)
 
 
-def _segment_gap(a0, a1, b0, b1, n=801) -> float:
-    """Brute force: the least distance between two segments over n × n sampled points, then
-    refined around the best pair (the oracle of the checker's closed form)."""
-    s = np.linspace(0, 1, n)
-    A, B = a0 + s[:, None] * (a1 - a0), b0 + s[:, None] * (b1 - b0)
-    d = np.linalg.norm(A[:, None] - B[None], axis=2)
-    i, j = np.unravel_index(np.argmin(d), d.shape)
-    fine = np.linspace(-1.0 / (n - 1), 1.0 / (n - 1), 201)
-    sa, sb = np.clip(s[i] + fine, 0, 1), np.clip(s[j] + fine, 0, 1)
-    A, B = a0 + sa[:, None] * (a1 - a0), b0 + sb[:, None] * (b1 - b0)
-    return float(np.linalg.norm(A[:, None] - B[None], axis=2).min())
+def _segment_gap(a0, a1, b0, b1) -> float:
+    """The least distance between two segments (or a segment and a point, b0 = b1): the
+    squared distance of a0 + s·(a1 − a0) and b0 + t·(b1 − b0) is a convex quadratic in
+    (s, t) ∈ [0, 1]², minimised exactly by scipy's bounded least squares (BVLS, an active-set
+    method): the oracle of the checker's closed form, written independently of it."""
+    from scipy.optimize import lsq_linear
+
+    A = np.column_stack([a1 - a0, b0 - b1])
+    A = A[:, np.linalg.norm(A, axis=0) > 0]
+    r = lsq_linear(A, b0 - a0, bounds=(0.0, 1.0), method="bvls", tol=1e-15)
+    return float(np.linalg.norm(A @ r.x - (b0 - a0)))
 
 
 def test_capsule_pairs_are_measured_exactly_where_scenegraph_errs():
-    """The checker's capsule–capsule distances (closed form) against brute-force sampling of
+    """The checker's capsule–capsule distances (closed form) against bounded least squares on
     the two segments, where Drake's own answer (FCL's GJK) is 16 mm too large: the stored
     configuration of an SGI run on the rounded box (tests/data/capsule_pair_config.json),
     where a pair 2.87 mm apart is reported at 18.9 mm and so missing from a 1 cm query; and
