@@ -386,6 +386,11 @@ class GfoSolver:
         if G.shape != (6, 3 * self.num_contacts) or w_ext.shape != (6,):
             raise ValueError(f"G must be (6, {3 * self.num_contacts}) and w_ext (6,), "
                              f"got {G.shape} and {w_ext.shape}")
+        if self.compiled and warm is not None and warm.optimal:
+            result = self._compiled_warm_solve(G, w_ext, warm)
+            if result is not None:
+                return result
+            warm = None  # (the cold path below, as when the warm attempt fails)
         if self.compiled:
             Gs, ws, force, length = self._kernels.scaled_problem(G, w_ext)
             scaling = Scaling(force, length)
@@ -441,6 +446,26 @@ class GfoSolver:
         if attempt.res.residual > POLISHED or attempt.corrected is not None or not attempt.certificate.ok:
             return None
         return self._certified(attempt, G, "warm Newton")
+
+    def _compiled_warm_solve(self, G, w_ext, warm: GfoResult) -> GfoResult | None:
+        """``_warm_solve`` as one compiled call (``kkt_compiled.warm_newton``: the scaling,
+        Newton with its checks and the SI results; the same arithmetic), or None."""
+        key = warm.contacts
+        codes = self._codes.get(key)
+        if codes is None:
+            codes = self._codes[key] = self._kernels.codes(key)
+        f3, forces_world, lam, mu, info = self._kernels.warm_newton(
+            G, w_ext, np.ascontiguousarray(warm.forces_local, dtype=float).reshape(-1),
+            np.asarray(warm.lam, dtype=float), np.asarray(warm.mu, dtype=float), self.friction, codes,
+            POLISH_TOL, 5, False, CHORD_BELOW, 1e-9)
+        residual, iterations, condition, changed, *parts, F, scaled = info.tolist()
+        certificate = Certificate(*parts)
+        if not scaled or residual > POLISHED or changed or not certificate.ok:
+            return None
+        return GfoResult(status="optimal", F=F, forces_local=f3, forces_world=forces_world, lam=lam, mu=mu,
+                         contacts=key if isinstance(key, tuple) else tuple(key), kkt_residual=residual,
+                         kkt_condition=condition, solver="warm Newton", polish_iterations=int(iterations),
+                         certificate=certificate)
 
     def _cold_solve(self, G: np.ndarray, w_ext: np.ndarray, options=None) -> GfoResult:
         if self.fast and options is None:

@@ -363,6 +363,36 @@ def polish_and_check(f, lam, mu, G, w, friction, states, tol, max_iterations, ch
 
 
 @kernel
+def warm_newton(G, w, f_si, lam_si, mu, friction, states, tol, max_iterations, chord, chord_below,
+                sign_tol):
+    """The warm path whole, in one call: ``scaled_problem``, Newton from the SI point (f, λ,
+    μ) on the active set ``states`` with its checks (``polish_and_check``), and ``unscale``.
+    Returns (f (nc, 3), R_OC f (nc, 3), λ, μ, info) in SI units, info = [residual, iterations,
+    condition, active set changed (1/0), the certificate's four parts, F, scaled?], scaled? 0
+    when G or w is not finite or the load is zero (then nothing else is computed)."""
+    nc = friction.size
+    info = np.zeros(10)
+    Gs, ws, force, length = scaled_problem(G, w)
+    if not (force > 0.0):  # nan (non-finite input) or a zero load: the caller's cold path says why
+        return np.zeros((nc, 3)), np.zeros((nc, 3)), lam_si.copy(), mu.copy(), info
+    lam0 = lam_si.copy()
+    for r in range(3, 6):
+        lam0[r] *= length  # λ' = D⁻¹ λ
+    f, lam, _, res, iterations, condition, mu_out, _, changed, cert = polish_and_check(
+        f_si / force, lam0, mu.copy(), Gs, ws, friction, states, tol, max_iterations, chord, chord_below,
+        sign_tol)
+    f3, world, lam_out, F = unscale(Gs, f, lam, force, length)
+    info[0] = res
+    info[1] = iterations
+    info[2] = condition
+    info[3] = 1.0 if changed else 0.0
+    info[4:8] = cert
+    info[8] = F
+    info[9] = 1.0
+    return f3, world, lam_out, mu_out, info
+
+
+@kernel
 def unscale(G, f, lam, force, length):
     """SI results from the scaled problem's f, λ: f (nc, 3), R_OC f (nc, 3), λ, F."""
     nc = f.size // 3

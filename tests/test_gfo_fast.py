@@ -63,6 +63,52 @@ def test_warm_newton_along_a_path_matches_cold_solves():
     assert warm_used >= 55
 
 
+def test_the_fused_warm_kernel_is_the_step_by_step_warm_path_bit_for_bit():
+    """``kkt_compiled.warm_newton`` (one call) against the kernels it fuses, called one by one
+    as ``GfoSolver._warm_solve`` does (scaling, polish and checks, SI results), and the NumPy
+    reference solver's warm answers; also where the warm attempt must fail (another active
+    set) and for a zero load."""
+    from sgi_drake import kkt_compiled
+    from sgi_drake.gfo import Scaling
+
+    rng = np.random.default_rng(4)
+    grasp = random_convex_grasp(rng, 5)
+    solver = GfoSolver(5, grasp.friction)
+    reference = GfoSolver(5, grasp.friction, compiled=False)
+    last = solver.solve(grasp.G(), grasp.w_ext())
+    fields = ("F", "forces_local", "forces_world", "lam", "mu", "contacts", "kkt_residual", "kkt_condition",
+              "polish_iterations", "certificate")
+    compared = 0
+    for step in range(40):
+        p = grasp.p_OC + 2e-5 * step * np.array([1.0, -0.5, 0.3])
+        G = type(grasp)(p_OC=p, R_OC=grasp.R_OC, mass=grasp.mass, gravity=grasp.gravity,
+                        friction=grasp.friction, p_OCm=grasp.p_OCm).G()
+        fused = solver._compiled_warm_solve(G, grasp.w_ext(), last)
+        Gs, ws, force, length = kkt_compiled.scaled_problem(G, grasp.w_ext())
+        solver._scaling = Scaling(force, length)
+        by_step = solver._warm_solve(Gs, ws, last)
+        assert (fused is None) == (by_step is None)
+        last = solver.solve(G, grasp.w_ext(), warm=last)
+        if fused is None:
+            continue
+        compared += 1
+        for name in fields:
+            a, b = getattr(fused, name), getattr(by_step, name)
+            assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, name
+        ours = reference.solve(G, grasp.w_ext(), warm=last)
+        assert ours.solver == "warm Newton" and ours.F == pytest.approx(fused.F, rel=1e-12)
+        np.testing.assert_allclose(fused.forces_local, ours.forces_local, rtol=0, atol=1e-12 * fused.F)
+        assert last.F == fused.F
+    assert compared >= 35
+    # A warm start from another active set fails, as the step-by-step path does, and the cold
+    # solve answers; a zero load is refused by the cold path's message.
+    wrong = type(last)(**{**last.__dict__, "contacts": ("inactive",) * 5})
+    assert solver._compiled_warm_solve(G, grasp.w_ext(), wrong) is None
+    assert solver.solve(G, grasp.w_ext(), warm=wrong).solver != "warm Newton"
+    assert solver._compiled_warm_solve(G, np.zeros(6), last) is None
+    assert "zero" in solver.solve(G, np.zeros(6), warm=last).reason
+
+
 def test_nesterov_todd_scaling_and_step_to_the_boundary():
     rng = np.random.default_rng(9)
     for _ in range(50):
