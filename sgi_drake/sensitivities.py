@@ -105,6 +105,10 @@ def frame_derivatives(charts, uv) -> Frames:
     uv = np.asarray(uv, dtype=float)
     nc = len(uv)
     charts = as_charts(charts, nc)
+    closed = [getattr(chart, "frame_derivatives", None) for chart in charts]
+    if all(closed):  # every chart has them in closed form (the analytic cylinder and sphere)
+        parts = [fn(u, v) for fn, (u, v) in zip(closed, uv, strict=True)]
+        return Frames(*(np.array([part[k] for part in parts]) for k in range(4)))
     p_ad, R_ad = chart_frames(charts, _autodiff(uv.reshape(-1)).reshape(uv.shape))
     rows = np.arange(nc)
     grad_p = _gradient(p_ad.reshape(-1)).reshape(nc, 3, nc, 2)
@@ -118,8 +122,23 @@ def frame_derivatives(charts, uv) -> Frames:
 
 
 def rotation_derivatives(rpy) -> np.ndarray:
-    """∂R/∂(roll, pitch, yaw) (3, 3, 3) of ``rpy_matrix``, by AutoDiffXd."""
-    return np.moveaxis(_gradient(np.ravel(rpy_matrix(*_autodiff(rpy)))).reshape(3, 3, 3), -1, 0)
+    """∂R/∂(roll, pitch, yaw) (3, 3, 3) of ``rpy_matrix`` (R = Rz(y)·Ry(p)·Rx(r)), in closed
+    form (tests/test_sensitivity.py checks it against AutoDiffXd through ``rpy_matrix``)."""
+    roll, pitch, yaw = (float(a) for a in rpy)
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    return np.array([
+        [[0.0, cy * sp * cr + sy * sr, -(cy * sp * sr) + sy * cr],
+         [0.0, sy * sp * cr - cy * sr, -(sy * sp * sr) - cy * cr],
+         [0.0, cp * cr, -(cp * sr)]],
+        [[-(cy * sp), cy * cp * sr, cy * cp * cr],
+         [-(sy * sp), sy * cp * sr, sy * cp * cr],
+         [-cp, -(sp * sr), -(sp * cr)]],
+        [[-(sy * cp), -(sy * sp * sr) - cy * cr, -(sy * sp * cr) + cy * sr],
+         [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+         [0.0, 0.0, 0.0]],
+    ])
 
 
 def grasp_matrix_derivatives(frames: Frames) -> np.ndarray:

@@ -220,3 +220,47 @@ def test_the_compiled_gfo_sensitivity_is_the_numpy_one(state):
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
     assert compiled[4] is reference[4] is False
     assert reference[3] / 3 <= compiled[3] <= 3 * reference[3]
+
+
+def _autodiff_frames(chart, u, v):
+    """(p, R, ∂p/∂(u, v) (2, 3), ∂R/∂(u, v) (2, 3, 3)) by AutoDiffXd through ``chart.frame``."""
+    from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+
+    ad = InitializeAutoDiff(np.array([u, v])).flatten()
+    p, R = chart.frame(ad[0], ad[1])
+    p, R = np.asarray(p, dtype=object), np.asarray(R, dtype=object)
+    dR = np.moveaxis(ExtractGradient(R.reshape(-1)).reshape(3, 3, 2), -1, 0)
+    return (ExtractValue(p).ravel(), ExtractValue(R.reshape(-1)).reshape(3, 3), ExtractGradient(p).T, dR)
+
+
+def test_closed_form_frame_and_wrist_rotation_derivatives_are_autodiffs():
+    """The cylinder's and sphere's ``frame_derivatives`` and ``rotation_derivatives`` (closed
+    form) against AutoDiffXd through ``frame`` and ``rpy_matrix``; a chart without the closed
+    form (the ellipsoid) among them sends ``frame_derivatives`` back to AutoDiffXd."""
+    from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+
+    from sgi_drake.evaluation import rpy_matrix
+    from sgi_drake.objects.analytic import Cylinder, Ellipsoid, Sphere
+    from sgi_drake.sensitivities import frame_derivatives, rotation_derivatives
+
+    rng = np.random.default_rng(5)
+    shapes = (Cylinder(0.03, 0.15), Sphere(0.02))
+    for shape in shapes:
+        for _ in range(30):
+            u, v = rng.uniform(-3.0, 3.0), rng.uniform(0.1, 3.0)
+            reference = _autodiff_frames(shape, u, v)
+            for ours, ref in zip(shape.frame_derivatives(u, v), reference, strict=True):
+                np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-15)
+    for _ in range(50):
+        rpy = rng.uniform(-3.0, 3.0, 3)
+        ad = InitializeAutoDiff(rpy).flatten()
+        reference = np.moveaxis(ExtractGradient(np.ravel(rpy_matrix(*ad))).reshape(3, 3, 3), -1, 0)
+        np.testing.assert_allclose(rotation_derivatives(rpy), reference, rtol=0, atol=1e-15)
+    charts = (*shapes, Ellipsoid((0.035, 0.03, 0.05)))
+    uv = rng.uniform(0.3, 2.5, size=(3, 2))
+    frames = frame_derivatives(charts, uv)
+    for i, chart in enumerate(charts):
+        reference = _autodiff_frames(chart, *uv[i])
+        mine = (frames.p_OC[i], frames.R_OC[i], frames.dp[i], frames.dR[i])
+        for ours, ref in zip(mine, reference, strict=True):
+            np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-15)

@@ -91,6 +91,17 @@ class Cylinder(_Implicit):
         R_OC = _columns([-s, c, 0.0], [0.0, 0.0, -1.0], [-c, -s, 0.0])
         return p_OC, R_OC
 
+    def frame_derivatives(self, u: float, v: float):
+        """``frame(u, v)`` and its derivatives in closed form (floats): (p_OC (3,), R_OC (3, 3),
+        ∂p_OC/∂(u, v) (2, 3), ∂R_OC/∂(u, v) (2, 3, 3)); the sensitivities' AutoDiffXd
+        through ``frame`` gives the same (tests/test_objects.py)."""
+        p_OC, R_OC = self.frame(u, v)
+        c, s = np.cos(u), np.sin(u)
+        dp = np.array([[-(self.radius * s), self.radius * c, 0.0], [0.0, 0.0, 1.0]])
+        dR = np.zeros((2, 3, 3))
+        dR[0] = _columns([-c, -s, 0.0], [0.0, 0.0, 0.0], [s, -c, 0.0])
+        return p_OC, R_OC, dp, dR
+
     def coordinate_error(self, u, v) -> str | None:
         """Why (u, v) is off the lateral surface, or None."""
         if abs(v) > self.height / 2:
@@ -146,6 +157,17 @@ class Sphere(_Implicit):
         radial = np.array([sp * ct, sp * st, cp])
         R_OC = _columns([-st, ct, 0.0], [cp * ct, cp * st, -sp], -radial)
         return self.radius * radial, R_OC
+
+    def frame_derivatives(self, u: float, v: float):
+        """``frame(u, v)`` and its derivatives in closed form (as ``Cylinder.frame_derivatives``)."""
+        p_OC, R_OC = self.frame(u, v)
+        ct, st = np.cos(u), np.sin(u)
+        cp, sp = np.cos(v), np.sin(v)
+        d_radial = np.array([[-(sp * st), sp * ct, 0.0], [cp * ct, cp * st, -sp]])
+        dR = np.empty((2, 3, 3))
+        dR[0] = _columns([-ct, -st, 0.0], [-(cp * st), cp * ct, 0.0], -d_radial[0])
+        dR[1] = _columns([0.0, 0.0, 0.0], [-(sp * ct), -(sp * st), -cp], -d_radial[1])
+        return p_OC, R_OC, self.radius * d_radial, dR
 
     def coordinate_error(self, u, v) -> str | None:
         """Why (u, v) is not a regular point of the parametrisation, or None."""
