@@ -158,6 +158,7 @@ class CollisionChecker:
         self._index = finger_position_indices(plant, self.fingers)
         self._rest = resting_fingers(plant, self.hand, self.fingers)
         self.reach = reach
+        self._finger_starts = np.cumsum([0] + [f.num_joints for f in self.fingers[:-1]])  # each ≥ 1 joint
         self._capsules = _Capsules.of(inspector, self._weighed)
         # SceneGraph need not measure the hand's capsule pairs (this class does, exactly).
         from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
@@ -242,11 +243,7 @@ class CollisionChecker:
         hand_reach, finger_reach = self.reach
         X = X_HO.multiply(X0.inverse())  # the object's motion in H
         moved = np.empty(len(self.fingers) + 2)  # [fingers…, palm, object]
-        dq = np.abs(q - q0)
-        start = 0
-        for i, f in enumerate(self.fingers):
-            moved[i] = finger_reach * dq[start : start + f.num_joints].sum()
-            start += f.num_joints
+        moved[: len(self.fingers)] = finger_reach * np.add.reduceat(np.abs(q - q0), self._finger_starts)
         moved[PALM] = 0.0
         moved[OBJECT] = (np.linalg.norm(X.translation())
                          + X.rotation().ToAngleAxis().angle() * (hand_reach + self.query_distance))
@@ -412,9 +409,10 @@ class _Capsules:
     def _closest(self, query, members: np.ndarray):
         """(distances, parameters (n, 2), centres, axes, slots) of the pairs ``members`` (n, 2)."""
         used, slots = np.unique(members, return_inverse=True)
-        poses = [query.GetPoseInWorld(self.ids[g]) for g in used]
-        centers = np.array([X.translation() for X in poses])
-        axes = np.array([X.rotation().matrix()[:, 2] for X in poses])
+        # (One pybind call a pose, not three: ~35 µs less for the DLR hand's 20 capsules.)
+        poses = np.array([query.GetPoseInWorld(self.ids[g]).GetAsMatrix34() for g in used])
+        centers = poses[:, :, 3]
+        axes = poses[:, :, 2]
         slots = slots.reshape(members.shape)
         distances, params = _capsule_distances(centers, axes, self.halves[used], self.radii[used], slots)
         return distances, params, centers, axes, slots, used
