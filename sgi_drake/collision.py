@@ -25,6 +25,10 @@ from .objects.spec import MESH_TIP_TOLERANCE, TIP_TOLERANCE, build_object  # noq
 # SGI's clearance checks: signed-distance pairs farther apart than 1 cm do not matter to a
 # millimetre margin [m] (``sgi.QUERY_DISTANCE``).
 SGI_QUERY_DISTANCE = 0.01
+# check_near's full query keeps the pairs within this many query distances in its list: a
+# farther reach costs SceneGraph little (the bottle: 0.65 against 0.59 ms at 2 against 1 cm),
+# and the list then vouches for more of the steps that follow.
+NEAR_LIST_FACTOR = 2.5
 
 
 @dataclass
@@ -99,7 +103,8 @@ class _NearPairs:
     """check_near's state: the joints q and object pose X_HO it last saw, the weighed pairs of
     its last full query (finger or None, id_A, id_B, distance), each pair's two movers (n, 2),
     lower bounds of their distances at (q, X_HO) (n,) [m]; the full query's configuration
-    (``q_full``, ``X_full``: every other pair was at least the query distance away there);
+    (``q_full``, ``X_full``: every other pair was at least NEAR_LIST_FACTOR query distances away
+    there);
     each pair's index among the capsule pairs (−1: not one), and whether it is a touching
     fingertip's (n,)."""
 
@@ -155,6 +160,7 @@ class CollisionChecker:
         self._finger_of = _fingers_of_bodies(plant, self.hand)
         self._tip_of = {f.tip_link: f.name for f in self.fingers}
         self.query_distance = query_distance
+        self._list_distance = NEAR_LIST_FACTOR * query_distance
         self._index = finger_position_indices(plant, self.fingers)
         self._rest = resting_fingers(plant, self.hand, self.fingers)
         self.reach = reach
@@ -185,16 +191,16 @@ class CollisionChecker:
         set_finger_positions(self.plant, self.plant_context, q, self.fingers, self._index, self._rest)
         self.plant.SetFreeBodyPose(self.plant_context, self.object_body, X_HO)
 
-    def _weighed_pairs(self, q: np.ndarray, X_HO):
+    def _weighed_pairs(self, q: np.ndarray, X_HO, within: float | None = None):
         """(query, [(finger or None, id_A, id_B, signed distance)]) at joints q with the object
-        at X_HO: the pairs closer than the query distance that the checks weigh. ``finger``
-        names a touching distal link against the object; pairs within one finger are left
-        out (adjacent links overlap at the joints)."""
+        at X_HO: the pairs closer than ``within`` (default the query distance) that the checks
+        weigh. ``finger`` names a touching distal link against the object; pairs within one
+        finger are left out (adjacent links overlap at the joints)."""
         self.set_state(q, X_HO)
         query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         obj = self.object_body.name()
         out = []
-        for id_A, id_B, distance in self._distances(query):
+        for id_A, id_B, distance in self._distances(query, within):
             if not self._weighed(id_A, id_B):
                 continue
             a, b = self._body_of[id_A], self._body_of[id_B]
@@ -210,7 +216,8 @@ class CollisionChecker:
         """``check(q, X_HO)``, the same report, from a few pair queries instead of all pairs.
 
         It keeps a lower bound of every weighed pair's distance at the configuration it last
-        saw (exact at a full query), and of all other pairs' (the query distance). Since then
+        saw (exact at a full query, which lists the pairs within NEAR_LIST_FACTOR query
+        distances), and of all other pairs' (that distance). Since then
         no point of finger f moved more than m_f = reach_finger·Σ|Δq_f| and no point of the
         object within reach of the hand (‖p_HP‖ ≤ reach_hand + query distance) more than
         m_O = ‖t‖ + θ·(reach_hand + query distance), (θ, t) the rotation and translation that
@@ -228,7 +235,9 @@ class CollisionChecker:
             if report is not None:
                 return report
         self.full_queries += 1
-        query, pairs = self._weighed_pairs(q, X_HO)
+        # (The report weighs only the pairs within the query distance; the farther ones in
+        # the list let later calls vouch for more motion.)
+        query, pairs = self._weighed_pairs(q, X_HO, self._list_distance)
         movers = np.array([(self._mover[a], self._mover[b]) for _, a, b, _ in pairs], dtype=int)
         capsule = np.array([self._capsules.index.get((a, b), -1) for _, a, b, _ in pairs], dtype=np.int64)
         distances = np.array([d for *_, d in pairs])
@@ -252,7 +261,7 @@ class CollisionChecker:
     def _check_from(self, near: _NearPairs, q: np.ndarray, X_HO) -> CollisionReport | None:
         """check_near from its state ``near``, or None when a full query is needed."""
         order = np.sort(self._moved(near.q_full, near.X_full, q, X_HO))
-        farthest = self.query_distance - (order[-1] + order[-2])  # any pair not in the list
+        farthest = self._list_distance - (order[-1] + order[-2])  # any pair not in the list
         if farthest <= 0.0:
             return None
         bounds = near.distances - self._moved(near.q, near.X_HO, q, X_HO)[near.movers].sum(axis=1)
@@ -342,17 +351,18 @@ class CollisionChecker:
             out.append((X_HG.rotation().matrix() @ flat + X_HG.translation()[:, None]).reshape(points.shape))
         return out
 
-    def _distances(self, query):
-        """(id_A, id_B, signed distance) of the pairs closer than the query distance, the
-        capsule pairs' in closed form (module notes).
+    def _distances(self, query, within: float | None = None):
+        """(id_A, id_B, signed distance) of the pairs closer than ``within`` (default the query
+        distance), the capsule pairs' in closed form (module notes).
 
         Drake's batch query throws for some deeply penetrating pairs (capsule–cylinder
         in libccd); then each pair is asked alone, and a pair that still throws counts
         as penetrating by the query distance (conservative)."""
         capsules = self._capsules
+        within = self.query_distance if within is None else within
         try:
             out = [(p.id_A, p.id_B, p.distance)
-                   for p in query.ComputeSignedDistancePairwiseClosestPoints(self.query_distance)
+                   for p in query.ComputeSignedDistancePairwiseClosestPoints(within)
                    if (p.id_A, p.id_B) not in capsules.index]
         except RuntimeError:
             out = []
@@ -363,11 +373,10 @@ class CollisionChecker:
                     distance = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
                 except RuntimeError:
                     distance = -self.query_distance
-                if distance < self.query_distance:
+                if distance < within:
                     out.append((id_A, id_B, distance))
         distances = capsules.distances(query)
-        out += [(*pair, d) for pair, d in zip(capsules.pairs, distances, strict=True)
-                if d < self.query_distance]
+        out += [(*pair, d) for pair, d in zip(capsules.pairs, distances, strict=True) if d < within]
         return out
 
 
