@@ -234,13 +234,15 @@ def _autodiff_frames(chart, u, v):
 
 
 def test_closed_form_frame_and_wrist_rotation_derivatives_are_autodiffs():
-    """The cylinder's and sphere's ``frame_derivatives`` and ``rotation_derivatives`` (closed
-    form) against AutoDiffXd through ``frame`` and ``rpy_matrix``; a chart without the closed
-    form (the ellipsoid) among them sends ``frame_derivatives`` back to AutoDiffXd."""
+    """The cylinder's, sphere's and mesh and point-cloud patches' (``HeightFieldChart``)
+    ``frame_derivatives`` and ``rotation_derivatives`` (closed form) against AutoDiffXd through
+    ``frame`` and ``rpy_matrix``; a chart without the closed form (the ellipsoid) among them
+    sends ``frame_derivatives`` back to AutoDiffXd."""
     from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
     from sgi_drake.evaluation import rpy_matrix
     from sgi_drake.objects.analytic import Cylinder, Ellipsoid, Sphere
+    from sgi_drake.objects.charts import HeightFieldChart, basis_from_normal
     from sgi_drake.sensitivities import frame_derivatives, rotation_derivatives
 
     rng = np.random.default_rng(5)
@@ -251,6 +253,14 @@ def test_closed_form_frame_and_wrist_rotation_derivatives_are_autodiffs():
             reference = _autodiff_frames(shape, u, v)
             for ours, ref in zip(shape.frame_derivatives(u, v), reference, strict=True):
                 np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-15)
+    for _ in range(100):  # quadric patches of curvatures up to ~40 /m, tilted at random
+        n = rng.normal(size=3)
+        patch = HeightFieldChart(rng.normal(size=3) * 0.05, basis_from_normal(n / np.linalg.norm(n)),
+                                 rng.normal(size=6) * [1e-3, 0.2, 0.2, 20.0, 20.0, 20.0], 0.01)
+        u, v = rng.uniform(-0.008, 0.008, 2)
+        reference = _autodiff_frames(patch, u, v)
+        for ours, ref in zip(patch.frame_derivatives(u, v), reference, strict=True):
+            np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-14 * max(1.0, np.abs(ref).max()))
     for _ in range(50):
         rpy = rng.uniform(-3.0, 3.0, 3)
         ad = InitializeAutoDiff(rpy).flatten()

@@ -92,6 +92,34 @@ class HeightFieldChart:
         n = normalized(_cross(e1 + h_u * e3, e2 + h_v * e3))  # = e3 where the patch is flat
         return p_OC, frame_from_normal(n, e1)
 
+    def frame_derivatives(self, u: float, v: float):
+        """``frame(u, v)`` and its derivatives in closed form (floats): (p_OC (3,), R_OC (3, 3),
+        ∂p_OC/∂(u, v) (2, 3), ∂R_OC/∂(u, v) (2, 3, 3)). With a = ∂p/∂u = e1 + h_u e3, b = ∂p/∂v
+        = e2 + h_v e3 and m = a × b: ∂n = (∂m − n (n·∂m)) / ‖m‖, and t1 = s / ‖s‖ with
+        s = e1 − (e1·n) n, t2 = n × t1 differentiated alike (tests/test_sensitivity.py checks
+        them against AutoDiffXd through ``frame``)."""
+        c = self.coeffs
+        e1, e2, e3 = self.basis.T
+        u, v = float(u), float(v)
+        h_u = c[1] + 2 * c[3] * u + c[4] * v
+        h_v = c[2] + c[4] * u + 2 * c[5] * v
+        p_OC, R_OC = self.frame(u, v)
+        t1, _, n = R_OC.T
+        a, b = e1 + h_u * e3, e2 + h_v * e3
+        m = _cross(a, b)
+        norm_m = np.sqrt(m @ m)
+        s = e1 - (e1 @ n) * n
+        norm_s = np.sqrt(s @ s)
+        dR = np.empty((2, 3, 3))
+        # ∂a, ∂b along u and v: the height's second derivatives along e3.
+        for k, (da, db) in enumerate(((2 * c[3] * e3, c[4] * e3), (c[4] * e3, 2 * c[5] * e3))):
+            dm = _cross(da, b) + _cross(a, db)
+            dn = (dm - (n @ dm) * n) / norm_m
+            ds = -(e1 @ dn) * n - (e1 @ n) * dn
+            dt1 = (ds - (t1 @ ds) * t1) / norm_s
+            dR[k] = np.column_stack([dt1, _cross(dn, t1) + _cross(n, dt1), dn])
+        return p_OC, R_OC, np.array([a, b]), dR
+
     def coordinate_error(self, u, v) -> str | None:
         return _beyond(u, v, self.radius)
 
