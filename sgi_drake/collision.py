@@ -304,15 +304,18 @@ class CollisionChecker:
         return tip, id_A, id_B, distance
 
     def _report(self, query, pairs) -> CollisionReport:
-        inspector = query.inspector()
-        best = (self.query_distance, ("", ""))
+        best, names = self.query_distance, None
         tip_penetration = 0.0
         for tip, id_A, id_B, distance in pairs:
             if tip is not None:
                 tip_penetration = max(tip_penetration, -distance)
-            elif distance < best[0]:
-                best = (distance, (inspector.GetName(id_A), inspector.GetName(id_B)))
-        return CollisionReport(best[0], best[1], tip_penetration, self.tip_tolerance)
+            elif distance < best:
+                best, names = distance, (id_A, id_B)
+        if names is None:
+            return CollisionReport(best, ("", ""), tip_penetration, self.tip_tolerance)
+        inspector = query.inspector()  # (names of the least pair only: GetName is a pybind call)
+        return CollisionReport(best, tuple(inspector.GetName(g) for g in names), tip_penetration,
+                               self.tip_tolerance)
 
     def capsule_witnesses(self, query, within: float = np.inf) -> list:
         """The capsule pairs the checks weigh at ``query`` (this checker's) closer than

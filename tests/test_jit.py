@@ -73,6 +73,7 @@ def test_a_fresh_process_loads_every_kernel_it_runs_from_the_shipped_cache(tmp_p
     for name in ("sgi_drake.gfo_ipm.ipm_solve", "sgi_drake.kkt_compiled.polish_and_check",
                  "sgi_drake.objects.mesh._local_chart", "sgi_drake.hands.chains._forward",
                  "sgi_drake.hands.chains._newton_ik", "sgi_drake.hands.chains._jacobian_derivative",
-                 "sgi_drake.kkt_compiled.sensitivity", "sgi_drake.collision._capsule_distances"):
+                 "sgi_drake.kkt_compiled.sensitivity", "sgi_drake.kkt_compiled.warm_newton",
+                 "sgi_drake.collision._capsule_distances"):
         assert name in loaded, (name, sorted(loaded))
     assert list((tmp_path / "empty").rglob("*.nbi")), "nothing was seeded into numba's cache folder"
