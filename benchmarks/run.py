@@ -28,9 +28,12 @@ TARGETS = {"gfo_cold_speedup_vs_cvxpy": 8.0, "gfo_warm_median_us": 30.0, "cli_ba
            "mesh_query_median_us": 50.0, "sgi_mesh_over_analytic": 2.0, "init_median_s": 60.0,
            # #25, as ratios to a cvxpy re-solve of the same run (machine-independent): a warm GFO
            # ≤ 20 µs and an SGI iteration (whole run / iterations) ≤ 1 ms on a 990 µs machine.
-           "gfo_warm_over_cvxpy": 20 / 990, "sgi_iteration_over_cvxpy": 1.0}
+           "gfo_warm_over_cvxpy": 20 / 990, "sgi_iteration_over_cvxpy": 1.0,
+           # #25: the bottle (a mesh, local charts) ≤ 1.5 ms an iteration; the whole command ≤ 3 s.
+           "sgi_bottle_iteration_ms": 1.5, "sgi_command_s": 3.0}
 AT_MOST = ("gfo_warm_median_us", "sensitivity_rel_error", "sgi_iteration_median_ms", "mesh_query_median_us",
-           "sgi_mesh_over_analytic", "init_median_s", "gfo_warm_over_cvxpy", "sgi_iteration_over_cvxpy")
+           "sgi_mesh_over_analytic", "init_median_s", "gfo_warm_over_cvxpy", "sgi_iteration_over_cvxpy",
+           "sgi_bottle_iteration_ms", "sgi_command_s")
 
 
 CVXPY = "cvxpy + Clarabel, DPP parameters, re-solve"  # the yardstick of every ratio
@@ -278,8 +281,9 @@ def bench_sgi() -> dict:
     from sgi_drake.sgi import Sgi
 
     out = {}
-    for name in ("cylinder", "sphere"):
-        for mode in ("corrected", "paper"):
+    for name, mode in [(n, m) for n in ("cylinder", "sphere") for m in ("corrected", "paper")] + [
+            ("bottle", "corrected")]:
+        if True:  # (one run a scenario and mode)
             scenario = load_scenario(ROOT / "diagrams" / f"{name}.yaml")
             scenario.problem()
             Sgi(scenario, mode).run()  # warm-up: models built, kernels loaded
@@ -292,6 +296,80 @@ def bench_sgi() -> dict:
                                      "per_iteration_ms": 1e3 * result.wall_time_s / max(result.iterations, 1),
                                      "z": result.final.z}
     return out
+
+
+def bench_sgi_phases(repeats: int) -> dict:
+    """Where an SGI iteration's time goes (cylinder: global charts; bottle: a mesh, local
+    charts): each phase's time summed over ``repeats`` whole runs after a warm-up, per
+    iteration [ms], with what is left (the loop, the line search, re-centring the charts)."""
+    import sgi_drake.sgi as sgi_module
+    from sgi_drake.scenario import load_scenario
+
+    out = {}
+    for name in ("cylinder", "bottle"):
+        scenario = load_scenario(ROOT / "diagrams" / f"{name}.yaml")
+        problem = scenario.problem()
+        sgi_module.Sgi(scenario, "corrected").run()  # warm-up
+        spent = dict.fromkeys(("clearance", "sensitivity", "trial_evaluation"), 0.0)
+
+        def timed(phase, fn, spent=spent):
+            def call(*args, **kwargs):
+                t0 = time.perf_counter()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    spent[phase] += time.perf_counter() - t0
+            return call
+
+        sensitivity_at, evaluate = sgi_module.sensitivity_at, problem.evaluate
+        sgi_module.sensitivity_at = timed("sensitivity", sensitivity_at)
+        problem.evaluate = timed("trial_evaluation", evaluate)  # (re-centring's evaluations too)
+        total, iterations = 0.0, 0
+        try:
+            for _ in range(repeats):
+                sgi = sgi_module.Sgi(scenario, "corrected")
+                sgi.clearance = timed("clearance", sgi.clearance)
+                result = sgi.run()
+                total += result.wall_time_s
+                iterations += result.iterations
+        finally:
+            sgi_module.sensitivity_at = sensitivity_at
+            del problem.evaluate  # the bound method again
+        per = {phase: 1e3 * t / iterations for phase, t in spent.items()}
+        per["rest"] = 1e3 * total / iterations - sum(per.values())
+        out[name] = {"per_iteration_ms": 1e3 * total / iterations, "phases_ms": per, "runs": repeats}
+    return out
+
+
+def bench_sgi_command(repeats: int) -> dict:
+    """``sgi-drake run diagrams/cylinder.yaml`` whole (a fresh interpreter: imports, models,
+    kernels loaded from the cache, the run, its figures and files) [s wall], and in this
+    process with the models built (load_scenario, problem, run) after a first run."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from sgi_drake.scenario import load_scenario
+    from sgi_drake.sgi import Sgi
+
+    walls = []
+    with tempfile.TemporaryDirectory() as folder:
+        for k in range(repeats):
+            t0 = time.perf_counter()
+            cylinder = str(ROOT / "diagrams" / "cylinder.yaml")
+            subprocess.run([sys.executable, "-m", "sgi_drake.cli", "run", cylinder,
+                            "--out", str(Path(folder) / f"r{k}"), "--quiet"],
+                           check=True, capture_output=True)
+            walls.append(time.perf_counter() - t0)
+    with_models = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        scenario = load_scenario(ROOT / "diagrams" / "cylinder.yaml")
+        scenario.problem()
+        Sgi(scenario, "corrected").run()
+        with_models.append(time.perf_counter() - t0)
+    return {"command_median_s": float(np.median(walls)), "command_s": walls,
+            "in_process_with_models_median_s": float(np.median(with_models))}
 
 
 # --- 3b. Objects: mesh queries, SGI on a mesh, init ----------------------------------------------
@@ -510,6 +588,21 @@ def markdown(results: dict) -> str:
                      f"{r['per_iteration_ms'] / cvxpy_ms:.2f} | {r['z0']:.4f} → {r['z']:.4f} |")
     lines += ["", f"Whole run / iterations, in-process after a warm-up run; a cvxpy + Clarabel GFO re-solve "
               f"took {cvxpy_ms:.2f} ms in this run (section 1)."]
+    ph = results["sgi_phases"]
+    lines += ["", "Where an iteration's time goes (corrected, summed over "
+              f"{ph['cylinder']['runs']} runs, ms an iteration; re-centring's evaluations count as "
+              "trials):", "",
+              "| scenario | per iteration | clearance | sensitivity | trial evaluations | rest |",
+              "|---|---|---|---|---|---|"]
+    for name, r in ph.items():
+        q = r["phases_ms"]
+        lines.append(f"| {name} | {r['per_iteration_ms']:.2f} | {q['clearance']:.2f} | "
+                     f"{q['sensitivity']:.2f} | {q['trial_evaluation']:.2f} | {q['rest']:.2f} |")
+    c = results["sgi_command"]
+    lines += ["", f"`sgi-drake run diagrams/cylinder.yaml`, the whole command (a fresh interpreter, the "
+              f"figures and files included): {c['command_median_s']:.2f} s wall (median of "
+              f"{len(c['command_s'])}); in process, building the models again: "
+              f"{c['in_process_with_models_median_s']:.2f} s."]
     o = results["objects"]
     lines += ["", "## 3b. Objects", "",
               f"Local surface query (fitted patch) on a {o['mesh_query']['triangles']}-triangle sphere: "
@@ -556,14 +649,16 @@ def main(argv=None) -> int:
                         help="write the committed benchmarks/results.md, scaling.png and results.json")
     parser.add_argument("--init", action="store_true",
                         help="also time `sgi-drake init` (seed 0) on every diagrams/objects file (~30 min)")
-    parser.add_argument("--only", choices=("gfo", "cli_batch", "sensitivity", "sgi", "objects", "scaling",
-                                           "black_box"),
+    parser.add_argument("--only", choices=("gfo", "cli_batch", "sensitivity", "sgi", "sgi_phases",
+                                           "sgi_command", "objects", "scaling", "black_box"),
                         help="run one part and print its numbers (writes no files)")
     args = parser.parse_args(argv)
     n = 30 if args.quick else 200
     parts = {"gfo": lambda: bench_gfo(n), "cli_batch": lambda: bench_cli_batch(300 if args.quick else 3000),
              "sensitivity": lambda: bench_sensitivity(5 if args.quick else 40),
-             "sgi": bench_sgi, "objects": lambda: bench_objects(300 if args.quick else 3000, args.init),
+             "sgi": bench_sgi, "sgi_phases": lambda: bench_sgi_phases(2 if args.quick else 5),
+             "sgi_command": lambda: bench_sgi_command(1 if args.quick else 3),
+             "objects": lambda: bench_objects(300 if args.quick else 3000, args.init),
              "scaling": lambda: bench_scaling(5 if args.quick else 30),
              "black_box": lambda: bench_black_box(300 if args.quick else 3000)}
     if args.only:
@@ -584,7 +679,9 @@ def main(argv=None) -> int:
         "mesh_query_median_us": results["objects"]["mesh_query"]["median_us"],
         "sgi_mesh_over_analytic": results["objects"]["sgi_mesh_over_analytic"],
         "gfo_warm_over_cvxpy": gfo["sgi-drake, warm Newton along an SGI-like path"]["median_us"] / cvx,
-        "sgi_iteration_over_cvxpy": results["sgi"]["cylinder/corrected"]["per_iteration_ms"] * 1e3 / cvx}
+        "sgi_iteration_over_cvxpy": results["sgi"]["cylinder/corrected"]["per_iteration_ms"] * 1e3 / cvx,
+        "sgi_bottle_iteration_ms": results["sgi"]["bottle/corrected"]["per_iteration_ms"],
+        "sgi_command_s": results["sgi_command"]["command_median_s"]}
     if "init_median_s" in results["objects"]:
         measured["init_median_s"] = results["objects"]["init_median_s"]
     results["targets"] = {

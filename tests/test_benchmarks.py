@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -18,15 +20,23 @@ def test_quick_benchmark_schema(tmp_path):
     proc = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     results = json.loads(out.read_text())
-    assert set(results) >= {"quick", "machine", "gfo", "sensitivity", "sgi", "scaling", "black_box",
-                            "targets"}
+    assert set(results) >= {"quick", "machine", "gfo", "sensitivity", "sgi", "sgi_phases", "sgi_command",
+                            "scaling", "black_box", "targets"}
     assert results["quick"] is True
     for method in results["gfo"].values():
         assert set(method) >= {"median_us", "p95_us", "median_rel_error_F", "max_rel_error_F",
                                "max_equilibrium_residual"}
         assert method["median_us"] > 0
     assert {"ours", "finite_differences", "speedup", "max_rel_error"} <= set(results["sensitivity"])
-    assert set(results["sgi"]) == {"cylinder/corrected", "cylinder/paper", "sphere/corrected", "sphere/paper"}
+    assert set(results["sgi"]) == {"cylinder/corrected", "cylinder/paper", "sphere/corrected", "sphere/paper",
+                                   "bottle/corrected"}
+    for name in ("cylinder", "bottle"):  # the split by phase adds up to the iteration
+        phases = results["sgi_phases"][name]
+        assert set(phases["phases_ms"]) == {"clearance", "sensitivity", "trial_evaluation", "rest"}
+        assert sum(phases["phases_ms"].values()) == pytest.approx(phases["per_iteration_ms"], rel=1e-9)
+        assert min(phases["phases_ms"][k] for k in ("clearance", "sensitivity", "trial_evaluation")) > 0
+    command = results["sgi_command"]
+    assert command["command_median_s"] > command["in_process_with_models_median_s"] > 0
     for n in ("3", "5", "8", "12", "20"):
         assert {"gfo", "gfo_sensitivity"} <= set(results["scaling"][n])
     assert "gfo_growth_exponent" in results["scaling"]
