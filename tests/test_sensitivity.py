@@ -234,10 +234,10 @@ def _autodiff_frames(chart, u, v):
 
 
 def test_closed_form_frame_and_wrist_rotation_derivatives_are_autodiffs():
-    """The cylinder's, sphere's and mesh and point-cloud patches' (``HeightFieldChart``)
-    ``frame_derivatives`` and ``rotation_derivatives`` (closed form) against AutoDiffXd through
-    ``frame`` and ``rpy_matrix``; a chart without the closed form (the ellipsoid) among them
-    sends ``frame_derivatives`` back to AutoDiffXd."""
+    """The cylinder's, sphere's, the mesh and point-cloud patches' (``HeightFieldChart``) and the
+    analytic shapes' local charts' ``frame_derivatives`` and ``rotation_derivatives`` (closed
+    form) against AutoDiffXd through ``frame`` and ``rpy_matrix``; a chart without the closed
+    form (the ellipsoid's global one) among them sends ``frame_derivatives`` back to AutoDiffXd."""
     from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
     from sgi_drake.evaluation import rpy_matrix
@@ -266,6 +266,25 @@ def test_closed_form_frame_and_wrist_rotation_derivatives_are_autodiffs():
         ad = InitializeAutoDiff(rpy).flatten()
         reference = np.moveaxis(ExtractGradient(np.ravel(rpy_matrix(*ad))).reshape(3, 3, 3), -1, 0)
         np.testing.assert_allclose(rotation_derivatives(rpy), reference, rtol=0, atol=1e-15)
+    # The analytic shapes' local charts (ImplicitChart: ∇²φ by AutoDiffXd at the point, the rest
+    # in closed form), rim and edge regions included where the chart reaches them.
+    from sgi_drake.objects.analytic import Capsule, RoundedBox
+    from sgi_drake.objects.charts import ChartError
+
+    checked = 0
+    for shape in (*shapes, Ellipsoid((0.035, 0.03, 0.05)), Capsule(0.02, 0.06),
+                  RoundedBox((0.06, 0.04, 0.03), 0.008)):
+        for _ in range(12):
+            chart = shape.local_chart(rng.normal(size=3) * 0.05, rng.normal(size=3))
+            u, v = rng.uniform(-0.3, 0.3, 2) * chart.radius
+            try:
+                reference = _autodiff_frames(chart, u, v)
+            except ChartError:
+                continue  # (not a height field there: neither answers)
+            for ours, ref in zip(chart.frame_derivatives(u, v), reference, strict=True):
+                np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-14 * max(1.0, np.abs(ref).max()))
+            checked += 1
+    assert checked >= 40
     charts = (*shapes, Ellipsoid((0.035, 0.03, 0.05)))
     uv = rng.uniform(0.3, 2.5, size=(3, 2))
     frames = frame_derivatives(charts, uv)

@@ -180,6 +180,33 @@ class ImplicitChart:
         n = -normalized(self.shape.phi_gradient(p_OC))
         return p_OC, frame_from_normal(n, e1)
 
+    def frame_derivatives(self, u: float, v: float):
+        """``frame(u, v)`` and its derivatives (floats), as ``HeightFieldChart.frame_derivatives``:
+        ∂p/∂u = e1 + h_u e3 with h_u = −(g·e1)/(g·e3), g = ∇φ (the implicit function), and
+        ∂n = −(∂g − n (n·∂g))/‖g‖ with ∂g = ∇²φ ∂p, the Hessian ∇²φ by AutoDiffXd through
+        ``phi_gradient`` at the one point (not through the whole chart: Newton, the frame)."""
+        from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+
+        e1, e2, e3 = self.basis.T
+        p_OC, R_OC = self.frame(u, v)
+        t1, _, n = R_OC.T
+        g = np.asarray(self.shape.phi_gradient(p_OC), dtype=float)
+        hessian = ExtractGradient(np.asarray(self.shape.phi_gradient(InitializeAutoDiff(p_OC).flatten()),
+                                             dtype=object))
+        slope = g @ e3
+        dp = np.array([e1 - (g @ e1) / slope * e3, e2 - (g @ e2) / slope * e3])
+        norm_g = np.sqrt(g @ g)
+        s = e1 - (e1 @ n) * n
+        norm_s = np.sqrt(s @ s)
+        dR = np.empty((2, 3, 3))
+        for k in range(2):
+            dg = hessian @ dp[k]
+            dn = -(dg - (n @ dg) * n) / norm_g
+            ds = -(e1 @ dn) * n - (e1 @ n) * dn
+            dt1 = (ds - (t1 @ ds) * t1) / norm_s
+            dR[k] = np.column_stack([dt1, _cross(dn, t1) + _cross(n, dt1), dn])
+        return p_OC, R_OC, dp, dR
+
     def coordinate_error(self, u, v) -> str | None:
         if beyond := _beyond(u, v, self.radius):
             return beyond
