@@ -49,6 +49,15 @@ def frame_from_normal(n, e1) -> np.ndarray:
     return np.array([t1, _cross(n, t1), n]).T
 
 
+def frame_derivative(e1, t1, n, dn) -> np.ndarray:
+    """∂[t1, t2, n] (3, 3, columns) of ``frame_from_normal(n, e1)`` with e1 fixed, from ∂n:
+    t1 = s / ‖s‖ with s = e1 − (e1·n) n, so ∂t1 = (∂s − t1 (t1·∂s)) / ‖s‖, and t2 = n × t1."""
+    s = e1 - (e1 @ n) * n
+    ds = -(e1 @ dn) * n - (e1 @ n) * dn
+    dt1 = (ds - (t1 @ ds) * t1) / np.sqrt(s @ s)
+    return np.column_stack([dt1, _cross(dn, t1) + _cross(n, dt1), dn])
+
+
 def basis_from_normal(n: np.ndarray, e1_hint: np.ndarray | None = None) -> np.ndarray:
     """A right-handed float basis [e1, e2, n] (columns) around the unit normal ``n``;
     e1 follows ``e1_hint`` where it is not (nearly) parallel to n."""
@@ -108,16 +117,11 @@ class HeightFieldChart:
         a, b = e1 + h_u * e3, e2 + h_v * e3
         m = _cross(a, b)
         norm_m = np.sqrt(m @ m)
-        s = e1 - (e1 @ n) * n
-        norm_s = np.sqrt(s @ s)
         dR = np.empty((2, 3, 3))
         # ∂a, ∂b along u and v: the height's second derivatives along e3.
         for k, (da, db) in enumerate(((2 * c[3] * e3, c[4] * e3), (c[4] * e3, 2 * c[5] * e3))):
             dm = _cross(da, b) + _cross(a, db)
-            dn = (dm - (n @ dm) * n) / norm_m
-            ds = -(e1 @ dn) * n - (e1 @ n) * dn
-            dt1 = (ds - (t1 @ ds) * t1) / norm_s
-            dR[k] = np.column_stack([dt1, _cross(dn, t1) + _cross(n, dt1), dn])
+            dR[k] = frame_derivative(e1, t1, n, (dm - (n @ dm) * n) / norm_m)
         return p_OC, R_OC, np.array([a, b]), dR
 
     def coordinate_error(self, u, v) -> str | None:
@@ -196,15 +200,10 @@ class ImplicitChart:
         slope = g @ e3
         dp = np.array([e1 - (g @ e1) / slope * e3, e2 - (g @ e2) / slope * e3])
         norm_g = np.sqrt(g @ g)
-        s = e1 - (e1 @ n) * n
-        norm_s = np.sqrt(s @ s)
         dR = np.empty((2, 3, 3))
         for k in range(2):
             dg = hessian @ dp[k]
-            dn = -(dg - (n @ dg) * n) / norm_g
-            ds = -(e1 @ dn) * n - (e1 @ n) * dn
-            dt1 = (ds - (t1 @ ds) * t1) / norm_s
-            dR[k] = np.column_stack([dt1, _cross(dn, t1) + _cross(n, dt1), dn])
+            dR[k] = frame_derivative(e1, t1, n, -(dg - (n @ dg) * n) / norm_g)
         return p_OC, R_OC, dp, dR
 
     def coordinate_error(self, u, v) -> str | None:
