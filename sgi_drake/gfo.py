@@ -450,7 +450,7 @@ class GfoSolver:
     def _compiled_warm_solve(self, G, w_ext, warm: GfoResult) -> GfoResult | None:
         """``_warm_solve`` as one compiled call (``kkt_compiled.warm_newton``: the scaling,
         Newton with its checks and the SI results; the same arithmetic), or None."""
-        key = warm.contacts
+        key = tuple(warm.contacts)
         codes = self._codes.get(key)
         if codes is None:
             codes = self._codes[key] = self._kernels.codes(key)
@@ -463,7 +463,7 @@ class GfoSolver:
         if not scaled or residual > POLISHED or changed or not certificate.ok:
             return None
         return GfoResult(status="optimal", F=F, forces_local=f3, forces_world=forces_world, lam=lam, mu=mu,
-                         contacts=key if isinstance(key, tuple) else tuple(key), kkt_residual=residual,
+                         contacts=key, kkt_residual=residual,
                          kkt_condition=condition, solver="warm Newton", polish_iterations=int(iterations),
                          certificate=certificate)
 

@@ -100,13 +100,15 @@ class Frames:
 
 def frame_derivatives(charts, uv) -> Frames:
     """The contact frames at ``uv`` (contact i in ``charts[i]``, or one surface for all) and
-    their derivatives, by AutoDiffXd through the charts' own ``frame`` (contact i's frame
-    depends on (u_i, v_i) only)."""
+    their derivatives (contact i's frame depends on (u_i, v_i) only): from the charts'
+    ``frame_derivatives`` where every chart has one (closed form: the cylinder's and sphere's
+    global charts, quadric patches, the analytic shapes' local charts), otherwise by
+    AutoDiffXd through the charts' own ``frame``."""
     uv = np.asarray(uv, dtype=float)
     nc = len(uv)
     charts = as_charts(charts, nc)
     closed = [getattr(chart, "frame_derivatives", None) for chart in charts]
-    if all(closed):  # every chart has them in closed form (the analytic cylinder and sphere)
+    if all(closed):  # every chart has them in closed form (``frame_derivatives``)
         parts = [fn(u, v) for fn, (u, v) in zip(closed, uv, strict=True)]
         return Frames(*(np.array([part[k] for part in parts]) for k in range(4)))
     p_ad, R_ad = chart_frames(charts, _autodiff(uv.reshape(-1)).reshape(uv.shape))
