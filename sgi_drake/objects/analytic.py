@@ -94,7 +94,7 @@ class Cylinder(_Implicit):
     def frame_derivatives(self, u: float, v: float):
         """``frame(u, v)`` and its derivatives in closed form (floats): (p_OC (3,), R_OC (3, 3),
         ∂p_OC/∂(u, v) (2, 3), ∂R_OC/∂(u, v) (2, 3, 3)); the sensitivities' AutoDiffXd
-        through ``frame`` gives the same (tests/test_objects.py)."""
+        through ``frame`` gives the same (tests/test_sensitivity.py)."""
         p_OC, R_OC = self.frame(u, v)
         c, s = np.cos(u), np.sin(u)
         dp = np.array([[-(self.radius * s), self.radius * c, 0.0], [0.0, 0.0, 1.0]])
