@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .grasp import skew
+from .hands.kinematics import point_hessian
 
 ITERATIONS = 25  # QPs per fit, at most
 PENALTY = 1.0e4  # ρ [1/m]: a gap or spacing shortfall of 1 mm costs what ~4.5 rad of misalignment does
@@ -266,8 +267,6 @@ class ContactFit:
         Without it the fit leaves the finger anywhere along its null space, and the exact IK
         that follows (and that SGI uses) moves it to the stated solution, often past a joint's
         margin (the Shadow hand's thumb: 167 rejections in 8 rounds)."""
-        from .hands.kinematics import _point_hessian
-
         kin = self.kin
         rows, J = [], []
         for f, s in enumerate(kin.slices):
@@ -279,7 +278,7 @@ class ContactFit:
             pinv = np.linalg.pinv(J_c)
             null = np.eye(n_f) - pinv @ J_c
             offset = q[s] - kin.ik_start[s]
-            hessian = _point_hessian(jac.axes[f], jac.J_center_plant[f])  # ∂J_plant[:, k]/∂θ_j
+            hessian = point_hessian(jac.axes[f], jac.J_center_plant[f])  # ∂J_plant[:, k]/∂θ_j
             block = np.zeros((n_f, self.N))
             for k in range(n_f):
                 dJ = np.einsum("xmj,j->xm", hessian, C[:, k]) @ C  # ∂J_c/∂q_k (3, n_f)

@@ -429,9 +429,10 @@ _EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
 _EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
 
 
-def _point_hessian(a, J) -> np.ndarray:
+def point_hessian(a, J) -> np.ndarray:
     """∂J_k/∂q_j (3, m[k], m[j]) of a point fixed in the last link of a revolute chain:
-    a_min(j,k) × J_max(j,k)."""
+    a_min(j,k) × J_max(j,k), from the chain's joint axes a (3, m) and the point's Jacobian J
+    (3, m), in the chain's own (plant) joints (the IK's derivative and init's fit use it)."""
     m = a.shape[1]
     lo = np.minimum.outer(np.arange(m), np.arange(m))
     hi = np.maximum.outer(np.arange(m), np.arange(m))
@@ -452,7 +453,7 @@ def contact_jacobian_derivative(jac: FingerJacobians, radii, directions: np.ndar
     radii = np.broadcast_to(np.asarray(radii, float), (len(jac.axes),))
     for f, (a, J, C) in enumerate(zip(jac.axes, jac.J_point, jac.couplings, strict=True)):
         dq_plant = C @ dq[slices[f]]  # (m_f, m)
-        dJ = np.einsum("ikj,jm->ikm", _point_hessian(a, J), dq_plant)
+        dJ = np.einsum("ikj,jm->ikm", point_hessian(a, J), dq_plant)
         omega = a @ dq_plant
         shift = radii[f] * (d_directions[f] - cross(omega, directions[f][:, None], axis=0))
         dJ += np.einsum("ijk,jK,km->iKm", _EPS, a, shift)
@@ -480,7 +481,7 @@ def ik_derivative(jac: FingerJacobians, dt: np.ndarray, q, ik_start, slices) -> 
             continue
         nu = np.linalg.pinv(J).T @ (q[s] - ik_start[s])
         C = jac.couplings[f]
-        hessian = _point_hessian(jac.axes[f], jac.J_center_plant[f])  # (3, m_f, m_f)
+        hessian = point_hessian(jac.axes[f], jac.J_center_plant[f])  # (3, m_f, m_f)
         curvature = C.T @ np.einsum("i,ikj->kj", nu, hessian) @ C
         K = np.block([[np.eye(n) - curvature, -J.T], [J, np.zeros((3, 3))]])
         dq[s] = np.linalg.solve(K, np.vstack([np.zeros((n, m)), dt[f]]))[:n]
