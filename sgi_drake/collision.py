@@ -291,12 +291,10 @@ class CollisionChecker:
         return self._report(query, [(*near.pairs[k][:3], bounds[k]) for k in np.flatnonzero(exact)])
 
     def _pair(self, query, pair):
-        """(finger, id_A, id_B, signed distance) of one pair, now (``_distances``' fallback)."""
+        """(finger, id_A, id_B, signed distance) of one pair SceneGraph measures, now
+        (check_near's; it measures the capsule pairs it needs in one batch before)."""
         tip, id_A, id_B, _ = pair
         self.pair_queries += 1
-        k = self._capsules.index.get((id_A, id_B))
-        if k is not None:
-            return tip, id_A, id_B, self._capsules.distance(query, k)
         try:
             distance = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
         except RuntimeError:
@@ -450,10 +448,6 @@ class _Capsules:
             r_A, r_B = self.radii[used[slots[k, 0]]], self.radii[used[slots[k, 1]]]
             out.append((id_A, id_B, float(distances[k]), ends[0] - r_A * n_BA, ends[1] + r_B * n_BA, n_BA))
         return out
-
-    def distance(self, query, k: int) -> float:
-        """The signed distance [m] of pair k at ``query``."""
-        return float(self.distances(query, np.array([k]))[0])
 
 
 def _fingers_of_bodies(plant, hand) -> dict:
