@@ -173,8 +173,8 @@ def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, 
     zero = np.zeros((nf, 3))
     err = np.full(nf, np.inf)
     Jc = np.empty((3, 3))
-    converged = False
-    for _ in range(max_iterations):
+    # max_iterations steps, each after an evaluation, and one more evaluation at the end.
+    for iteration in range(max_iterations + 1):
         theta = (A @ q + b).reshape((nf, J))
         _, centers, _, J_center, _ = _forward(fixed_R, fixed_p, axes, counts, theta, p_DC, zero)
         worst = 0.0
@@ -184,8 +184,7 @@ def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, 
                 e += (centers[f, i] - targets[f, i]) ** 2
             err[f] = np.sqrt(e)
             worst = max(worst, err[f])
-        if worst <= tol:
-            converged = True
+        if worst <= tol or iteration == max_iterations:
             break
         q_new = q.copy()
         for f in range(nf):
@@ -208,17 +207,8 @@ def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, 
             for j in range(3):
                 q_new[starts[f] + j] = q[starts[f] + j] - step[j] * scale
         if not np.all(np.isfinite(q_new)):
-            converged = True  # as the NumPy iteration: stop, err from the last evaluation
-            break
+            break  # as the NumPy iteration: stop, err from the last evaluation
         q = q_new
-    if not converged:
-        theta = (A @ q + b).reshape((nf, J))
-        _, centers, _, _, _ = _forward(fixed_R, fixed_p, axes, counts, theta, p_DC, zero)
-        for f in range(nf):
-            e = 0.0
-            for i in range(3):
-                e += (centers[f, i] - targets[f, i]) ** 2
-            err[f] = np.sqrt(e)
     return q, err, True
 
 
