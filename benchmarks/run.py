@@ -281,20 +281,19 @@ def bench_sgi() -> dict:
     from sgi_drake.sgi import Sgi
 
     out = {}
-    for name, mode in [(n, m) for n in ("cylinder", "sphere") for m in ("corrected", "paper")] + [
-            ("bottle", "corrected")]:
-        if True:  # (one run a scenario and mode)
-            scenario = load_scenario(ROOT / "diagrams" / f"{name}.yaml")
-            scenario.problem()
-            Sgi(scenario, mode).run()  # warm-up: models built, kernels loaded
-            result = Sgi(scenario, mode).run()
-            times = [r.wall_time_s for r in result.records[1:]] or [float("nan")]
-            in_ms = {k.replace("_us", "_ms"): v / 1e3 for k, v in _stats(times).items()}
-            out[f"{name}/{mode}"] = {**in_ms,
-                                     "iterations": result.iterations, "termination": result.termination,
-                                     "run_s": result.wall_time_s, "z0": result.initial.z,
-                                     "per_iteration_ms": 1e3 * result.wall_time_s / max(result.iterations, 1),
-                                     "z": result.final.z}
+    runs = [(name, mode) for name in ("cylinder", "sphere") for mode in ("corrected", "paper")]
+    for name, mode in runs + [("bottle", "corrected")]:
+        scenario = load_scenario(ROOT / "diagrams" / f"{name}.yaml")
+        scenario.problem()
+        Sgi(scenario, mode).run()  # warm-up: models built, kernels loaded
+        result = Sgi(scenario, mode).run()
+        times = [r.wall_time_s for r in result.records[1:]] or [float("nan")]
+        in_ms = {k.replace("_us", "_ms"): v / 1e3 for k, v in _stats(times).items()}
+        out[f"{name}/{mode}"] = {**in_ms,
+                                 "iterations": result.iterations, "termination": result.termination,
+                                 "run_s": result.wall_time_s, "z0": result.initial.z,
+                                 "per_iteration_ms": 1e3 * result.wall_time_s / max(result.iterations, 1),
+                                 "z": result.final.z}
     return out
 
 
