@@ -179,6 +179,7 @@ class CollisionChecker:
                        for g, b in self._body_of.items()}
         self._near = None  # check_near's state (_NearPairs)
         self.full_queries = self.pair_queries = 0  # check_near's counts of each kind of query
+        self.fallbacks = 0  # pairs FCL could not measure (``_pair_distance``)
 
     def _weighed(self, id_A, id_B) -> bool:
         """Whether the checks weigh the pair: hand–object, or links of different fingers (or a
@@ -295,11 +296,19 @@ class CollisionChecker:
         (check_near's; it measures the capsule pairs it needs in one batch before)."""
         tip, id_A, id_B, _ = pair
         self.pair_queries += 1
+        return tip, id_A, id_B, self._pair_distance(query, id_A, id_B)
+
+    def _pair_distance(self, query, id_A, id_B) -> float:
+        """SceneGraph's signed distance [m] of one pair; where FCL throws (libccd gives up on
+        some touching capsule–cylinder configurations: "Error with configuration"), ``swept_distance`` from
+        point queries along the capsule, and where that does not apply either, minus the query
+        distance (conservative: the pair counts as penetrating)."""
         try:
-            distance = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
+            return query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
         except RuntimeError:
-            distance = -self.query_distance
-        return tip, id_A, id_B, distance
+            self.fallbacks += 1
+            distance = swept_distance(query, id_A, id_B)
+            return -self.query_distance if distance is None else distance
 
     def _report(self, query, pairs) -> CollisionReport:
         best, names = self.query_distance, None
@@ -356,9 +365,8 @@ class CollisionChecker:
         """(id_A, id_B, signed distance) of the pairs closer than ``within`` (default the query
         distance), the capsule pairs' in closed form (module notes).
 
-        Drake's batch query throws for some deeply penetrating pairs (capsule–cylinder
-        in libccd); then each pair is asked alone, and a pair that still throws counts
-        as penetrating by the query distance (conservative)."""
+        Drake's batch query throws for some touching or penetrating pairs (capsule–cylinder
+        in libccd); then each pair is asked alone (``_pair_distance``)."""
         capsules = self._capsules
         within = self.query_distance if within is None else within
         try:
@@ -370,10 +378,7 @@ class CollisionChecker:
             for id_A, id_B in query.inspector().GetCollisionCandidates():
                 if (id_A, id_B) in capsules.index:
                     continue
-                try:
-                    distance = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
-                except RuntimeError:
-                    distance = -self.query_distance
+                distance = self._pair_distance(query, id_A, id_B)
                 if distance < within:
                     out.append((id_A, id_B, distance))
         distances = capsules.distances(query)
@@ -467,6 +472,60 @@ def _fingers_of_bodies(plant, hand) -> dict:
         if walk in links:
             out[name] = links[walk]
     return out
+
+
+def swept_distance(query, id_A, id_B) -> float | None:
+    """The signed distance [m] of a capsule (or sphere) and a convex geometry at ``query``
+    without FCL, or None when neither of the pair is a capsule or sphere or the other is not
+    convex (a box, capsule, cylinder, ellipsoid, sphere or Convex).
+
+    A capsule is its segment S swept by its radius r, so its signed distance to a convex set B
+    is min over S of φ_B − r, φ_B being B's signed distance function (SceneGraph's
+    ComputeSignedDistanceToPoint). That holds when they overlap too: φ_B is 1-Lipschitz, so
+    S's deepest point has to move at least its depth, and moving S that far along the
+    outward normal there puts S on B's supporting plane. φ_B is convex along S, so the
+    minimiser is found by bisection on the sign of its slope (a subgradient where φ_B has a
+    crease)."""
+    from pydrake.geometry import Box, Capsule, Convex, Cylinder, Ellipsoid, Sphere
+
+    inspector = query.inspector()
+    for swept, other in ((id_A, id_B), (id_B, id_A)):
+        shape = inspector.GetShape(swept)
+        if isinstance(shape, (Capsule, Sphere)) and isinstance(
+                inspector.GetShape(other), (Box, Capsule, Convex, Cylinder, Ellipsoid, Sphere)):
+            break
+    else:
+        return None
+    X_WS = query.GetPoseInWorld(swept).GetAsMatrix34()
+    half = shape.length() / 2 if isinstance(shape, Capsule) else 0.0
+    p_WS0 = X_WS[:, 3] - half * X_WS[:, 2]
+    d_W = 2.0 * half * X_WS[:, 2]  # S = p_WS0 + t·d_W, t ∈ [0, 1]
+
+    def phi(t: float) -> tuple[float, float]:
+        """(φ_B, dφ_B/dt) at S(t)."""
+        try:
+            found = query.ComputeSignedDistanceToPoint(p_WS0 + t * d_W, np.inf)
+        except RuntimeError:
+            return np.nan, np.nan
+        for r in found:
+            if r.id_G == other:
+                return r.distance, float(np.ravel(r.grad_W) @ d_W)
+        return np.nan, np.nan
+
+    lo, hi = 0.0, 1.0
+    value, slope = phi(0.0)
+    if half > 0.0 and slope < 0.0:
+        value, slope = phi(1.0)
+        if slope > 0.0:
+            while hi - lo > 1e-12:
+                t = 0.5 * (lo + hi)
+                value, slope = phi(t)
+                if not slope == slope or slope == 0.0:
+                    break
+                lo, hi = (t, hi) if slope < 0.0 else (lo, t)
+    if not np.isfinite(value):
+        return None
+    return value - shape.radius()
 
 
 def _shape_grid(shape, n: int):

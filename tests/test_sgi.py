@@ -256,6 +256,103 @@ def _segment_gap(a0, a1, b0, b1) -> float:
     return float(np.linalg.norm(A @ r.x - (b0 - a0)))
 
 
+def _sdf(shape, p_BP) -> float:
+    """The signed distance [m] of p_BP to a Box, Cylinder (along z) or Sphere centred at B,
+    in closed form."""
+    from pydrake.geometry import Box, Cylinder
+
+    if isinstance(shape, Box):
+        excess = np.abs(p_BP) - np.array([shape.width(), shape.depth(), shape.height()]) / 2
+        return float(np.linalg.norm(np.maximum(excess, 0.0)) + min(excess.max(), 0.0))
+    if isinstance(shape, Cylinder):
+        dr, dz = np.hypot(p_BP[0], p_BP[1]) - shape.radius(), abs(p_BP[2]) - shape.length() / 2
+        return min(max(dr, dz), 0.0) + float(np.hypot(max(dr, 0.0), max(dz, 0.0)))
+    return float(np.linalg.norm(p_BP)) - shape.radius()
+
+
+def least_along(shape, a0, a1) -> float:
+    """min over the segment a0–a1 (in B) of ``_sdf(shape, ·)``, by ternary search (φ is convex
+    along it)."""
+    lo, hi = 0.0, 1.0
+    for _ in range(200):
+        t1, t2 = lo + (hi - lo) / 3, hi - (hi - lo) / 3
+        lo, hi = (lo, t2) if _sdf(shape, a0 + t1 * (a1 - a0)) < _sdf(shape, a0 + t2 * (a1 - a0)) else (t1, hi)
+    return _sdf(shape, a0 + lo * (a1 - a0))
+
+
+def test_swept_distances_are_the_capsules_signed_distance_to_convex_shapes():
+    """``collision.swept_distance`` (the fallback where FCL throws) against each shape's
+    signed distance function in closed form, minimised along the capsule's segment by ternary
+    search: capsules and a sphere near a box, a cylinder and a sphere, apart and overlapping
+    by up to 4 mm, from random directions, to 1e-12 m; and FCL's answer where it is
+    reliable (apart, not a cylinder), to its tolerance, 1e-6 m."""
+    from pydrake.geometry import Box, Capsule, Cylinder, Sphere
+    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
+    from pydrake.multibody.tree import SpatialInertia
+    from pydrake.systems.framework import DiagramBuilder
+
+    from sgi_drake.collision import swept_distance
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    friction = CoulombFriction(0.8, 0.8)
+    objects = {}
+    for k, shape in enumerate((Box(0.05, 0.03, 0.08), Cylinder(0.03, 0.15), Sphere(0.02))):
+        body = plant.AddRigidBody(f"object{k}", SpatialInertia.SolidSphereWithMass(0.2, 0.02))
+        X_WB = RigidTransform(RotationMatrix.MakeXRotation(0.3 * k), [k * 1.0, 0.0, 0.0])
+        objects[plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"o{k}", friction)] = shape
+        plant.WeldFrames(plant.world_frame(), body.body_frame(), X_WB)
+    tools = {}
+    for k, shape in enumerate((Capsule(0.0105, 0.03), Capsule(0.007, 0.024), Sphere(0.0105))):
+        body = plant.AddRigidBody(f"tool{k}", SpatialInertia.SolidSphereWithMass(0.02, 0.01))
+        id_T = plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"t{k}", friction)
+        tools[body] = (id_T, shape)
+    plant.Finalize()
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    sg_context = scene_graph.GetMyContextFromRoot(context)
+    parked = {body: RigidTransform([0.0, 5.0 + j, 0.0]) for j, body in enumerate(tools)}
+    for body, X_WT in parked.items():
+        plant.SetFreeBodyPose(plant_context, body, X_WT)
+    rng = np.random.default_rng(11)
+    checked = overlapping = 0
+    for id_B, shape in objects.items():
+        for _ in range(12):
+            body, (id_A, tool) = list(tools.items())[rng.integers(len(tools))]
+            # The tool's centre on a random ray from the object's centre, where the object's
+            # signed distance is the tool's radius −4 to +6 mm (bisection: it grows along the ray).
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            target = tool.radius() + rng.uniform(-0.004, 0.006)
+            lo, hi = 0.0, 0.2
+            for _ in range(60):
+                mid = (lo + hi) / 2
+                lo, hi = (mid, hi) if _sdf(shape, mid * direction) < target else (lo, mid)
+            R, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            R *= np.sign(np.linalg.det(R))
+            query = scene_graph.get_query_output_port().Eval(sg_context)
+            X_WB = query.GetPoseInWorld(id_B)
+            X_BT = RigidTransform(RotationMatrix(R), lo * direction)
+            plant.SetFreeBodyPose(plant_context, body, X_WB @ X_BT)
+            query = scene_graph.get_query_output_port().Eval(sg_context)
+            X_BA = X_WB.inverse() @ query.GetPoseInWorld(id_A)
+            half = tool.length() / 2 if isinstance(tool, Capsule) else 0.0
+            a0 = X_BA.translation() - half * X_BA.rotation().matrix()[:, 2]
+            a1 = X_BA.translation() + half * X_BA.rotation().matrix()[:, 2]
+            truth = least_along(shape, a0, a1) - tool.radius()
+            ours = swept_distance(query, id_A, id_B)
+            assert ours == pytest.approx(truth, abs=1e-12), (type(shape).__name__, truth)
+            if truth > 0.0 and not isinstance(shape, Cylinder):
+                fcl = query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
+                assert fcl == pytest.approx(truth, abs=1e-6)  # (GJK: its distance tolerance)
+            plant.SetFreeBodyPose(plant_context, body, parked[body])
+            checked += 1
+            overlapping += truth < 0.0
+    assert checked == 36 and overlapping >= 6, overlapping
+
+
 def test_capsule_pairs_are_measured_exactly_where_scenegraph_errs():
     """The checker's capsule–capsule distances (closed form) against bounded least squares on
     the two segments, where Drake's own answer (FCL's GJK) is 16 mm too large: the stored

@@ -162,3 +162,46 @@ def test_a_simulated_shadow_run_is_recorded_and_plays_offline(tmp_path):
     assert tracking and float(tracking.group(1)) < 1.0 and float(tracking.group(2)) < 1.0, proc.stdout
     assert page.stat().st_size > 1_000_000  # the Shadow hand's meshes are embedded
     assert_browser_shows_a_scene(page, tmp_path)
+
+
+def test_a_pair_fcl_cannot_measure_is_measured_along_its_capsule():
+    """Where FCL gives up on a touching capsule–cylinder pair (libccd: "Error with
+    configuration"), the checker measures it along the capsule (``swept_distance``). At the
+    stored configuration of a Shadow cylinder run (tests/data/fcl_failure_config.json, the
+    middle fingertip on the cylinder), against the cylinder's signed distance function in
+    closed form, minimised along the capsule's segment by ternary search: the same to 1e-15 m,
+    and the fingertip touches; it had counted as a 10 mm penetration, which stopped SGI on a
+    phantom collision at iteration 12."""
+    import json
+    from pathlib import Path
+
+    from pydrake.math import RigidTransform
+    from test_sgi import least_along
+
+    from sgi_drake.collision import swept_distance
+    from sgi_drake.resources import diagrams_dir
+    from sgi_drake.scenario import load_scenario
+
+    data = json.loads((Path(__file__).parent / "data" / "fcl_failure_config.json").read_text())
+    scenario = load_scenario(diagrams_dir() / "shadow_cylinder.yaml")
+    checker = scenario.problem().collision_checker()
+    q, X_HO = np.array(data["q"]), RigidTransform(np.array(data["X_HO"]))
+    checker.set_state(q, X_HO)
+    query = checker.scene_graph.get_query_output_port().Eval(checker.sg_context)
+    inspector = query.inspector()
+    ids = {inspector.GetName(g): g for g in inspector.GetAllGeometryIds()}
+    id_A, id_B = (ids[name] for name in data["pair"])
+    with pytest.raises(RuntimeError, match="Error with configuration"):
+        query.ComputeSignedDistancePairClosestPoints(id_A, id_B)
+
+    capsule, cylinder = inspector.GetShape(id_A), inspector.GetShape(id_B)
+    X_BA = query.GetPoseInWorld(id_B).inverse() @ query.GetPoseInWorld(id_A)
+    axis = capsule.length() / 2 * X_BA.rotation().matrix()[:, 2]
+    ends = X_BA.translation() - axis, X_BA.translation() + axis
+    truth = least_along(cylinder, *ends) - capsule.radius()
+    assert abs(truth) < 1e-9  # the fingertip touches
+    assert swept_distance(query, id_A, id_B) == pytest.approx(truth, abs=1e-15)
+    assert swept_distance(query, id_B, id_A) == swept_distance(query, id_A, id_B)
+    report = checker.check(q, X_HO)
+    assert report.tip_penetration <= report.tip_tolerance and report.clearance > 0.0
+    assert checker.fallbacks >= 1
