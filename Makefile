@@ -27,12 +27,13 @@ demo: $(RUNTIME)
 	$(BIN)/sgi-drake demo
 
 # The suite on both cores (pytest-xdist), a test file per worker at a time: the tests of one
-# file share its fixtures and folders.
+# file share its fixtures and folders. The longest files go first (tests/conftest.py's
+# LONGEST_FIRST; --no-loadscope-reorder keeps that order), so both workers end together.
 TEST_WORKERS ?= 2
 
 test: $(STAMP)
 	$(BIN)/ruff check sgi_drake tests benchmarks models tools
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 # The API reference and the docs/ pages as HTML: build/docs/index.html (warnings are errors;
 # tests/test_docs.py builds it too).

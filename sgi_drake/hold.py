@@ -438,8 +438,10 @@ def build_hold_diagram(scenario, evaluation, forces_W, friction: float, mass: fl
     ev = evaluation
     spec = scenario.object
     builder = DiagramBuilder()
+    # (Output ports computed from the state when asked, at the samples, not stored at every
+    # step: the same motion, ~10 % less time a step.)
     config = MultibodyPlantConfig(time_step=time_step, contact_model="point",
-                                  discrete_contact_approximation="sap")
+                                  discrete_contact_approximation="sap", use_sampled_output_ports=False)
     plant, scene_graph = AddMultibodyPlant(config, builder)
     parser = make_parser(plant)
     kin = scenario.problem().kinematics

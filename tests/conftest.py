@@ -8,6 +8,22 @@ import sys
 import numpy as np
 import pytest
 
+# The longest test files first (seconds of one worker, from `pytest --durations=0`): xdist
+# hands out whole files in this order (the Makefile's `--dist loadfile --no-loadscope-reorder`),
+# so the files that start last are short ones and both workers finish together. Files not
+# listed follow in collection order; a stale order only costs balance, never a test.
+LONGEST_FIRST = (
+    "test_readme.py", "test_hold.py", "test_shadow.py", "test_init_search.py", "test_notebooks.py",
+    "test_objects.py", "test_point_cloud.py", "test_batch.py", "test_contracts.py", "test_batch_ray.py",
+    "test_mesh_surface.py", "test_cameras.py", "test_hands.py", "test_gfo_certified.py",
+    "test_benchmarks.py", "test_systems.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file keeps its order
+
 
 def run_cli(*args, stdin: str | None = None, timeout: float = 120):
     """Run ``sgi-drake ARGS`` in a fresh interpreter (the real entry point), capturing text."""
