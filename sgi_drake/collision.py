@@ -11,7 +11,7 @@ the segments' closest points as in Ericson, Real-Time Collision Detection, §5.1
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -53,43 +53,56 @@ class CollisionReport:
 
 
 @kernel
-def _capsule_distances(centers, axes, halves, radii, pairs):
+def _capsule_distances(poses, rows, p_BC, z_B, halves, radii, pairs):
     """Signed distances (n,) [m] of capsule pairs (n, 2) (indices), and the parameters (n, 2) of
-    the closest points on the two segments (from −half to +half: 0 to 1): capsule k is the segment
-    centers[k] ± halves[k]·axes[k] (axes unit) thickened by radii[k]. The segments' closest
-    points minimise a convex quadratic over [0, 1]²: the unclamped minimiser clamped on one
-    segment, the other's parameter from it, clamped and the first recomputed (parallel
-    segments: any point of the first, s = 0)."""
+    the closest points on the two segments (from −half to +half: 0 to 1). Capsule k is the
+    segment c_k ± halves[k]·a_k thickened by radii[k], its centre c_k = R p_BC[k] + p and unit
+    axis a_k = R z_B[k] from its body's pose [R p] = poses[rows[k]] (3 × 4). The segments'
+    closest points minimise a convex quadratic over [0, 1]²: the unclamped minimiser clamped on
+    one segment, the other's parameter from it, clamped and the first recomputed (parallel
+    segments: any point of the first, s = 0). Scalar arithmetic: no temporary arrays."""
     n = pairs.shape[0]
     out = np.empty(n)
     params = np.empty((n, 2))  # the closest points' parameters s, t along each segment
+    c = np.empty((2, 3))  # the two segments' first ends …
+    d = np.empty((2, 3))  # … and their end − first end
     for k in range(n):
         i, j = pairs[k, 0], pairs[k, 1]
-        d1 = 2.0 * halves[i] * axes[i]
-        d2 = 2.0 * halves[j] * axes[j]
-        p1 = centers[i] - 0.5 * d1
-        p2 = centers[j] - 0.5 * d2
-        r = p1 - p2
-        a, e, f = d1 @ d1, d2 @ d2, d2 @ r
+        for m in range(2):
+            g = pairs[k, m]
+            X = poses[rows[g]]
+            length = 2.0 * halves[g]
+            for r in range(3):
+                center = X[r, 0] * p_BC[g, 0] + X[r, 1] * p_BC[g, 1] + X[r, 2] * p_BC[g, 2] + X[r, 3]
+                d[m, r] = length * (X[r, 0] * z_B[g, 0] + X[r, 1] * z_B[g, 1] + X[r, 2] * z_B[g, 2])
+                c[m, r] = center - 0.5 * d[m, r]
+        d1x, d1y, d1z = d[0, 0], d[0, 1], d[0, 2]
+        d2x, d2y, d2z = d[1, 0], d[1, 1], d[1, 2]
+        rx, ry, rz = c[0, 0] - c[1, 0], c[0, 1] - c[1, 1], c[0, 2] - c[1, 2]
+        a = d1x * d1x + d1y * d1y + d1z * d1z
+        e = d2x * d2x + d2y * d2y + d2z * d2z
+        f = d2x * rx + d2y * ry + d2z * rz
         if a <= 1e-300 and e <= 1e-300:
             s = t = 0.0
         elif a <= 1e-300:
             s, t = 0.0, min(max(f / e, 0.0), 1.0)
         else:
-            c = d1 @ r
+            cc = d1x * rx + d1y * ry + d1z * rz
             if e <= 1e-300:
-                s, t = min(max(-c / a, 0.0), 1.0), 0.0
+                s, t = min(max(-cc / a, 0.0), 1.0), 0.0
             else:
-                b = d1 @ d2
+                b = d1x * d2x + d1y * d2y + d1z * d2z
                 denom = a * e - b * b
-                s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-14 * a * e else 0.0
+                s = min(max((b * f - cc * e) / denom, 0.0), 1.0) if denom > 1e-14 * a * e else 0.0
                 t = (b * s + f) / e
                 if t < 0.0:
-                    s, t = min(max(-c / a, 0.0), 1.0), 0.0
+                    s, t = min(max(-cc / a, 0.0), 1.0), 0.0
                 elif t > 1.0:
-                    s, t = min(max((b - c) / a, 0.0), 1.0), 1.0
-        gap = r + s * d1 - t * d2
-        out[k] = np.sqrt(gap @ gap) - radii[i] - radii[j]
+                    s, t = min(max((b - cc) / a, 0.0), 1.0), 1.0
+        gx = rx + s * d1x - t * d2x
+        gy = ry + s * d1y - t * d2y
+        gz = rz + s * d1z - t * d2z
+        out[k] = np.sqrt(gx * gx + gy * gy + gz * gz) - radii[i] - radii[j]
         params[k, 0], params[k, 1] = s, t
     return out, params
 
@@ -98,9 +111,39 @@ def _capsule_distances(centers, axes, halves, radii, pairs):
 PALM, OBJECT = -2, -1
 
 
+@kernel
+def _motion_bounds(q0, X0, q, X, starts, finger_reach, lever):
+    """How far [m] any point of each mover went from (q0, X0) to (q, X) (X_HO, 3 × 4): the
+    used fingers, reach_finger·Σ|Δq_f| over each finger's joints (from ``starts``), then the
+    palm (0) and the object, ‖t‖ + θ·``lever`` for its motion p ↦ R p + t in H (R = R_X R_X0ᵀ),
+    θ from ‖R − I‖_F = 2√2 sin(θ/2), accurate for small θ (unlike the trace)."""
+    nf = starts.size
+    moved = np.empty(nf + 2)  # [fingers…, palm, object]
+    for f in range(nf):
+        end = starts[f + 1] if f + 1 < nf else q.size
+        total = 0.0
+        for j in range(starts[f], end):
+            total += abs(q[j] - q0[j])
+        moved[f] = finger_reach * total
+    moved[nf] = 0.0
+    frobenius = 0.0
+    shift = 0.0
+    for i in range(3):
+        t_i = X[i, 3]
+        for j in range(3):
+            r_ij = X[i, 0] * X0[j, 0] + X[i, 1] * X0[j, 1] + X[i, 2] * X0[j, 2]
+            t_i -= r_ij * X0[j, 3]
+            frobenius += (r_ij - (1.0 if i == j else 0.0)) ** 2
+        shift += t_i * t_i
+    angle = 2.0 * np.arcsin(min(1.0, np.sqrt(frobenius) / (2.0 * np.sqrt(2.0))))
+    moved[nf + 1] = np.sqrt(shift) + angle * lever
+    return moved
+
+
+
 @dataclass
 class _NearPairs:
-    """check_near's state: the joints q and object pose X_HO it last saw, the weighed pairs of
+    """check_near's state: the joints q and object pose X_HO (3×4) it last saw, the weighed pairs of
     its last full query (finger or None, id_A, id_B, distance), each pair's two movers (n, 2),
     lower bounds of their distances at (q, X_HO) (n,) [m]; the full query's configuration
     (``q_full``, ``X_full``: every other pair was at least NEAR_LIST_FACTOR query distances away
@@ -164,8 +207,8 @@ class CollisionChecker:
         self._index = finger_position_indices(plant, self.fingers)
         self._rest = resting_fingers(plant, self.hand, self.fingers)
         self.reach = reach
-        self._finger_starts = np.cumsum([0] + [f.num_joints for f in self.fingers[:-1]])  # each ≥ 1 joint
-        self._capsules = _Capsules.of(inspector, self._weighed)
+        self._finger_starts = np.cumsum([0] + [f.num_joints for f in self.fingers[:-1]]).astype(np.int64)
+        self._capsules = _Capsules.of(inspector, self._weighed, plant, self.plant_context)
         # SceneGraph need not measure the hand's capsule pairs (this class does, exactly).
         from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 
@@ -243,29 +286,27 @@ class CollisionChecker:
         capsule = np.array([self._capsules.index.get((a, b), -1) for _, a, b, _ in pairs], dtype=np.int64)
         distances = np.array([d for *_, d in pairs])
         tips = np.array([tip is not None for tip, *_ in pairs], dtype=bool)
-        self._near = _NearPairs(q.copy(), X_HO, pairs, movers.reshape(-1, 2), distances, q.copy(), X_HO,
-                                capsule, tips)
+        X = X_HO.GetAsMatrix34()
+        self._near = _NearPairs(q.copy(), X, pairs, movers.reshape(-1, 2), distances, q.copy(), X, capsule,
+                                tips)
         return self._report(query, pairs)
 
-    def _moved(self, q0: np.ndarray, X0, q: np.ndarray, X_HO) -> np.ndarray:
-        """How far [m] any point of each mover went from (q0, X0) to (q, X_HO): the used
-        fingers in order, then the palm (0) and the object (check_near's bounds)."""
+    def _moved(self, q0: np.ndarray, X0: np.ndarray, q: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """How far [m] any point of each mover went from (q0, X0) to (q, X) (X_HO as 3×4
+        matrices): the used fingers in order, then the palm (0) and the object (check_near's
+        bounds, ``_motion_bounds``)."""
         hand_reach, finger_reach = self.reach
-        X = X_HO.multiply(X0.inverse())  # the object's motion in H
-        moved = np.empty(len(self.fingers) + 2)  # [fingers…, palm, object]
-        moved[: len(self.fingers)] = finger_reach * np.add.reduceat(np.abs(q - q0), self._finger_starts)
-        moved[PALM] = 0.0
-        moved[OBJECT] = (np.linalg.norm(X.translation())
-                         + X.rotation().ToAngleAxis().angle() * (hand_reach + self.query_distance))
-        return moved
+        lever = hand_reach + self.query_distance
+        return _motion_bounds(q0, X0, q, X, self._finger_starts, finger_reach, lever)
 
     def _check_from(self, near: _NearPairs, q: np.ndarray, X_HO) -> CollisionReport | None:
         """check_near from its state ``near``, or None when a full query is needed."""
-        order = np.sort(self._moved(near.q_full, near.X_full, q, X_HO))
+        X = X_HO.GetAsMatrix34()
+        order = np.sort(self._moved(near.q_full, near.X_full, q, X))
         farthest = self._list_distance - (order[-1] + order[-2])  # any pair not in the list
         if farthest <= 0.0:
             return None
-        bounds = near.distances - self._moved(near.q, near.X_HO, q, X_HO)[near.movers].sum(axis=1)
+        bounds = near.distances - self._moved(near.q, near.X_HO, q, X)[near.movers].sum(axis=1)
         self.set_state(q, X_HO)
         query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         # The capsule pairs that could matter, in one batch (closed form).
@@ -279,17 +320,29 @@ class CollisionChecker:
         exact |= tips
         weighed = exact & ~near.tips
         least = min(self.query_distance, bounds[weighed].min(initial=np.inf))
-        for k in np.argsort(bounds):
+        for k in np.argsort(bounds).tolist():
             if bounds[k] >= least:
                 break
             if not exact[k] and not near.tips[k]:
                 bounds[k] = self._pair(query, near.pairs[k])[3]
-                exact[k] = True
+                exact[k] = weighed[k] = True
                 least = min(least, bounds[k])
         if farthest < least:
             return None  # a pair not in the list could be the closest
-        self._near = replace(near, q=q.copy(), X_HO=X_HO, distances=bounds)
-        return self._report(query, [(*near.pairs[k][:3], bounds[k]) for k in np.flatnonzero(exact)])
+        near.q, near.X_HO, near.distances = q.copy(), X, bounds
+        return self._least(query, near.pairs, bounds, weighed, exact & near.tips)
+
+    def _least(self, query, pairs: list, distances: np.ndarray, weighed: np.ndarray, tips: np.ndarray):
+        """``_report`` of the ``pairs`` at ``distances`` that ``weighed`` and ``tips`` (masks)
+        select, the touching fingertips' in ``tips`` (check_near's, on arrays)."""
+        tip_penetration = max(0.0, -float(distances[tips].min(initial=np.inf)))
+        candidates = np.flatnonzero(weighed & (distances < self.query_distance))
+        if not candidates.size:
+            return CollisionReport(self.query_distance, ("", ""), tip_penetration, self.tip_tolerance)
+        k = candidates[np.argmin(distances[candidates])]  # (the first of equals, as _report)
+        inspector = query.inspector()
+        names = (inspector.GetName(pairs[k][1]), inspector.GetName(pairs[k][2]))
+        return CollisionReport(float(distances[k]), names, tip_penetration, self.tip_tolerance)
 
     def _pair(self, query, pair):
         """(finger, id_A, id_B, signed distance) of one pair SceneGraph measures, now
@@ -398,9 +451,17 @@ class _Capsules:
     pairs: list
     index: dict
     members: np.ndarray
+    # The capsules' bodies (plant indices), each capsule's row among them and its centre and
+    # axis in its body's frame B; the plant and context whose body poses pose them.
+    body_list: list
+    rows: np.ndarray
+    p_BC: np.ndarray
+    z_B: np.ndarray
+    plant: object
+    plant_context: object
 
     @classmethod
-    def of(cls, inspector, weighed) -> _Capsules:
+    def of(cls, inspector, weighed, plant, plant_context) -> _Capsules:
         from pydrake.geometry import Capsule
 
         ids = [g for g in inspector.GetAllGeometryIds() if isinstance(inspector.GetShape(g), Capsule)
@@ -409,28 +470,40 @@ class _Capsules:
         pairs = [(a, b) for a, b in inspector.GetCollisionCandidates()
                  if a in slot and b in slot and weighed(a, b)]
         index = {pair: k for k, pair in enumerate(pairs)} | {pair[::-1]: k for k, pair in enumerate(pairs)}
+        X_BG = [inspector.GetPoseInFrame(g).GetAsMatrix34() for g in ids]  # (geometry frame = body frame)
+        bodies = [int(plant.GetBodyFromFrameId(inspector.GetFrameId(g)).index()) for g in ids]
+        body_list = sorted(set(bodies))
         return cls(ids, np.array([inspector.GetShape(g).length() / 2 for g in ids]),
                    np.array([inspector.GetShape(g).radius() for g in ids]), pairs, index,
-                   np.array([(slot[a], slot[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2))
+                   np.array([(slot[a], slot[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2),
+                   body_list, np.array([body_list.index(b) for b in bodies], dtype=np.int64),
+                   np.array([X[:, 3] for X in X_BG]).reshape(-1, 3),
+                   np.array([X[:, 2] for X in X_BG]).reshape(-1, 3), plant, plant_context)
+
+    def _body_poses(self) -> np.ndarray:
+        """The poses X_WB (3 × 4) of the capsules' bodies (``body_list``), from the plant: one
+        port evaluation and a pose per body, not a SceneGraph call per capsule."""
+        X_WB = self.plant.get_body_poses_output_port().Eval(self.plant_context)
+        return np.array([X_WB[b].GetAsMatrix34() for b in self.body_list])
 
     def distances(self, query, pairs: np.ndarray | None = None) -> np.ndarray:
         """The signed distances [m] of every pair (or of the pairs with indices ``pairs``) at
-        ``query``, from the poses of the capsules they involve."""
+        ``query`` (this checker's: its plant context holds the same state)."""
         members = self.members if pairs is None else self.members[pairs]
         if not len(members):
             return np.zeros(0)
-        return self._closest(query, members)[0]
+        return _capsule_distances(self._body_poses(), self.rows, self.p_BC, self.z_B, self.halves, self.radii,
+                                  members)[0]
 
     def _closest(self, query, members: np.ndarray):
-        """(distances, parameters (n, 2), centres, axes, slots) of the pairs ``members`` (n, 2)."""
-        used, slots = np.unique(members, return_inverse=True)
-        # (One pybind call a pose, not three: ~35 µs less for the DLR hand's 20 capsules.)
-        poses = np.array([query.GetPoseInWorld(self.ids[g]).GetAsMatrix34() for g in used])
-        centers = poses[:, :, 3]
-        axes = poses[:, :, 2]
-        slots = slots.reshape(members.shape)
-        distances, params = _capsule_distances(centers, axes, self.halves[used], self.radii[used], slots)
-        return distances, params, centers, axes, slots, used
+        """(distances, parameters (n, 2), every capsule's centre and unit axis (k, 3)) of the pairs
+        ``members`` (n, 2) at ``query`` (as ``distances``)."""
+        poses = self._body_poses()
+        distances, params = _capsule_distances(poses, self.rows, self.p_BC, self.z_B, self.halves, self.radii,
+                                               members)
+        R_WB = poses[self.rows, :, :3]
+        centers = np.einsum("kij,kj->ki", R_WB, self.p_BC) + poses[self.rows, :, 3]
+        return distances, params, centers, np.einsum("kij,kj->ki", R_WB, self.z_B)
 
     def witnesses(self, query, within: float = np.inf) -> list:
         """[(id_A, id_B, signed distance, p_WCa, p_WCb, n̂_BA_W)] of every pair closer than
@@ -439,18 +512,16 @@ class _Capsules:
         the distance grows fastest (zero where the segments meet: no direction is defined)."""
         if not len(self.members):
             return []
-        distances, params, centers, axes, slots, used = self._closest(query, self.members)
+        distances, params, centers, axes = self._closest(query, self.members)
         out = []
         for k in np.flatnonzero(distances < within):
             id_A, id_B = self.pairs[k]
-            ends = []
-            for m, u in zip(slots[k], params[k], strict=True):
-                half = self.halves[used[m]]
-                ends.append(centers[m] + (2.0 * u - 1.0) * half * axes[m])
+            ends = [centers[g] + (2.0 * u - 1.0) * self.halves[g] * axes[g]
+                    for g, u in zip(self.members[k], params[k], strict=True)]
             gap = ends[0] - ends[1]
             norm = float(np.linalg.norm(gap))
             n_BA = gap / norm if norm > 1e-12 else np.zeros(3)
-            r_A, r_B = self.radii[used[slots[k, 0]]], self.radii[used[slots[k, 1]]]
+            r_A, r_B = self.radii[self.members[k]]
             out.append((id_A, id_B, float(distances[k]), ends[0] - r_A * n_BA, ends[1] + r_B * n_BA, n_BA))
         return out
 

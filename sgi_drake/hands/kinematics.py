@@ -407,9 +407,11 @@ class HandKinematics:
 def manipulability(J_contact: list) -> float:
     """M = √det(J Jᵀ) (eq. 4) for the block-diagonal hand Jacobian: Π_f √det(J_f J_fᵀ),
     which is ``Π_f |det J_f|`` for square (3×3) J_f (computed so)."""
+    square = [J for J in J_contact if J.shape[0] == J.shape[1]]
+    dets = iter(np.abs(np.linalg.det(np.stack(square))) if square else ())  # (one batched call)
     out = 1.0
     for J in J_contact:
-        out *= abs(np.linalg.det(J)) if J.shape[0] == J.shape[1] else np.sqrt(np.linalg.det(J @ J.T))
+        out *= next(dets) if J.shape[0] == J.shape[1] else np.sqrt(np.linalg.det(J @ J.T))
     return float(out)
 
 
@@ -473,11 +475,15 @@ def ik_derivative(jac: FingerJacobians, dt: np.ndarray, q, ik_start, slices) -> 
     """
     m = dt.shape[-1]
     dq = np.zeros((int(sum(s.stop - s.start for s in slices)), m))
+    square = [f for f, J in enumerate(jac.J_center) if J.shape[1] == 3]
+    if square:  # one batched LAPACK call (the same gesv per finger)
+        solved = np.linalg.solve(np.stack([jac.J_center[f] for f in square]), dt[square])
+        for f, dq_f in zip(square, solved, strict=True):
+            dq[slices[f]] = dq_f
     for f, s in enumerate(slices):
         J = jac.J_center[f]
         n = J.shape[1]
         if n == 3:
-            dq[s] = np.linalg.solve(J, dt[f])
             continue
         nu = np.linalg.pinv(J).T @ (q[s] - ik_start[s])
         C = jac.couplings[f]
