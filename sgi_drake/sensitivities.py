@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .evaluation import Evaluation, as_charts, rpy_matrix, split_parameters, tip_radii
-from .grasp import cross
 from .hands.kinematics import contact_jacobian_derivative, ik_derivative, log_manipulability_derivative
+from .jit import kernel
 from .kkt import LU, ZERO_FORCE, kkt_matrix
 from .objects.charts import chart_frames
 
@@ -145,12 +145,26 @@ def rotation_derivatives(rpy) -> np.ndarray:
 
 def grasp_matrix_derivatives(frames: Frames) -> np.ndarray:
     """∂G_i/∂(u_i, v_i) (nc, 2, 6, 3): G_i = [R_i; [p_i]× R_i] (COM at O), so
-    ∂G_i = [∂R_i; [∂p_i]× R_i + [p_i]× ∂R_i]."""
-    p_OC, R_OC, dp, dR = frames.p_OC, frames.R_OC, frames.dp, frames.dR
-    dG = np.empty(dR.shape[:2] + (6, 3))
-    dG[:, :, :3] = dR
-    dG[:, :, 3:] = (cross(dp[:, :, :, None], R_OC[:, None], axis=2)
-                    + cross(p_OC[:, None, :, None], dR, axis=2))
+    ∂G_i = [∂R_i; [∂p_i]× R_i + [p_i]× ∂R_i] (compiled: ``_grasp_matrix_derivatives``)."""
+    arrays = (np.ascontiguousarray(a, dtype=float) for a in (frames.p_OC, frames.R_OC, frames.dp, frames.dR))
+    return _grasp_matrix_derivatives(*arrays)
+
+
+@kernel
+def _grasp_matrix_derivatives(p_OC, R_OC, dp, dR):
+    nc = p_OC.shape[0]
+    dG = np.empty((nc, 2, 6, 3))
+    for i in range(nc):
+        px, py, pz = p_OC[i, 0], p_OC[i, 1], p_OC[i, 2]
+        for k in range(2):
+            ax, ay, az = dp[i, k, 0], dp[i, k, 1], dp[i, k, 2]
+            for c in range(3):
+                rx, ry, rz = R_OC[i, 0, c], R_OC[i, 1, c], R_OC[i, 2, c]
+                sx, sy, sz = dR[i, k, 0, c], dR[i, k, 1, c], dR[i, k, 2, c]
+                dG[i, k, 0, c], dG[i, k, 1, c], dG[i, k, 2, c] = sx, sy, sz
+                dG[i, k, 3, c] = (ay * rz - az * ry) + (py * sz - pz * sy)
+                dG[i, k, 4, c] = (az * rx - ax * rz) + (pz * sx - px * sz)
+                dG[i, k, 5, c] = (ax * ry - ay * rx) + (px * sy - py * sx)
     return dG
 
 
@@ -203,25 +217,51 @@ def gfo_sensitivity(problem, p, f, lam, mu, active_set, G=None, frames: Frames |
 
 def target_derivatives(problem, p, frames: Frames | None = None) -> tuple[np.ndarray, np.ndarray]:
     """∂t_H/∂p and ∂d_H/∂p (nc, 3, 2nc + 6) of ``fingertip_targets``: t_H = R_OHᵀ x,
-    x = p_OC − r·n − p_OH, and d_H = R_OHᵀ n, chained from the frames' derivatives."""
+    x = p_OC − r·n − p_OH, and d_H = R_OHᵀ n, chained from the frames' derivatives
+    (compiled: ``_target_derivatives``)."""
     uv, p_OH, rpy = split_parameters(np.asarray(p, dtype=float))
     nc = len(uv)
     frames = frame_derivatives(problem.charts, uv) if frames is None else frames
-    p_OC, R_OC, dp, dR = frames.p_OC, frames.R_OC, frames.dp, frames.dR
-    radius = tip_radii(problem.kinematics.radius, nc)
-    R_OH = rpy_matrix(*rpy)
-    n_O, dn = R_OC[:, :, 2], dR[:, :, :, 2]
-    x = p_OC - radius * n_O - p_OH
-    dt = np.zeros((nc, 3, 2 * nc + 6))
-    dd = np.zeros_like(dt)
-    rows = np.arange(nc)
-    for k in range(2):
-        dt[rows, :, 2 * rows + k] = (dp[:, k] - radius * dn[:, k]) @ R_OH
-        dd[rows, :, 2 * rows + k] = dn[:, k] @ R_OH
-    dt[:, :, 2 * nc : 2 * nc + 3] = -R_OH.T
-    dR_OH = rotation_derivatives(rpy)
-    dt[:, :, 2 * nc + 3 :] = np.einsum("ia,jab->ibj", x, dR_OH)
-    dd[:, :, 2 * nc + 3 :] = np.einsum("ia,jab->ibj", n_O, dR_OH)
+    radius = np.ascontiguousarray(tip_radii(problem.kinematics.radius, nc)[:, 0])
+    arrays = (np.ascontiguousarray(a, dtype=float) for a in (frames.p_OC, frames.R_OC, frames.dp, frames.dR))
+    return _target_derivatives(*arrays, radius, rpy_matrix(*rpy), np.ascontiguousarray(p_OH),
+                               rotation_derivatives(rpy))
+
+
+@kernel
+def _target_derivatives(p_OC, R_OC, dp, dR, radius, R_OH, p_OH, dR_OH):
+    """(dt, dd) of ``target_derivatives``: the contact's own (u, v) columns (row vector @ R_OH),
+    the wrist's translation (−R_OHᵀ) and rotation (x @ ∂R_OH/∂rpy_j, n @ ∂R_OH/∂rpy_j)."""
+    nc = p_OC.shape[0]
+    m = 2 * nc + 6
+    dt = np.zeros((nc, 3, m))
+    dd = np.zeros((nc, 3, m))
+    x = np.empty(3)
+    for i in range(nc):
+        r = radius[i]
+        for a in range(3):
+            x[a] = p_OC[i, a] - r * R_OC[i, a, 2] - p_OH[a]
+        for k in range(2):
+            for b in range(3):
+                acc_t = 0.0
+                acc_d = 0.0
+                for a in range(3):
+                    dn = dR[i, k, a, 2]
+                    acc_t += (dp[i, k, a] - r * dn) * R_OH[a, b]
+                    acc_d += dn * R_OH[a, b]
+                dt[i, b, 2 * i + k] = acc_t
+                dd[i, b, 2 * i + k] = acc_d
+        for b in range(3):
+            for a in range(3):
+                dt[i, b, 2 * nc + a] = -R_OH[a, b]
+            for j in range(3):
+                acc_t = 0.0
+                acc_d = 0.0
+                for a in range(3):
+                    acc_t += x[a] * dR_OH[j, a, b]
+                    acc_d += R_OC[i, a, 2] * dR_OH[j, a, b]
+                dt[i, b, 2 * nc + 3 + j] = acc_t
+                dd[i, b, 2 * nc + 3 + j] = acc_d
     return dt, dd
 
 
@@ -344,11 +384,9 @@ def sensitivity_at(problem, ev: Evaluation, state=None, active_set=None) -> Sens
     else:
         df_uv, dlam_uv, dmu_uv, condition, least_squares = gfo_sensitivity(
             problem, ev.p, f, lam, mu, active_set, ev.G, frames)
-        m = df_uv.shape[1]
-        pad = np.zeros((1, n - m))
-        df = np.hstack([df_uv, np.repeat(pad, df_uv.shape[0], axis=0)])
-        dlam = np.hstack([dlam_uv, np.repeat(pad, 6, axis=0)])
-        dmu = np.hstack([dmu_uv, np.repeat(pad, dmu_uv.shape[0], axis=0)])
+        m = df_uv.shape[1]  # (the wrist's columns are zero: the GFO sees the contacts only)
+        df, dlam, dmu = (np.zeros((a.shape[0], n)) for a in (df_uv, dlam_uv, dmu_uv))
+        df[:, :m], dlam[:, :m], dmu[:, :m] = df_uv, dlam_uv, dmu_uv
     fn = np.reshape(f, (-1, 3))[:, 2]
     dF = (fn / np.linalg.norm(fn)) @ df[2::3]
     w = problem.weights
