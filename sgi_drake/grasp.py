@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .jit import kernel
+
 
 def cross(a, b, axis: int = -1) -> np.ndarray:
     """``np.cross`` of 3-vectors along ``axis`` (both arrays, after broadcasting), without
@@ -48,21 +50,28 @@ def grasp_matrix(p_OC: np.ndarray, R_OC: np.ndarray, p_OCm=(0.0, 0.0, 0.0)) -> n
     the centre of mass, all in the object frame O.
     """
     p_OCm = np.asarray(p_OCm)
-    if np.asarray(p_OC).dtype != object and np.asarray(R_OC).dtype != object:
-        # Floats, vectorised: column k of contact i is [R_i e_k; (p_i − c) × R_i e_k].
-        R = np.asarray(R_OC, dtype=float)
-        r = np.asarray(p_OC, dtype=float) - p_OCm
-        nc = R.shape[0]
-        G = np.empty((6, 3 * nc))
-        G[:3] = R.transpose(1, 0, 2).reshape(3, -1)
-        rx, ry, rz = r[:, 0:1], r[:, 1:2], r[:, 2:3]
-        cx, cy, cz = R[:, 0, :], R[:, 1, :], R[:, 2, :]
-        G[3] = (ry * cz - rz * cy).reshape(-1)
-        G[4] = (rz * cx - rx * cz).reshape(-1)
-        G[5] = (rx * cy - ry * cx).reshape(-1)
-        return G
+    if np.asarray(p_OC).dtype != object and np.asarray(R_OC).dtype != object:  # floats: compiled
+        return _grasp_matrix(np.ascontiguousarray(p_OC, dtype=float), np.ascontiguousarray(R_OC, dtype=float),
+                             np.asarray(p_OCm, dtype=float).reshape(3))
     blocks = [np.vstack([R, skew(p - p_OCm) @ R]) for p, R in zip(p_OC, R_OC, strict=True)]
     return np.hstack(blocks)
+
+
+@kernel
+def _grasp_matrix(p_OC, R_OC, p_OCm):
+    """``grasp_matrix`` of floats: column k of contact i is [R_i e_k; (p_i − c) × R_i e_k]."""
+    nc = p_OC.shape[0]
+    G = np.empty((6, 3 * nc))
+    for i in range(nc):
+        rx, ry, rz = p_OC[i, 0] - p_OCm[0], p_OC[i, 1] - p_OCm[1], p_OC[i, 2] - p_OCm[2]
+        for k in range(3):
+            cx, cy, cz = R_OC[i, 0, k], R_OC[i, 1, k], R_OC[i, 2, k]
+            col = 3 * i + k
+            G[0, col], G[1, col], G[2, col] = cx, cy, cz
+            G[3, col] = ry * cz - rz * cy
+            G[4, col] = rz * cx - rx * cz
+            G[5, col] = rx * cy - ry * cx
+    return G
 
 
 def external_wrench(mass: float, gravity) -> np.ndarray:

@@ -16,6 +16,7 @@ dq_f/dt (``redundant_ik_derivative``). Joints are revolute.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -56,9 +57,10 @@ class FingerJacobians:
     J_center_plant: list
     padded: tuple | None = None  # the chains' (axes, J_point) (nf, J, 3), when they answered
 
-    @property
+    @cached_property
     def J_contact(self) -> list:
-        """Per finger (3, n_f): contact-point Jacobians in independent joints (J_point·C)."""
+        """Per finger (3, n_f): contact-point Jacobians in independent joints (J_point·C;
+        computed once: evaluation, sensitivities and torques all read it)."""
         return [J @ C for J, C in zip(self.J_point, self.couplings, strict=True)]
 
 
