@@ -276,7 +276,10 @@ def _kinematic_sensitivity(problem, ev: Evaluation, frames: Frames | None = None
     kin = problem.kinematics
     dt, dd = target_derivatives(problem, ev.p, frames)
     jac = ev.jacobians
-    dq = ik_derivative(jac, dt, ev.q, kin.ik_start, kin.slices)
+    if jac.padded is not None and kin.chains.square:  # square fingers: compiled
+        dq = kin.chains.ik_derivative(jac.J_center, dt)
+    else:
+        dq = ik_derivative(jac, dt, ev.q, kin.ik_start, kin.slices)
     if jac.padded is not None:  # the chains answered: compiled, from their arrays
         radii = np.broadcast_to(np.asarray(kin.radius, float), (len(jac.axes),))
         dJ, dlogM = kin.chains.jacobian_derivative(*jac.padded, radii, ev.directions, dq, dd)

@@ -212,6 +212,43 @@ def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, 
     return q, err, True
 
 
+@kernel
+def _square_ik_derivative(J, dt):
+    """dq (3·nf, m) with J_f dq_f = dt_f for every finger: J (nf, 3, 3) the centres' Jacobians
+    in independent joints, dt (nf, 3, m) ∂targets/∂p (Gaussian elimination, partial
+    pivoting; a singular J_f gives inf or nan, which the caller reports)."""
+    nf, m = J.shape[0], dt.shape[2]
+    dq = np.empty((3 * nf, m))
+    A = np.empty((3, 3))
+    B = np.empty((3, m))
+    for f in range(nf):
+        A[:, :] = J[f]
+        B[:, :] = dt[f]
+        for k in range(3):
+            p = k
+            for i in range(k + 1, 3):
+                if abs(A[i, k]) > abs(A[p, k]):
+                    p = i
+            if p != k:
+                for j in range(3):
+                    A[k, j], A[p, j] = A[p, j], A[k, j]
+                for c in range(m):
+                    B[k, c], B[p, c] = B[p, c], B[k, c]
+            for i in range(k + 1, 3):
+                factor = A[i, k] / A[k, k]
+                for j in range(k, 3):
+                    A[i, j] -= factor * A[k, j]
+                for c in range(m):
+                    B[i, c] -= factor * B[k, c]
+        for c in range(m):
+            for i in range(2, -1, -1):
+                acc = B[i, c]
+                for j in range(i + 1, 3):
+                    acc -= A[i, j] * dq[3 * f + j, c]
+                dq[3 * f + i, c] = acc / A[i, i]
+    return dq
+
+
 class FingerChains:
     """The used fingers' chains as arrays for ``_forward``; ``theta(q)`` maps the independent
     joints q to the padded plant joint angles (couplings and offsets applied)."""
@@ -247,6 +284,11 @@ class FingerChains:
                                 np.ascontiguousarray(targets, dtype=float), np.asarray(q, dtype=float),
                                 float(tol), int(max_iterations))
         return (q, err) if ok else None
+
+    def ik_derivative(self, J_center: list, dt: np.ndarray) -> np.ndarray:
+        """dq/dp (n, m) of ``kinematics.ik_derivative`` for fingers of 3 independent joints each
+        (``square``): J_center[f] dq_f = dt[f] (``_square_ik_derivative``)."""
+        return _square_ik_derivative(np.array(J_center, dtype=float), np.ascontiguousarray(dt, dtype=float))
 
     def jacobian_derivative(self, axes_H, J_point, radii, directions, dq, dd):
         """(dJ_f (3, n_f, m) per finger, d log M (m,)): ``_jacobian_derivative`` at the axes and

@@ -122,7 +122,7 @@ class HandKinematics:
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(self.hand.palm_frame))
         plant.Finalize()
         self.plant = plant
-        self.context = plant.CreateDefaultContext()
+        self._context = plant.CreateDefaultContext()
         self.hand_frame = plant.GetFrameByName(self.hand.palm_frame)
         self.center_frames = [plant.GetFrameByName(f.tip_frame) for f in self.fingers]
         self.distal_frames = [plant.GetFrameByName(f.tip_link) for f in self.fingers]
@@ -139,7 +139,7 @@ class HandKinematics:
         self.radius = self.radii  # (nc,) the fingertip spheres [m]
         self.joint_names = [f"{f.name}.j{k}" for f in self.fingers for k in range(f.num_joints)]
         self.rest = resting_fingers(plant, self.hand, self.fingers)
-        self._q_set = None
+        self._q_set = self._q_pending = None
         from .chains import FingerChains
 
         # The chains in closed form (checked against the plant), or None: then the plant answers.
@@ -152,10 +152,20 @@ class HandKinematics:
         return fill_positions(positions, q, self.fingers, self.plant_index, self.rest)
 
     def set(self, q: np.ndarray) -> None:
-        q = np.asarray(q, dtype=float)
-        if self._q_set is None or not np.array_equal(q, self._q_set):
-            self.plant.SetPositions(self.context, self.plant_positions(q))
-            self._q_set = q.copy()
+        """Put the plant's ``context`` at the independent joints q: written when ``context`` is
+        next read (the compiled chains answer most questions without it)."""
+        self._q_pending = np.array(q, dtype=float)
+
+    @property
+    def context(self):
+        """The plant's context, at the q last ``set``."""
+        q = self._q_pending
+        if q is not None:
+            if self._q_set is None or not np.array_equal(q, self._q_set):
+                self.plant.SetPositions(self._context, self.plant_positions(q))
+                self._q_set = q
+            self._q_pending = None
+        return self._context
 
     def centers(self, q: np.ndarray) -> np.ndarray:
         """(nc, 3) fingertip-sphere centres in H [m]."""
@@ -371,8 +381,8 @@ class HandKinematics:
         the palm frame's origin (every finger, and the palm outline's corners)."""
         if self.hand.reach is not None:
             return self.hand.reach
-        plant, ctx, H = self.plant, self.context, self.hand_frame
         self.set((self.lower + self.upper) / 2)  # unused fingers at rest
+        plant, ctx, H = self.plant, self.context, self.hand_frame
         finger = hand = 0.0
         for f in self.hand.fingers:
             chain = [plant.GetJointByName(j).frame_on_child().CalcPose(ctx, H).translation()
