@@ -107,6 +107,8 @@ def frame_derivatives(charts, uv) -> Frames:
     uv = np.asarray(uv, dtype=float)
     nc = len(uv)
     charts = as_charts(charts, nc)
+    if hasattr(charts[0], "frame_derivatives_at") and all(chart is charts[0] for chart in charts):
+        return Frames(*charts[0].frame_derivatives_at(uv))  # one global chart, all contacts at once
     closed = [getattr(chart, "frame_derivatives", None) for chart in charts]
     if all(closed):  # every chart has them in closed form (``frame_derivatives``)
         parts = [fn(u, v) for fn, (u, v) in zip(closed, uv, strict=True)]

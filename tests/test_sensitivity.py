@@ -253,6 +253,17 @@ def test_closed_form_frame_and_wrist_rotation_derivatives_are_autodiffs():
             reference = _autodiff_frames(shape, u, v)
             for ours, ref in zip(shape.frame_derivatives(u, v), reference, strict=True):
                 np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-15)
+        # All contacts of one global chart at once (frames_at, frame_derivatives_at): the
+        # per-contact numbers, to the bit.
+        from sgi_drake.objects.charts import chart_frames
+
+        uv = np.column_stack([rng.uniform(-3.0, 3.0, 7), rng.uniform(0.1, 3.0, 7)])
+        batch = frame_derivatives(shape, uv)
+        single = [shape.frame_derivatives(u, v) for u, v in uv]
+        for k, name in enumerate(("p_OC", "R_OC", "dp", "dR")):
+            np.testing.assert_array_equal(getattr(batch, name), np.array([part[k] for part in single]))
+        for ours, ref in zip(chart_frames((shape,) * 7, uv), (batch.p_OC, batch.R_OC), strict=True):
+            np.testing.assert_array_equal(ours, ref)
     for _ in range(100):  # quadric patches of curvatures up to ~40 /m, tilted at random
         n = rng.normal(size=3)
         patch = HeightFieldChart(rng.normal(size=3) * 0.05, basis_from_normal(n / np.linalg.norm(n)),

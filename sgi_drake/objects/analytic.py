@@ -102,6 +102,25 @@ class Cylinder(_Implicit):
         dR[0] = _columns([-c, -s, 0.0], [0.0, 0.0, 0.0], [s, -c, 0.0])
         return p_OC, R_OC, dp, dR
 
+    def frames_at(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``frame`` at every row of uv (n, 2) of floats at once: (p_OC (n, 3), R_OC (n, 3, 3))."""
+        c, s = np.cos(uv[:, 0]), np.sin(uv[:, 0])
+        p_OC = np.column_stack([self.radius * c, self.radius * s, uv[:, 1]])
+        R_OC = np.zeros((len(uv), 3, 3))
+        R_OC[:, 0, 0], R_OC[:, 1, 0], R_OC[:, 2, 1], R_OC[:, 0, 2], R_OC[:, 1, 2] = -s, c, -1.0, -c, -s
+        return p_OC, R_OC
+
+    def frame_derivatives_at(self, uv: np.ndarray):
+        """``frame_derivatives`` at every row of uv (n, 2) at once: (p_OC, R_OC, dp (n, 2, 3),
+        dR (n, 2, 3, 3)), the same numbers."""
+        p_OC, R_OC = self.frames_at(uv)
+        c, s = np.cos(uv[:, 0]), np.sin(uv[:, 0])
+        dp = np.zeros((len(uv), 2, 3))
+        dp[:, 0, 0], dp[:, 0, 1], dp[:, 1, 2] = -(self.radius * s), self.radius * c, 1.0
+        dR = np.zeros((len(uv), 2, 3, 3))
+        dR[:, 0, 0, 0], dR[:, 0, 1, 0], dR[:, 0, 0, 2], dR[:, 0, 1, 2] = -c, -s, s, -c
+        return p_OC, R_OC, dp, dR
+
     def coordinate_error(self, u, v) -> str | None:
         """Why (u, v) is off the lateral surface, or None."""
         if abs(v) > self.height / 2:
@@ -167,6 +186,32 @@ class Sphere(_Implicit):
         dR = np.empty((2, 3, 3))
         dR[0] = _columns([-ct, -st, 0.0], [-(cp * st), cp * ct, 0.0], -d_radial[0])
         dR[1] = _columns([0.0, 0.0, 0.0], [-(sp * ct), -(sp * st), -cp], -d_radial[1])
+        return p_OC, R_OC, self.radius * d_radial, dR
+
+    def frames_at(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``frame`` at every row of uv (n, 2) of floats at once: (p_OC (n, 3), R_OC (n, 3, 3))."""
+        ct, st = np.cos(uv[:, 0]), np.sin(uv[:, 0])
+        cp, sp = np.cos(uv[:, 1]), np.sin(uv[:, 1])
+        radial = np.column_stack([sp * ct, sp * st, cp])
+        R_OC = np.empty((len(uv), 3, 3))
+        R_OC[:, 0, 0], R_OC[:, 1, 0], R_OC[:, 2, 0] = -st, ct, 0.0
+        R_OC[:, 0, 1], R_OC[:, 1, 1], R_OC[:, 2, 1] = cp * ct, cp * st, -sp
+        R_OC[:, :, 2] = -radial
+        return self.radius * radial, R_OC
+
+    def frame_derivatives_at(self, uv: np.ndarray):
+        """``frame_derivatives`` at every row of uv (n, 2) at once (as ``Cylinder.frame_derivatives_at``)."""
+        p_OC, R_OC = self.frames_at(uv)
+        ct, st = np.cos(uv[:, 0]), np.sin(uv[:, 0])
+        cp, sp = np.cos(uv[:, 1]), np.sin(uv[:, 1])
+        d_radial = np.zeros((len(uv), 2, 3))
+        d_radial[:, 0, 0], d_radial[:, 0, 1] = -(sp * st), sp * ct
+        d_radial[:, 1, 0], d_radial[:, 1, 1], d_radial[:, 1, 2] = cp * ct, cp * st, -sp
+        dR = np.zeros((len(uv), 2, 3, 3))
+        dR[:, 0, 0, 0], dR[:, 0, 1, 0] = -ct, -st
+        dR[:, 0, 0, 1], dR[:, 0, 1, 1] = -(cp * st), cp * ct
+        dR[:, 1, 0, 1], dR[:, 1, 1, 1], dR[:, 1, 2, 1] = -(sp * ct), -(sp * st), -cp
+        dR[:, :, :, 2] = -d_radial
         return p_OC, R_OC, self.radius * d_radial, dR
 
     def coordinate_error(self, u, v) -> str | None:

@@ -229,7 +229,12 @@ def scalar_value(x) -> float:
 
 
 def chart_frames(charts, uv) -> tuple[np.ndarray, np.ndarray]:
-    """Contact positions (nc, 3) and frames (nc, 3, 3): contact i in ``charts[i]`` at uv[i]."""
+    """Contact positions (nc, 3) and frames (nc, 3, 3): contact i in ``charts[i]`` at uv[i]
+    (all at once where one global chart with ``frames_at`` serves every contact, in floats)."""
+    first = charts[0] if len(charts) else None
+    if (hasattr(first, "frames_at") and all(chart is first for chart in charts)
+            and getattr(uv, "dtype", None) == np.float64):
+        return first.frames_at(uv)
     frames = [chart.frame(u, v) for chart, (u, v) in zip(charts, uv, strict=True)]
     return np.array([p for p, _ in frames]), np.array([R for _, R in frames])
 
