@@ -144,8 +144,9 @@ def _motion_bounds(q0, X0, q, X, starts, finger_reach, lever):
 @dataclass
 class _NearPairs:
     """check_near's state: the joints q and object pose X_HO (3×4) it last saw, the weighed pairs of
-    its last full query (finger or None, id_A, id_B, distance), each pair's two movers (n, 2),
-    lower bounds of their distances at (q, X_HO) (n,) [m]; the full query's configuration
+    its last full query (finger or None, id_A, id_B, distance), each pair's summed geometry levers
+    (n, len(q)) and how many of its two are the object's (n,), lower bounds of their distances at
+    (q, X_HO) (n,) [m]; the full query's configuration
     (``q_full``, ``X_full``: every other pair was at least NEAR_LIST_FACTOR query distances away
     there);
     each pair's index among the capsule pairs (−1: not one), and whether it is a touching
@@ -154,7 +155,8 @@ class _NearPairs:
     q: np.ndarray
     X_HO: object
     pairs: list
-    movers: np.ndarray
+    levers: np.ndarray
+    on_object: np.ndarray
     distances: np.ndarray
     q_full: np.ndarray
     X_full: object
@@ -220,9 +222,65 @@ class CollisionChecker:
         used = {f.name: i for i, f in enumerate(self.fingers)}
         self._mover = {g: (OBJECT if b == self.object_body.name() else used.get(self._finger_of.get(b), PALM))
                        for g, b in self._body_of.items()}
+        self._lever = self._geometry_levers() if reach is not None else {}
         self._near = None  # check_near's state (_NearPairs)
         self.full_queries = self.pair_queries = 0  # check_near's counts of each kind of query
         self.fallbacks = 0  # pairs FCL could not measure (``_pair_distance``)
+
+    def _geometry_levers(self) -> dict:
+        """{geometry of a used finger: levers (n,)}, check_near's bound of how far its points
+        move: at most Σ_k lever_k·|Δq_k| over the independent joints q. A plant joint j
+        upstream of the geometry's link moves its points at most r_j·|Δθ_j|, r_j the distance
+        from the joint's origin (on its axis) to the farthest point: the joint origins' spacing
+        up the chain to the link's own joint plus that point's distance from it, the same in
+        every configuration; θ = C q + c gives lever_k = Σ_j |C_jk|·r_j. Never above the
+        finger's reach (``reach``); shapes without a known extent keep it."""
+        from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
+
+        plant, ctx = self.plant, self.plant_context
+        inspector = self.scene_graph.model_inspector()
+        joint_of_child = {plant.get_joint(j).child_body().name(): plant.get_joint(j)
+                          for j in plant.GetJointIndices()}
+        starts = np.cumsum([0] + [f.num_joints for f in self.fingers])
+        finger_reach = self.reach[1]
+        out = {}
+        for g, body_name in self._body_of.items():
+            f = self._mover[g]
+            if f < 0:
+                continue  # the palm (and resting fingers) or the object
+            finger = self.fingers[f]
+            lever = np.zeros(starts[-1])
+            lever[starts[f] : starts[f + 1]] = finger_reach
+            out[g] = lever
+            # The finger joint whose child carries the geometry (a welded body: walk up).
+            walk = body_name
+            while walk in joint_of_child and joint_of_child[walk].name() not in finger.joints:
+                walk = joint_of_child[walk].parent_body().name()
+            if walk not in joint_of_child:
+                continue
+            last = finger.joints.index(joint_of_child[walk].name())
+            shape = inspector.GetShape(g)
+            X_WG = plant.GetBodyByName(body_name).EvalPoseInWorld(ctx).multiply(inspector.GetPoseInFrame(g))
+            if isinstance(shape, Box):
+                half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
+                points, pad = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T * half, 0.0
+            elif isinstance(shape, (Capsule, Cylinder)):
+                points, pad = np.array([[0, 0, -1.0], [0, 0, 1.0]]) * shape.length() / 2, shape.radius()
+            elif isinstance(shape, Sphere):
+                points, pad = np.zeros((1, 3)), shape.radius()
+            elif isinstance(shape, Ellipsoid):
+                points, pad = np.zeros((1, 3)), max(shape.a(), shape.b(), shape.c())
+            else:
+                continue
+            origins = np.array([plant.GetJointByName(j).frame_on_child().CalcPoseInWorld(ctx).translation()
+                                for j in finger.joints[: last + 1]])
+            farthest = np.linalg.norm(points @ X_WG.rotation().matrix().T + X_WG.translation() - origins[-1],
+                                      axis=1).max() + pad
+            spacing = np.linalg.norm(np.diff(origins, axis=0), axis=1)  # (last,)
+            r = np.zeros(len(finger.joints))
+            r[: last + 1] = farthest + np.concatenate([np.cumsum(spacing[::-1])[::-1], [0.0]])
+            lever[starts[f] : starts[f + 1]] = np.minimum(np.abs(finger.coupling).T @ r, finger_reach)
+        return out
 
     def _weighed(self, id_A, id_B) -> bool:
         """Whether the checks weigh the pair: hand–object, or links of different fingers (or a
@@ -262,14 +320,17 @@ class CollisionChecker:
         It keeps a lower bound of every weighed pair's distance at the configuration it last
         saw (exact at a full query, which lists the pairs within NEAR_LIST_FACTOR query
         distances), and of all other pairs' (that distance). Since then
-        no point of finger f moved more than m_f = reach_finger·Σ|Δq_f| and no point of the
-        object within reach of the hand (‖p_HP‖ ≤ reach_hand + query distance) more than
-        m_O = ‖t‖ + θ·(reach_hand + query distance), (θ, t) the rotation and translation that
-        take the object's old pose to its new one in H; so a pair's distance fell by at most
-        m_A + m_B. Pairs are queried in the order of their bounds until the next bound is above
-        the least distance found: that least distance, its pair and the fingertips'
-        penetration are a full query's. The queried pairs' bounds become their distances.
-        When the pairs left out could come closer than the least found, it queries all pairs."""
+        no point of finger f moved more than m_f = reach_finger·Σ|Δq_f|, no point of one of its
+        geometries more than Σ_k lever_k·|Δq_k| (``_geometry_levers``: ≤ m_f, far less for the
+        links near the palm), and no point of the object within reach of the hand
+        (‖p_HP‖ ≤ reach_hand + query distance) more than m_O = ‖t‖ + θ·(reach_hand + query
+        distance), (θ, t) the rotation and translation that take the object's old pose to its
+        new one in H; so a pair's distance fell by at most its two geometries' motions
+        (the listed pairs), or m_A + m_B (the others). Pairs are queried in the order of their
+        bounds until the next bound is above the least distance found: that least distance, its
+        pair and the fingertips' penetration are a full query's. The queried pairs' bounds
+        become their distances. When the pairs left out could come closer than the least found,
+        it queries all pairs."""
         if self.reach is None:
             return self.check(q, X_HO)
         q = np.asarray(q, float)
@@ -282,13 +343,16 @@ class CollisionChecker:
         # (The report weighs only the pairs within the query distance; the farther ones in
         # the list let later calls vouch for more motion.)
         query, pairs = self._weighed_pairs(q, X_HO, self._list_distance)
-        movers = np.array([(self._mover[a], self._mover[b]) for _, a, b, _ in pairs], dtype=int)
+        none = np.zeros(q.size)
+        levers = np.array([self._lever.get(a, none) + self._lever.get(b, none) for _, a, b, _ in pairs])
+        on_object = np.array([(self._mover[a] == OBJECT) + (self._mover[b] == OBJECT)
+                              for _, a, b, _ in pairs], dtype=float)
         capsule = np.array([self._capsules.index.get((a, b), -1) for _, a, b, _ in pairs], dtype=np.int64)
         distances = np.array([d for *_, d in pairs])
         tips = np.array([tip is not None for tip, *_ in pairs], dtype=bool)
         X = X_HO.GetAsMatrix34()
-        self._near = _NearPairs(q.copy(), X, pairs, movers.reshape(-1, 2), distances, q.copy(), X, capsule,
-                                tips)
+        self._near = _NearPairs(q.copy(), X, pairs, levers.reshape(-1, q.size), on_object, distances,
+                                q.copy(), X, capsule, tips)
         return self._report(query, pairs)
 
     def _moved(self, q0: np.ndarray, X0: np.ndarray, q: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -306,7 +370,8 @@ class CollisionChecker:
         farthest = self._list_distance - (order[-1] + order[-2])  # any pair not in the list
         if farthest <= 0.0:
             return None
-        bounds = near.distances - self._moved(near.q, near.X_HO, q, X)[near.movers].sum(axis=1)
+        moved_object = self._moved(near.q, near.X_HO, q, X)[OBJECT]
+        bounds = near.distances - (near.levers @ np.abs(q - near.q) + near.on_object * moved_object)
         self.set_state(q, X_HO)
         query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         # The capsule pairs that could matter, in one batch (closed form).

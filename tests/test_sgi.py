@@ -216,9 +216,11 @@ def test_check_near_gives_the_full_querys_report(name):
 
 
 def test_a_fingers_motion_bound_holds_for_its_collision_geometry():
-    """check_near's bound: no point of a finger's collision geometry (the capsules, spheres and
+    """check_near's bounds: no point of a finger's collision geometry (the capsules, spheres and
     boxes SceneGraph measures) moves more than reach_finger·Σ|Δq_f| over that finger's joints,
-    and the palm's and the resting fingers' geometry does not move."""
+    nor more than its own Σ_k lever_k·|Δq_k| (``_geometry_levers``), and the palm's and the
+    resting fingers' geometry does not move. The levers are tight: some geometry moves 90 % of
+    its bound."""
     from sgi_drake.collision import PALM, _shape_grid
 
     s = _scenario("cylinder")
@@ -229,18 +231,23 @@ def test_a_fingers_motion_bound_holds_for_its_collision_geometry():
     grids = [(g, checker._mover[g]) for g, b in checker._body_of.items()
              if b != checker.object_body.name() and _shape_grid(inspector.GetShape(g), 6) is not None]
     rng = np.random.default_rng(5)
+    tightest = 0.0
     for _ in range(20):
         q = kin.lower + rng.uniform(0.1, 0.9, kin.num_joints) * (kin.upper - kin.lower)
         dq = rng.normal(0, 0.05, kin.num_joints)
         before, after = checker.hand_surfaces(q), checker.hand_surfaces(q + dq)
         assert len(before) == len(grids)
-        for (_, mover), a, b in zip(grids, before, after, strict=True):
+        for (g, mover), a, b in zip(grids, before, after, strict=True):
             moved = np.linalg.norm(b - a, axis=0).max()
             if mover == PALM:
                 assert moved == 0.0
                 continue
             f = kin.slices[mover]
             assert moved <= finger_reach * np.abs(dq[f]).sum(), (mover, moved)
+            own = checker._lever[g] @ np.abs(dq)
+            assert moved <= own, (inspector.GetName(g), moved, own)
+            tightest = max(tightest, moved / own)
+    assert tightest > 0.9, tightest
 
 
 def _segment_gap(a0, a1, b0, b1) -> float:
