@@ -37,6 +37,8 @@ AT_MOST = ("gfo_warm_median_us", "sensitivity_rel_error", "sgi_iteration_median_
 
 
 CVXPY = "cvxpy + Clarabel, DPP parameters, re-solve"  # the yardstick of every ratio
+SGI_RUNS = 5  # whole SGI runs timed per scenario (the median run is reported)
+YARDSTICK_SOLVES = 20  # cvxpy re-solves timed before each of them
 
 
 def _stats(times_s) -> dict:
@@ -281,19 +283,34 @@ def bench_sgi() -> dict:
     from sgi_drake.sgi import Sgi
 
     out = {}
+    # The yardstick beside every run: this machine's speed drifts within minutes, so a ratio
+    # to section 1's cvxpy re-solve, timed earlier, can be off by as much.
+    yardstick, grasps = _cvxpy_parametric(5, 0.8), gfo_grasps(YARDSTICK_SOLVES)
+    yardstick(*grasps[0])
     runs = [(name, mode) for name in ("cylinder", "sphere") for mode in ("corrected", "paper")]
     for name, mode in runs + [("bottle", "corrected")]:
         scenario = load_scenario(ROOT / "diagrams" / f"{name}.yaml")
         scenario.problem()
         Sgi(scenario, mode).run()  # warm-up: models built, kernels loaded
-        result = Sgi(scenario, mode).run()
-        times = [r.wall_time_s for r in result.records[1:]] or [float("nan")]
+        # Five whole runs, each after its own yardstick: the median run's time and ratio (one
+        # run is at the mercy of the machine's moments), every run's iterations for the median
+        # and p95.
+        results, ratios, yards = [], [], []
+        for _ in range(SGI_RUNS):
+            yard = float(np.median(_timed(yardstick, grasps)[1]))
+            result = Sgi(scenario, mode).run()
+            results.append(result)
+            yards.append(yard)
+            ratios.append(result.wall_time_s / max(result.iterations, 1) / yard)
+        result = sorted(results, key=lambda r: r.wall_time_s)[len(results) // 2]
+        times = [r.wall_time_s for run in results for r in run.records[1:]] or [float("nan")]
         in_ms = {k.replace("_us", "_ms"): v / 1e3 for k, v in _stats(times).items()}
         out[f"{name}/{mode}"] = {**in_ms,
                                  "iterations": result.iterations, "termination": result.termination,
-                                 "run_s": result.wall_time_s, "z0": result.initial.z,
+                                 "run_s": result.wall_time_s, "runs": len(results), "z0": result.initial.z,
                                  "per_iteration_ms": 1e3 * result.wall_time_s / max(result.iterations, 1),
-                                 "z": result.final.z}
+                                 "yardstick_ms": 1e3 * float(np.median(yards)),
+                                 "over_cvxpy": float(np.median(ratios)), "z": result.final.z}
     return out
 
 
@@ -584,9 +601,13 @@ def markdown(results: dict) -> str:
     for name, r in results["sgi"].items():
         lines.append(f"| {name} | {r['iterations']} | {r['termination']} | {r['median_ms']:.2f} | "
                      f"{r['p95_ms']:.2f} | {r['run_s']:.2f} | {r['per_iteration_ms']:.2f} | "
-                     f"{r['per_iteration_ms'] / cvxpy_ms:.2f} | {r['z0']:.4f} → {r['z']:.4f} |")
-    lines += ["", f"Whole run / iterations, in-process after a warm-up run; a cvxpy + Clarabel GFO re-solve "
-              f"took {cvxpy_ms:.2f} ms in this run (section 1)."]
+                     f"{r['over_cvxpy']:.2f} | {r['z0']:.4f} → {r['z']:.4f} |")
+    first = next(iter(results["sgi"].values()))
+    lines += ["", f"Whole run / iterations of the median of {first['runs']} runs, in-process after a warm-up "
+              f"run (median and p95 over all their iterations); ÷ cvxpy re-solve: the median over the "
+              f"runs of each one's time an iteration over the median of {YARDSTICK_SOLVES} cvxpy + Clarabel "
+              f"GFO re-solves timed just before it ({first['yardstick_ms']:.2f} ms beside the cylinder's "
+              f"runs; {cvxpy_ms:.2f} ms in section 1)."]
     ph = results["sgi_phases"]
     lines += ["", "Where an iteration's time goes (corrected, summed over "
               f"{ph['cylinder']['runs']} runs, ms an iteration; re-centring's evaluations count as "
@@ -678,7 +699,7 @@ def main(argv=None) -> int:
         "mesh_query_median_us": results["objects"]["mesh_query"]["median_us"],
         "sgi_mesh_over_analytic": results["objects"]["sgi_mesh_over_analytic"],
         "gfo_warm_over_cvxpy": gfo["sgi-drake, warm Newton along an SGI-like path"]["median_us"] / cvx,
-        "sgi_iteration_over_cvxpy": results["sgi"]["cylinder/corrected"]["per_iteration_ms"] * 1e3 / cvx,
+        "sgi_iteration_over_cvxpy": results["sgi"]["cylinder/corrected"]["over_cvxpy"],
         "sgi_bottle_iteration_ms": results["sgi"]["bottle/corrected"]["per_iteration_ms"],
         "sgi_command_s": results["sgi_command"]["command_median_s"]}
     if "init_median_s" in results["objects"]:

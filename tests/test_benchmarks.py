@@ -30,6 +30,10 @@ def test_quick_benchmark_schema(tmp_path):
     assert {"ours", "finite_differences", "speedup", "max_rel_error"} <= set(results["sensitivity"])
     assert set(results["sgi"]) == {"cylinder/corrected", "cylinder/paper", "sphere/corrected", "sphere/paper",
                                    "bottle/corrected"}
+    for run in results["sgi"].values():  # each run's ratio to a yardstick timed beside it
+        assert run["runs"] == 5 and run["yardstick_ms"] > 0
+        assert 0.1 * run["per_iteration_ms"] / run["yardstick_ms"] < run["over_cvxpy"] \
+            < 10 * run["per_iteration_ms"] / run["yardstick_ms"]
     for name in ("cylinder", "bottle"):  # the split by phase adds up to the iteration
         phases = results["sgi_phases"][name]
         assert set(phases["phases_ms"]) == {"clearance", "sensitivity", "trial_evaluation", "rest"}
