@@ -140,7 +140,6 @@ def _motion_bounds(q0, X0, q, X, starts, finger_reach, lever):
     return moved
 
 
-
 @dataclass
 class _NearPairs:
     """check_near's state: the joints q and object pose X_HO (3×4) it last saw, the weighed pairs of
@@ -241,16 +240,17 @@ class CollisionChecker:
         inspector = self.scene_graph.model_inspector()
         joint_of_child = {plant.get_joint(j).child_body().name(): plant.get_joint(j)
                           for j in plant.GetJointIndices()}
-        starts = np.cumsum([0] + [f.num_joints for f in self.fingers])
         finger_reach = self.reach[1]
+        n = sum(f.num_joints for f in self.fingers)
         out = {}
         for g, body_name in self._body_of.items():
             f = self._mover[g]
             if f < 0:
                 continue  # the palm (and resting fingers) or the object
             finger = self.fingers[f]
-            lever = np.zeros(starts[-1])
-            lever[starts[f] : starts[f + 1]] = finger_reach
+            own = slice(self._finger_starts[f], self._finger_starts[f] + finger.num_joints)
+            lever = np.zeros(n)
+            lever[own] = finger_reach
             out[g] = lever
             # The finger joint whose child carries the geometry (a welded body: walk up).
             walk = body_name
@@ -279,7 +279,7 @@ class CollisionChecker:
             spacing = np.linalg.norm(np.diff(origins, axis=0), axis=1)  # (last,)
             r = np.zeros(len(finger.joints))
             r[: last + 1] = farthest + np.concatenate([np.cumsum(spacing[::-1])[::-1], [0.0]])
-            lever[starts[f] : starts[f + 1]] = np.minimum(np.abs(finger.coupling).T @ r, finger_reach)
+            lever[own] = np.minimum(np.abs(finger.coupling).T @ r, finger_reach)
         return out
 
     def _weighed(self, id_A, id_B) -> bool:
@@ -417,10 +417,10 @@ class CollisionChecker:
         return tip, id_A, id_B, self._pair_distance(query, id_A, id_B)
 
     def _pair_distance(self, query, id_A, id_B) -> float:
-        """SceneGraph's signed distance [m] of one pair; where FCL throws (libccd gives up on
-        some touching capsule–cylinder configurations: "Error with configuration"), ``swept_distance`` from
-        point queries along the capsule, and where that does not apply either, minus the query
-        distance (conservative: the pair counts as penetrating)."""
+        """SceneGraph's signed distance [m] of one pair. Where FCL throws (libccd gives up on
+        some touching capsule–cylinder configurations: "Error with configuration"),
+        ``swept_distance`` from point queries along the capsule; where that does not apply
+        either, minus the query distance (conservative: the pair counts as penetrating)."""
         try:
             return query.ComputeSignedDistancePairClosestPoints(id_A, id_B).distance
         except RuntimeError:

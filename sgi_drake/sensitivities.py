@@ -24,7 +24,7 @@ from .evaluation import Evaluation, as_charts, rpy_matrix, split_parameters, tip
 from .hands.kinematics import contact_jacobian_derivative, ik_derivative, log_manipulability_derivative
 from .jit import kernel
 from .kkt import LU, ZERO_FORCE, kkt_matrix
-from .objects.charts import chart_frames
+from .objects.charts import chart_frames, shared_chart
 
 # Above this condition number K is treated as singular: least squares, flagged.
 ILL_CONDITIONED = 1e12
@@ -97,6 +97,10 @@ class Frames:
     dp: np.ndarray
     dR: np.ndarray
 
+    def arrays(self) -> tuple:
+        """(p_OC, R_OC, dp, dR) as C-contiguous float arrays, as the compiled kernels take them."""
+        return tuple(np.ascontiguousarray(a, dtype=float) for a in (self.p_OC, self.R_OC, self.dp, self.dR))
+
 
 def frame_derivatives(charts, uv) -> Frames:
     """The contact frames at ``uv`` (contact i in ``charts[i]``, or one surface for all) and
@@ -107,8 +111,9 @@ def frame_derivatives(charts, uv) -> Frames:
     uv = np.asarray(uv, dtype=float)
     nc = len(uv)
     charts = as_charts(charts, nc)
-    if hasattr(charts[0], "frame_derivatives_at") and all(chart is charts[0] for chart in charts):
-        return Frames(*charts[0].frame_derivatives_at(uv))  # one global chart, all contacts at once
+    shared = shared_chart(charts, "frame_derivatives_at")
+    if shared is not None:
+        return Frames(*shared.frame_derivatives_at(uv))  # one global chart, all contacts at once
     closed = [getattr(chart, "frame_derivatives", None) for chart in charts]
     if all(closed):  # every chart has them in closed form (``frame_derivatives``)
         parts = [fn(u, v) for fn, (u, v) in zip(closed, uv, strict=True)]
@@ -148,8 +153,7 @@ def rotation_derivatives(rpy) -> np.ndarray:
 def grasp_matrix_derivatives(frames: Frames) -> np.ndarray:
     """∂G_i/∂(u_i, v_i) (nc, 2, 6, 3): G_i = [R_i; [p_i]× R_i] (COM at O), so
     ∂G_i = [∂R_i; [∂p_i]× R_i + [p_i]× ∂R_i] (compiled: ``_grasp_matrix_derivatives``)."""
-    arrays = (np.ascontiguousarray(a, dtype=float) for a in (frames.p_OC, frames.R_OC, frames.dp, frames.dR))
-    return _grasp_matrix_derivatives(*arrays)
+    return _grasp_matrix_derivatives(*frames.arrays())
 
 
 @kernel
@@ -225,8 +229,7 @@ def target_derivatives(problem, p, frames: Frames | None = None) -> tuple[np.nda
     nc = len(uv)
     frames = frame_derivatives(problem.charts, uv) if frames is None else frames
     radius = np.ascontiguousarray(tip_radii(problem.kinematics.radius, nc)[:, 0])
-    arrays = (np.ascontiguousarray(a, dtype=float) for a in (frames.p_OC, frames.R_OC, frames.dp, frames.dR))
-    return _target_derivatives(*arrays, radius, rpy_matrix(*rpy), np.ascontiguousarray(p_OH),
+    return _target_derivatives(*frames.arrays(), radius, rpy_matrix(*rpy), np.ascontiguousarray(p_OH),
                                rotation_derivatives(rpy))
 
 

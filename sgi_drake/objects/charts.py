@@ -228,13 +228,19 @@ def scalar_value(x) -> float:
     return float(x.value()) if hasattr(x, "value") else float(x)
 
 
+def shared_chart(charts, method: str):
+    """The one chart serving every contact in ``charts`` when it has ``method`` (a global
+    chart's all-contacts-at-once form: ``frames_at``, ``frame_derivatives_at``), else None."""
+    first = charts[0] if len(charts) else None
+    return first if hasattr(first, method) and all(chart is first for chart in charts) else None
+
+
 def chart_frames(charts, uv) -> tuple[np.ndarray, np.ndarray]:
     """Contact positions (nc, 3) and frames (nc, 3, 3): contact i in ``charts[i]`` at uv[i]
     (all at once where one global chart with ``frames_at`` serves every contact, in floats)."""
-    first = charts[0] if len(charts) else None
-    if (hasattr(first, "frames_at") and all(chart is first for chart in charts)
-            and getattr(uv, "dtype", None) == np.float64):
-        return first.frames_at(uv)
+    shared = shared_chart(charts, "frames_at")
+    if shared is not None and getattr(uv, "dtype", None) == np.float64:
+        return shared.frames_at(uv)
     frames = [chart.frame(u, v) for chart, (u, v) in zip(charts, uv, strict=True)]
     return np.array([p for p, _ in frames]), np.array([R for _, R in frames])
 
