@@ -4,6 +4,7 @@ beside the rest of tests/test_batch.py.)"""
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -32,11 +33,17 @@ def test_a_ray_cluster_gives_the_pool_results_and_loses_nothing_with_a_node(tmp_
     out = tmp_path / "ray"
     removed = []
 
+    def workers_and_rows():
+        parts = [json.loads(p.read_text()) for p in (out / "parts").glob("*.json")]
+        return {r["worker"] for r in parts}, len(parts)
+
     def remove_a_node():
-        while len(list((out / "parts").glob("*.json"))) < 2:
+        # Once both actors have a row (one may start seconds after the other on a busy
+        # machine), so that both nodes ran jobs; the removed node's actor is then on its next.
+        while len(workers_and_rows()[0]) < 2:
             time.sleep(0.1)
         cluster.remove_node(nodes[1])
-        removed.append(len(list((out / "parts").glob("*.json"))))
+        removed.append(workers_and_rows()[1])
 
     try:
         threading.Thread(target=remove_a_node, daemon=True).start()
