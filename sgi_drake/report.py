@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import figures
+
 
 def atomic_write(path: Path, data: bytes | str) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder."""
@@ -235,101 +237,60 @@ def verify_final(scenario, result) -> dict:
     }
 
 
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    return buf.getvalue()
-
-
-def _figure(figsize):
-    """A matplotlib Figure drawn by Agg, without pyplot (whose import is most of a run's
-    start-up; the figure is not registered with any GUI, so nothing needs closing)."""
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=figsize)
+def cost_data(result, weights) -> dict:
+    """``figures.cost_plot``'s data of an SGI run: its weighted cost components per record."""
+    records = result.records
+    paper = result.mode == "paper"  # the state is propagated, never re-solved: show both
+    return {"iteration": [r.iteration for r in records],
+            "force": [weights.w1 * r.F for r in records],
+            "manipulability": [weights.w2 * r.inv_manipulability for r in records],
+            "joint_limits": [weights.w3 * r.joint_limit_measure for r in records],
+            "z": [r.z for r in records], "z_true": [r.z_true for r in records] if paper else None,
+            "scenario": result.scenario, "mode": result.mode, "termination": result.termination,
+            "detail": result.detail, "iterations": result.iterations}
 
 
 def cost_figure(result, weights) -> bytes:
     """The paper's Fig. 4/6 as PNG bytes (``cost_plot``)."""
-    return _png(cost_plot(result, weights))
+    return figures.png(cost_plot(result, weights))
 
 
 def cost_plot(result, weights):
     """The paper's Fig. 4/6: the weighted cost components against iteration (a Figure); in
     paper mode the true z beside the propagated one; a 0-iteration run says so."""
-    it = [r.iteration for r in result.records]
-    fig = _figure((7, 4))
-    ax = fig.add_subplot()
-    ax.plot(it, [weights.w1 * r.F for r in result.records], label="w1·F (force)")
-    ax.plot(it, [weights.w2 * r.inv_manipulability for r in result.records], label="w2/M (manipulability)")
-    ax.plot(it, [weights.w3 * r.joint_limit_measure for r in result.records], label="w3·Q (joint limits)")
-    if result.mode == "paper":  # the state is propagated, never re-solved: show both
-        ax.plot(it, [r.z for r in result.records], "k--", label="z (first-order propagated)")
-        ax.plot(it, [r.z_true for r in result.records], ":", color="tab:red", lw=2,
-                label="z (true, re-solved at p)")
-    else:
-        ax.plot(it, [r.z for r in result.records], "k--", label="z")
-    if result.iterations == 0:
-        ax.text(0.5, 0.5, f"0 iterations: {result.termination}\n{result.detail}", transform=ax.transAxes,
-                ha="center", va="center", fontsize=11, wrap=True,
-                bbox={"facecolor": "white", "edgecolor": "grey"})
-        ax.set_xlim(-1, 1)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("weighted cost")
-    ax.set_title(f"{result.scenario}, {result.mode} mode: {result.termination}")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return fig
+    return figures.cost_plot(cost_data(result, weights))
 
 
-def hand_figure(scenario, result) -> bytes:
-    """The paper's Fig. 3/5: initial (green) and final (blue) hand, contact paths (red),
-    drawn in the object frame from the model's collision geometry and kinematics."""
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
-
+def hand_data(scenario, result) -> dict:
+    """``figures.hand_plot``'s data of an SGI run, in the object frame O: the initial (green)
+    and final (blue) hand as the model's collision geometry (the shapes the clearance is
+    measured on: every grid's rows and columns) and finger chains, the contact paths."""
     from .evaluation import rpy_matrix, split_parameters
 
     problem = scenario.problem()
     kin = problem.kinematics
     checker = problem.collision_checker()  # SGI's: the run built it already
-    fig = _figure((6, 6))
-    ax = fig.add_subplot(projection="3d")
-    _draw_object(ax, scenario)
-    drawn = []
+    hands, drawn = [], []
     for ev, color in ((result.initial, "tab:green"), (result.final, "tab:blue")):
         _, p_OH, rpy = split_parameters(ev.p)
         R_OH = rpy_matrix(*rpy)
-        # The model's collision geometry (capsules, spheres, boxes), the shapes the clearance
-        # is measured on, as wireframes in O: every grid's rows and columns, one collection.
         lines = []
         for grid in checker.hand_surfaces(ev.q):
             grid_O = np.einsum("ij,jnm->nmi", R_OH, grid) + p_OH  # (n, m, 3)
             lines.extend(grid_O)
             lines.extend(grid_O.transpose(1, 0, 2))
             drawn.append(grid_O.reshape(-1, 3))
-        ax.add_collection3d(Line3DCollection(lines, colors=color, linewidths=0.4, alpha=0.6))
-        for chain in kin.finger_chains(ev.q):
-            pts = chain @ R_OH.T + p_OH
-            ax.plot(*pts.T, color=color, lw=1.5, marker="o", ms=2)
+        hands.append((color, lines, [chain @ R_OH.T + p_OH for chain in kin.finger_chains(ev.q)]))
     paths = np.array([r.contact_points for r in result.records])
-    for f in range(paths.shape[1]):
-        ax.plot(*paths[:, f].T, color="red", lw=2)
-    ax.set_title(f"{result.scenario}: initial (green), final (blue), contact paths (red)")
-    ax.set_box_aspect((1, 1, 1))
-    points = np.vstack(drawn + [paths.reshape(-1, 3), np.zeros((1, 3))])
-    center = (points.max(axis=0) + points.min(axis=0)) / 2
-    half = (points.max(axis=0) - points.min(axis=0)).max() / 2 + 0.01
-    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), center, strict=True):
-        setter(c - half, c + half)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    return _png(fig)
+    return {"object": scenario.object_model().drawing_mesh(), "hands": hands, "paths": paths,
+            "points": np.vstack(drawn + [paths.reshape(-1, 3), np.zeros((1, 3))]),
+            "title": f"{result.scenario}: initial (green), final (blue), contact paths (red)"}
 
 
-def _draw_object(ax, scenario) -> None:
-    vertices, faces = scenario.object_model().drawing_mesh()
-    ax.plot_trisurf(*vertices.T, triangles=faces, alpha=0.25, color="grey", linewidth=0)
+def hand_figure(scenario, result) -> bytes:
+    """The paper's Fig. 3/5 as PNG bytes: initial (green) and final (blue) hand, contact
+    paths (red), drawn in the object frame from the model's collision geometry and kinematics."""
+    return figures.png(figures.hand_plot(hand_data(scenario, result)))
 
 
 def write_outputs(out_dir: Path, scenario, result, verification: dict | None = None) -> dict[str, Path]:
@@ -343,7 +304,10 @@ def write_outputs(out_dir: Path, scenario, result, verification: dict | None = N
         "hand": out_dir / "hand.png",
     }
     atomic_write(files["trace"], trace_csv(result, names, scenario.problem().kinematics.joint_names))
-    atomic_write(files["costs"], cost_figure(result, scenario.weights))
-    atomic_write(files["hand"], hand_figure(scenario, result))
+    # (Drawn by the command's figure helper when it started one: see ``figures``.)
+    costs, hand = figures.draw([("costs", cost_data(result, scenario.weights)),
+                                ("hand", hand_data(scenario, result))])
+    atomic_write(files["costs"], costs)
+    atomic_write(files["hand"], hand)
     atomic_write(files["summary"], json.dumps(summary(result, verification, scenario), indent=2) + "\n")
     return files

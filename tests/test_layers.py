@@ -27,7 +27,7 @@ LAYERS = [
     ["models", "hands", "kinematics"],
     ["objects", "surfaces"],
     ["grasp", "grasp_io"],
-    ["resources", "yaml_io", "jit", "blas"],
+    ["resources", "yaml_io", "jit", "blas", "figures"],
 ]
 
 

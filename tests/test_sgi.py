@@ -108,6 +108,38 @@ def test_run_writes_summary_trace_and_figures(tmp_path):
     assert float(rows[-1]["z"]) == pytest.approx(summary["final"]["z"])
     for fig in ("costs.png", "hand.png"):
         assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The command's figure helper drew them: byte for byte what this process draws of the
+    # same run (SGI's iterates are the same bits in any process).
+    from sgi_drake import figures
+    from sgi_drake.report import cost_data, hand_data
+    from sgi_drake.sgi import Sgi
+
+    cylinder = load_scenario(DIAGRAMS / "cylinder.yaml")
+    result = Sgi(cylinder, "corrected", max_iterations=5).run()
+    here = figures.draw_here([("costs", cost_data(result, cylinder.weights)),
+                              ("hand", hand_data(cylinder, result))])
+    assert [(out / f).read_bytes() for f in ("costs.png", "hand.png")] == here
+
+
+def test_the_figure_helper_draws_what_this_process_draws_and_a_dead_one_is_replaced_by_it():
+    from sgi_drake import figures
+    from sgi_drake.report import cost_data
+    from sgi_drake.sgi import Sgi
+
+    sphere = load_scenario(DIAGRAMS / "sphere.yaml")
+    jobs = [("costs", cost_data(Sgi(sphere, "paper", max_iterations=2).run(), sphere.weights))]
+    here = figures.draw_here(jobs)
+    figures.start_helper()
+    try:
+        helper = figures._HELPER["process"]
+        assert helper is not None and figures.draw(jobs) == here
+        assert figures._HELPER["process"] is helper and helper.poll() is None  # it serves on
+        helper.kill()
+        helper.wait()
+        assert figures.draw(jobs) == here  # drawn here instead
+        assert figures._HELPER["process"] is None
+    finally:
+        figures.stop_helper()
 
 
 def test_sigterm_leaves_no_half_written_file(tmp_path):

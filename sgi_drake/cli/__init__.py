@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .. import figures
 from . import batch, demo, diagram, gfo, hold, init, sensitivity, simulate
 from . import object as object_command
 from . import run as run_command
@@ -56,6 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# The commands that write figures (costs.png, hand.png): they start the figure helper first.
+_DRAWING = ("run", "demo")
+
+
 def main(argv: list[str] | None = None) -> int:
     import signal
 
@@ -66,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(_negative_values(sys.argv[1:] if argv is None else list(argv)))
+        if args.command in _DRAWING:
+            figures.start_helper()  # matplotlib loads on another core meanwhile (see figures)
         _load_heavy_modules(args.command)
         return args.func(args)
     except InputError as err:
@@ -87,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         where = getattr(args, "scenario", None) or "the scenario"
         print(f"sgi-drake: {where}: its initial grasp is not valid: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    finally:
+        figures.stop_helper()
 
 
 def _interrupted(err: BaseException) -> bool:
