@@ -24,7 +24,8 @@ from .evaluation import Evaluation, as_charts, rpy_matrix, split_parameters, tip
 from .hands.kinematics import contact_jacobian_derivative, ik_derivative, log_manipulability_derivative
 from .jit import kernel
 from .kkt import LU, ZERO_FORCE, kkt_matrix
-from .objects.charts import chart_frames, shared_chart
+from .objects import height_fields
+from .objects.charts import chart_frames, shared_chart, stacked_patches
 
 # Above this condition number K is treated as singular: least squares, flagged.
 ILL_CONDITIONED = 1e12
@@ -114,6 +115,9 @@ def frame_derivatives(charts, uv) -> Frames:
     shared = shared_chart(charts, "frame_derivatives_at")
     if shared is not None:
         return Frames(*shared.frame_derivatives_at(uv))  # one global chart, all contacts at once
+    patches = stacked_patches(charts)
+    if patches is not None:  # quadric patches (a mesh's, a cloud's): compiled, all at once
+        return Frames(*height_fields.frame_derivatives(*patches, np.ascontiguousarray(uv)))
     closed = [getattr(chart, "frame_derivatives", None) for chart in charts]
     if all(closed):  # every chart has them in closed form (``frame_derivatives``)
         parts = [fn(u, v) for fn, (u, v) in zip(closed, uv, strict=True)]

@@ -264,14 +264,29 @@ def test_closed_form_frame_and_wrist_rotation_derivatives_are_autodiffs():
             np.testing.assert_array_equal(getattr(batch, name), np.array([part[k] for part in single]))
         for ours, ref in zip(chart_frames((shape,) * 7, uv), (batch.p_OC, batch.R_OC), strict=True):
             np.testing.assert_array_equal(ours, ref)
-    for _ in range(100):  # quadric patches of curvatures up to ~40 /m, tilted at random
+    patches, uv, references = [], rng.uniform(-0.008, 0.008, (100, 2)), []
+    for u, v in uv:  # quadric patches of curvatures up to ~40 /m, tilted at random
         n = rng.normal(size=3)
         patch = HeightFieldChart(rng.normal(size=3) * 0.05, basis_from_normal(n / np.linalg.norm(n)),
                                  rng.normal(size=6) * [1e-3, 0.2, 0.2, 20.0, 20.0, 20.0], 0.01)
-        u, v = rng.uniform(-0.008, 0.008, 2)
         reference = _autodiff_frames(patch, u, v)
         for ours, ref in zip(patch.frame_derivatives(u, v), reference, strict=True):
             np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-14 * max(1.0, np.abs(ref).max()))
+        patches.append(patch)
+        references.append(reference)
+    # Every patch at once (objects.height_fields, compiled: what chart_frames and frame_derivatives
+    # use for a mesh's or a cloud's contacts): AutoDiffXd's numbers, and the patches' own
+    # methods' up to the rounding of their dot products.
+    batch = frame_derivatives(patches, uv)
+    assert batch.dp.flags.c_contiguous  # (the kernels' own arrays, not the per-patch ones stacked)
+    for k, name in enumerate(("p_OC", "R_OC", "dp", "dR")):
+        ref = np.array([r[k] for r in references])
+        own = np.array([patch.frame_derivatives(u, v)[k] for patch, (u, v) in zip(patches, uv, strict=True)])
+        scale = np.abs(ref).reshape(len(uv), -1).max(axis=1).reshape((-1,) + (1,) * (ref.ndim - 1))
+        assert np.all(np.abs(getattr(batch, name) - ref) <= 1e-14 * np.maximum(1.0, scale)), name
+        assert np.all(np.abs(getattr(batch, name) - own) <= 1e-15 * np.maximum(1.0, scale)), name
+    for ours, name in zip(chart_frames(patches, uv), ("p_OC", "R_OC"), strict=True):
+        np.testing.assert_array_equal(ours, getattr(batch, name))
     for _ in range(50):
         rpy = rng.uniform(-3.0, 3.0, 3)
         ad = InitializeAutoDiff(rpy).flatten()

@@ -4,7 +4,7 @@ the generic CPU, and keep what they compiled, with a manifest of the sources it 
 
 Run it after changing a kernel (``sgi_drake/kkt_compiled.py``, ``gfo_ipm.py``,
 ``objects/mesh.py``, ``objects/point_cloud.py``, ``hands/chains.py``, ``collision.py``,
-``sensitivities.py``, ``grasp.py``) or
+``sensitivities.py``, ``grasp.py``, ``objects/height_fields.py``) or
 upgrading numba: ``make kernels`` (``tests/test_jit.py`` fails on a stale cache). Takes
 ~1–2.5 min on a 2-core machine.
 """
@@ -44,7 +44,7 @@ def sources() -> dict[str, str]:
     """sha256 of every module that holds kernels."""
     files = ["sgi_drake/kkt_compiled.py", "sgi_drake/gfo_ipm.py", "sgi_drake/objects/mesh.py",
              "sgi_drake/objects/point_cloud.py", "sgi_drake/hands/chains.py", "sgi_drake/collision.py",
-             "sgi_drake/sensitivities.py", "sgi_drake/grasp.py"]
+             "sgi_drake/sensitivities.py", "sgi_drake/grasp.py", "sgi_drake/objects/height_fields.py"]
     return {f: hashlib.sha256((ROOT / f).read_bytes()).hexdigest() for f in files}
 
 

@@ -235,12 +235,27 @@ def shared_chart(charts, method: str):
     return first if hasattr(first, method) and all(chart is first for chart in charts) else None
 
 
+def stacked_patches(charts) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(origins (n, 3), bases (n, 3, 3), coeffs (n, 6)) of ``charts`` when every one is a
+    ``HeightFieldChart`` (the compiled ``height_fields`` take them so), else None."""
+    if not len(charts) or not all(type(chart) is HeightFieldChart for chart in charts):
+        return None
+    return tuple(np.array([getattr(c, name) for c in charts], dtype=float)
+                 for name in ("origin", "basis", "coeffs"))
+
+
 def chart_frames(charts, uv) -> tuple[np.ndarray, np.ndarray]:
     """Contact positions (nc, 3) and frames (nc, 3, 3): contact i in ``charts[i]`` at uv[i]
     (all at once where one global chart with ``frames_at`` serves every contact, in floats)."""
-    shared = shared_chart(charts, "frames_at")
-    if shared is not None and getattr(uv, "dtype", None) == np.float64:
-        return shared.frames_at(uv)
+    if getattr(uv, "dtype", None) == np.float64:
+        shared = shared_chart(charts, "frames_at")
+        if shared is not None:
+            return shared.frames_at(uv)
+        patches = stacked_patches(charts)  # a mesh's or a cloud's patches: compiled, all at once
+        if patches is not None:
+            from .height_fields import frames
+
+            return frames(*patches, np.ascontiguousarray(uv))
     frames = [chart.frame(u, v) for chart, (u, v) in zip(charts, uv, strict=True)]
     return np.array([p for p, _ in frames]), np.array([R for _, R in frames])
 
