@@ -233,8 +233,12 @@ class GraspProblem:
         if not self.local_charts:
             return ev
         before = self.charts
-        self.charts = tuple(self.object.surface.local_chart(p, R[:, 0]) for p, R in zip(ev.p_OC, ev.R_OC,
-                                                                                             strict=True))
+        surface = self.object.surface
+        hints = ev.R_OC[:, :, 0]
+        if hasattr(surface, "local_charts"):  # (all contacts at once)
+            self.charts = surface.local_charts(ev.p_OC, hints)
+        else:
+            self.charts = tuple(surface.local_chart(p, hint) for p, hint in zip(ev.p_OC, hints, strict=True))
         p = ev.p.copy()
         p[: 2 * self.num_contacts] = 0.0
         try:

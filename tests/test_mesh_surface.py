@@ -167,6 +167,22 @@ def test_bottle_shoulder_charts_match_the_profile():
     assert concave >= 5
 
 
+def test_charts_fitted_all_at_once_are_those_fitted_one_by_one():
+    """``local_charts`` (one KD-tree call for every contact, one for their feet) gives each
+    contact the chart ``local_chart`` fits alone, to the bit: on the bottle and on a coarse
+    box (whose large facets start some fits off the nearest vertices), points on and off the
+    surface, with and without hints."""
+    rng = np.random.default_rng(9)
+    for mesh in (load_mesh(BOTTLE), trimesh.creation.box((0.06, 0.04, 0.03))):
+        surface = MeshSurface(mesh)
+        points = mesh.sample(12, seed=3) + rng.normal(scale=0.002, size=(12, 3))
+        hints = [rng.normal(size=3) if k % 3 else None for k in range(12)]
+        for one, alone in zip(surface.local_charts(points, hints),
+                              [surface.local_chart(p, hint) for p, hint in zip(points, hints)], strict=True):
+            for name in ("origin", "basis", "coeffs", "radius"):
+                np.testing.assert_array_equal(getattr(one, name), getattr(alone, name))
+
+
 def test_coarse_box_gives_flat_charts_ending_at_the_edges():
     box = MeshSurface(trimesh.creation.box(extents=(0.04, 0.06, 0.02)))
     chart = box.local_chart(np.array([0.005, -0.01, 0.0105]))

@@ -308,6 +308,14 @@ class FittedCharts:
         """The local chart around the surface point nearest ``p_O`` [m, frame O]; see ``fit``."""
         return self.fit(p_O, e1_hint)[0]
 
+    def local_charts(self, points_O, e1_hints) -> tuple[HeightFieldChart, ...]:
+        """``local_chart`` at each of ``points_O`` with its hint (``fit_many`` where the surface
+        has it: the same charts)."""
+        fit_many = getattr(self, "fit_many", None)
+        if fit_many is not None:
+            return tuple(chart for chart, _ in fit_many(points_O, e1_hints))
+        return tuple(self.local_chart(p, hint) for p, hint in zip(points_O, e1_hints, strict=True))
+
     def closest(self, p_O: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(point (3,) [m], inward unit normal (3,)) in frame O: the local chart's frame at (0, 0)."""
         p, R = self.local_chart(p_O).frame(0.0, 0.0)

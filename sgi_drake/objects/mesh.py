@@ -798,33 +798,50 @@ class MeshSurface(FittedCharts):
     def fit(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> tuple[HeightFieldChart, float]:
         """(chart, rms): the local chart around the surface point nearest ``p_O`` [m, frame
         O] and the fit's weighted RMS height residual [m] at the vertices."""
-        p, hint, has_hint = self._query(p_O, e1_hint)
-        dist, idx = self.tree.query(p, k=self.k_max)
-        dist = np.atleast_1d(dist)
-        idx = np.atleast_1d(idx).astype(np.int64, copy=False)
-        count = int(np.isfinite(dist).sum())
-        near, near_face, near_foot = _near_facet(p, idx, dist, count, self.vertices, self.faces,
-                                                 self.vertex_faces, self.face_normals, self._face_centres,
-                                                 self._face_bounds)
-        # A facet nearer than the nearest vertices' (by more than rounding): the fit starts
-        # there, with the vertices nearest that point.
-        known = math.sqrt(near) * (1.0 - 1e-9)
-        _, face, foot, sure = _nearer_facet(p, idx, dist, count, self.vertices, self.faces, self.vertex_faces,
-                                            self.face_normals, self._face_centres, self._face_bounds, known,
-                                            self._longest_edge)
-        if not sure:
-            face, foot, _ = self._closest_facet(p, known)
-        if face >= 0:
-            dist, idx = self.tree.query(foot, k=self.k_max)
-            dist = np.atleast_1d(dist)
-            idx = np.atleast_1d(idx).astype(np.int64, copy=False)
-        else:
-            face, foot = near_face, near_foot
-        origin, basis, coeffs, radius, rms = _local_chart(
-            p, hint, has_hint, idx, dist, self.vertices, self.normals, self.faces, self.vertex_faces,
-            self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
-            self.cos_feature, self.slope_weight, self.fits, face, foot)
-        return HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)
+        return self.fit_many([p_O], [e1_hint])[0]
+
+    def fit_many(self, points_O, e1_hints) -> list[tuple[HeightFieldChart, float]]:
+        """``fit`` at each of ``points_O`` with its hint (or None), the KD-tree asked once for
+        all of them (its call costs ~17 µs, the search itself a few) and once for their feet."""
+        queries = [self._query(p, hint) for p, hint in zip(points_O, e1_hints, strict=True)]
+        P = np.array([q[0] for q in queries]).reshape(-1, 3)
+        dists, idxs = self._neighbours(P)
+        starts = []
+        for (p, _, _), dist, idx in zip(queries, dists, idxs, strict=True):
+            count = int(np.isfinite(dist).sum())
+            near, near_face, near_foot = _near_facet(p, idx, dist, count, self.vertices, self.faces,
+                                                     self.vertex_faces, self.face_normals, self._face_centres,
+                                                     self._face_bounds)
+            # A facet nearer than the nearest vertices' (by more than rounding): the fit starts
+            # there, with the vertices nearest that point.
+            known = math.sqrt(near) * (1.0 - 1e-9)
+            _, face, foot, sure = _nearer_facet(p, idx, dist, count, self.vertices, self.faces,
+                                                self.vertex_faces, self.face_normals, self._face_centres,
+                                                self._face_bounds, known, self._longest_edge)
+            if not sure:
+                face, foot, _ = self._closest_facet(p, known)
+            starts.append((face, foot) if face >= 0 else (near_face, near_foot))
+            if face < 0:
+                starts[-1] += (dist, idx)  # (the neighbours of p itself)
+        moved = [k for k, start in enumerate(starts) if len(start) == 2]
+        if moved:
+            dists_at, idxs_at = self._neighbours(np.array([starts[k][1] for k in moved]))
+            for k, dist, idx in zip(moved, dists_at, idxs_at, strict=True):
+                starts[k] += (dist, idx)
+        out = []
+        for (p, hint, has_hint), (face, foot, dist, idx) in zip(queries, starts, strict=True):
+            origin, basis, coeffs, radius, rms = _local_chart(
+                p, hint, has_hint, idx, dist, self.vertices, self.normals, self.faces, self.vertex_faces,
+                self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
+                self.cos_feature, self.slope_weight, self.fits, face, foot)
+            out.append((HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)))
+        return out
+
+    def _neighbours(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The k_max nearest vertices of each point (n, 3): distances (n, k) and indices (n, k)."""
+        dist, idx = self.tree.query(P, k=self.k_max)
+        n = len(P)
+        return np.reshape(dist, (n, -1)), np.reshape(idx, (n, -1)).astype(np.int64, copy=False)
 
 
 # ----------------------------------------------------------------------------- convex pieces
