@@ -330,31 +330,38 @@ def test_the_compiled_jacobian_derivative_is_the_numpy_one(name):
         assert np.abs(dlogM - expected).max() <= 1e-13 * np.abs(expected).max()
 
 
-def test_the_compiled_newton_ik_is_the_numpy_one():
-    """``FingerChains.newton_ik`` (compiled, every finger square) against HandKinematics' NumPy
-    Newton (the same chains' Jacobians, batched LAPACK solves), the same iteration: from the same
-    start, reachable targets (random joint angles' centres) give the same joints to 1e-12 rad
-    and remaining distances below the tolerance, targets out of reach the same distances to
-    1e-12 m after the same iterations."""
+@pytest.mark.parametrize("hand", ["dlr_hit_ii", "shadow"])
+def test_the_compiled_newton_ik_is_the_numpy_one(hand):
+    """``FingerChains.newton_ik`` (compiled) against HandKinematics' NumPy Newton (the same
+    chains' Jacobians, batched LAPACK solves, the SVD's pseudo-inverse for the Shadow hand's
+    redundant little finger and thumb), the same iteration: from the same start, reachable
+    targets (random joint angles' centres) give the same joints to 1e-12 rad (the redundant
+    fingers' stated problem: to 1e-11 rad) and remaining distances below the tolerance,
+    targets out of reach the same distances to 1e-12 m after the same iterations."""
     from sgi_drake.hands.kinematics import HandKinematics
 
-    kin = HandKinematics(load_hand("dlr_hit_ii"))
+    if hand == "shadow":
+        pytest.importorskip("gymnasium_robotics", reason="the shadow extra is not installed")
+    kin = HandKinematics(load_hand(hand))
     chains = kin.chains
-    assert chains.square
+    assert chains is not None and chains.square == (hand == "dlr_hit_ii")
     rng = np.random.default_rng(13)
-    for far in (0.0, 0.0, 0.0, 0.05):
+    converged = 0
+    for far in (0.0, 0.0, 0.0, 0.0, 0.05):
         q_true = rng.uniform(kin.lower, kin.upper)
         targets = kin.centers(q_true) + far * rng.normal(size=(5, 3))
-        q0 = np.clip(q_true + rng.normal(0, 0.2, q_true.size), kin.lower, kin.upper)
-        compiled = chains.newton_ik(targets, q0, 1e-13, 40)
-        chains.square = False  # HandKinematics' NumPy iteration on the same chains
-        try:
-            reference = kin.newton_ik(targets, q0, 1e-13, 40)
-        finally:
-            chains.square = True
-        assert np.abs(compiled[0] - reference[0]).max() <= 1e-12
+        # (Newton on the Shadow hand's fingers converges from nearer; from some starts neither
+        # iteration does, the same way.)
+        spread = 0.2 if chains.square else 0.05
+        q0 = np.clip(q_true + rng.normal(0, spread, q_true.size), kin.lower, kin.upper)
+        compiled = kin.newton_ik(targets, q0, 1e-13, 40)
+        reference = kin.newton_ik(targets, q0, 1e-13, 40, compiled=False)
+        assert np.abs(compiled[0] - reference[0]).max() <= (1e-12 if chains.square else 1e-11)
         np.testing.assert_allclose(compiled[1], reference[1], rtol=0, atol=1e-12)
         if far == 0.0:
-            assert compiled[1].max() <= 1e-13
+            converged += compiled[1].max() <= 1e-13
         else:
             assert compiled[1].max() > 1e-6  # some out of reach (the others may still reach)
+    assert converged >= 3
+
+

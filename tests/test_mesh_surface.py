@@ -177,10 +177,10 @@ def test_charts_fitted_all_at_once_are_those_fitted_one_by_one():
         surface = MeshSurface(mesh)
         points = mesh.sample(12, seed=3) + rng.normal(scale=0.002, size=(12, 3))
         hints = [rng.normal(size=3) if k % 3 else None for k in range(12)]
-        for one, alone in zip(surface.local_charts(points, hints),
-                              [surface.local_chart(p, hint) for p, hint in zip(points, hints)], strict=True):
+        alone = [surface.local_chart(p, hint) for p, hint in zip(points, hints, strict=True)]
+        for one, chart in zip(surface.local_charts(points, hints), alone, strict=True):
             for name in ("origin", "basis", "coeffs", "radius"):
-                np.testing.assert_array_equal(getattr(one, name), getattr(alone, name))
+                np.testing.assert_array_equal(getattr(one, name), getattr(chart, name))
 
 
 def test_coarse_box_gives_flat_charts_ending_at_the_edges():

@@ -162,50 +162,126 @@ def _jacobian_derivative(axes, J_point, counts, C, n_counts, starts, radii, dire
 
 
 @kernel
-def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, targets, q0, tol,
+def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, q_ref, targets, q0, tol,
                max_iterations):
-    """``HandKinematics.newton_ik`` for fingers of 3 independent joints each: Newton on every
-    finger whose sphere centre is farther than ``tol`` from its target, its step scaled to at
-    most 0.3 rad. Returns (q, each finger's remaining distance, ok); ok is False when a
-    finger's Jacobian was singular (the caller then runs the NumPy iteration)."""
+    """``HandKinematics.newton_ik`` compiled: Newton on every finger whose sphere centre is
+    farther than ``tol`` from its target, its step scaled to at most 0.3 rad. A finger of 3
+    independent joints solves J dq = r; a redundant one (more joints) takes the least-norm
+    correction J⁺r plus the pull (I − J⁺J)(q − q_ref) of its null space to ``q_ref``, with J⁺ =
+    Jᵀ(JJᵀ)⁻¹ (NumPy's iteration: the SVD's pseudo-inverse, the same matrix for a J of full
+    rank), and counts 0.1 × the pull's size in its remaining distance. Returns (q, each
+    finger's remaining distance, ok); ok is False when a J (or JJᵀ) was singular or nearly
+    so (the caller then runs the NumPy iteration)."""
     nf, J = axes.shape[0], axes.shape[1]
+    N = C.shape[2]
     q = q0.copy()
     zero = np.zeros((nf, 3))
     err = np.full(nf, np.inf)
     Jc = np.empty((3, 3))
+    Jr = np.empty((3, N))
+    JJ = np.empty((3, 3))
+    inv = np.empty((3, 3))
+    r, y, w, Jd = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    d = np.empty(N)
+    steps = np.zeros(q.size)
     # max_iterations steps, each after an evaluation, and one more evaluation at the end.
     for iteration in range(max_iterations + 1):
         theta = (A @ q + b).reshape((nf, J))
         _, centers, _, J_center, _ = _forward(fixed_R, fixed_p, axes, counts, theta, p_DC, zero)
-        worst = 0.0
         for f in range(nf):
             e = 0.0
             for i in range(3):
                 e += (centers[f, i] - targets[f, i]) ** 2
             err[f] = np.sqrt(e)
+        if iteration == max_iterations:
+            break
+        for f in range(nf):  # the redundant fingers' steps first: their pull counts in err
+            n, s = n_counts[f], starts[f]
+            if n == 3:
+                continue
+            for i in range(3):
+                for j in range(n):
+                    acc = 0.0
+                    for k in range(counts[f]):
+                        acc += J_center[f, k, i] * C[f, k, j]
+                    Jr[i, j] = acc
+            for i in range(3):
+                for j in range(3):
+                    acc = 0.0
+                    for k in range(n):
+                        acc += Jr[i, k] * Jr[j, k]
+                    JJ[i, j] = acc
+            det = (JJ[0, 0] * (JJ[1, 1] * JJ[2, 2] - JJ[1, 2] * JJ[2, 1])
+                   - JJ[0, 1] * (JJ[1, 0] * JJ[2, 2] - JJ[1, 2] * JJ[2, 0])
+                   + JJ[0, 2] * (JJ[1, 0] * JJ[2, 1] - JJ[1, 1] * JJ[2, 0]))
+            size = (JJ[0, 0] + JJ[1, 1] + JJ[2, 2]) / 3.0
+            if not (det > 1e-12 * size * size * size) or not np.isfinite(det):
+                return q, err, False  # (nearly) singular: the SVD's pseudo-inverse decides
+            # (JJᵀ)⁻¹ by its adjugate (symmetric positive definite, well conditioned here).
+            inv[0, 0] = (JJ[1, 1] * JJ[2, 2] - JJ[1, 2] * JJ[2, 1]) / det
+            inv[0, 1] = (JJ[0, 2] * JJ[2, 1] - JJ[0, 1] * JJ[2, 2]) / det
+            inv[0, 2] = (JJ[0, 1] * JJ[1, 2] - JJ[0, 2] * JJ[1, 1]) / det
+            inv[1, 1] = (JJ[0, 0] * JJ[2, 2] - JJ[0, 2] * JJ[2, 0]) / det
+            inv[1, 2] = (JJ[0, 2] * JJ[1, 0] - JJ[0, 0] * JJ[1, 2]) / det
+            inv[2, 2] = (JJ[0, 0] * JJ[1, 1] - JJ[0, 1] * JJ[1, 0]) / det
+            inv[1, 0], inv[2, 0], inv[2, 1] = inv[0, 1], inv[0, 2], inv[1, 2]
+            for i in range(3):
+                r[i] = centers[f, i] - targets[f, i]
+            for j in range(n):
+                d[j] = q[s + j] - q_ref[s + j]
+            for i in range(3):
+                acc = 0.0
+                for j in range(n):
+                    acc += Jr[i, j] * d[j]
+                Jd[i] = acc
+            for i in range(3):
+                y[i] = inv[i, 0] * r[0] + inv[i, 1] * r[1] + inv[i, 2] * r[2]  # (JJᵀ)⁻¹ r
+                w[i] = inv[i, 0] * Jd[0] + inv[i, 1] * Jd[1] + inv[i, 2] * Jd[2]  # (JJᵀ)⁻¹ J d
+            pull = 0.0
+            for j in range(n):  # J⁺r = Jᵀy, J⁺J d = Jᵀw
+                least = 0.0
+                back = 0.0
+                for i in range(3):
+                    least += Jr[i, j] * y[i]
+                    back += Jr[i, j] * w[i]
+                null = d[j] - back
+                steps[s + j] = least + null
+                pull += null * null
+            err[f] = max(err[f], 0.1 * np.sqrt(pull))
+        worst = 0.0
+        for f in range(nf):
             worst = max(worst, err[f])
-        if worst <= tol or iteration == max_iterations:
+        if worst <= tol:
             break
         q_new = q.copy()
         for f in range(nf):
             if not err[f] > tol:
                 continue
-            for i in range(3):
+            n, s = n_counts[f], starts[f]
+            if n == 3:
+                for i in range(3):
+                    for j in range(3):
+                        acc = 0.0
+                        for k in range(counts[f]):
+                            acc += J_center[f, k, i] * C[f, k, j]
+                        Jc[i, j] = acc
+                det = (Jc[0, 0] * (Jc[1, 1] * Jc[2, 2] - Jc[1, 2] * Jc[2, 1])
+                       - Jc[0, 1] * (Jc[1, 0] * Jc[2, 2] - Jc[1, 2] * Jc[2, 0])
+                       + Jc[0, 2] * (Jc[1, 0] * Jc[2, 1] - Jc[1, 1] * Jc[2, 0]))
+                hadamard = 1.0  # |det| ≤ the product of the columns' lengths
                 for j in range(3):
-                    acc = 0.0
-                    for k in range(counts[f]):
-                        acc += J_center[f, k, i] * C[f, k, j]
-                    Jc[i, j] = acc
-            det = (Jc[0, 0] * (Jc[1, 1] * Jc[2, 2] - Jc[1, 2] * Jc[2, 1])
-                   - Jc[0, 1] * (Jc[1, 0] * Jc[2, 2] - Jc[1, 2] * Jc[2, 0])
-                   + Jc[0, 2] * (Jc[1, 0] * Jc[2, 1] - Jc[1, 1] * Jc[2, 0]))
-            if det == 0.0 or not np.isfinite(det):
-                return q, err, False
-            step = np.linalg.solve(Jc, centers[f] - targets[f])
-            biggest = max(np.abs(step).max(), 1e-300)
+                    hadamard *= np.sqrt(Jc[0, j] ** 2 + Jc[1, j] ** 2 + Jc[2, j] ** 2)
+                if not abs(det) > 1e-12 * hadamard or not np.isfinite(det):
+                    return q, err, False  # (nearly) singular, a straight finger: NumPy's lstsq decides
+                step = np.linalg.solve(Jc, centers[f] - targets[f])
+                for j in range(3):
+                    steps[s + j] = step[j]
+            biggest = 1e-300
+            for j in range(n):
+                biggest = max(biggest, abs(steps[s + j]))
             scale = min(1.0, 0.3 / biggest)
-            for j in range(3):
-                q_new[starts[f] + j] = q[starts[f] + j] - step[j] * scale
+            for j in range(n):
+                q_new[s + j] = q[s + j] - steps[s + j] * scale
         if not np.all(np.isfinite(q_new)):
             break  # as the NumPy iteration: stop, err from the last evaluation
         q = q_new
@@ -274,15 +350,16 @@ class FingerChains:
         self.starts = np.array([s.start for s in slices], dtype=np.int64)
         self.square = bool(np.all(self.n_counts == 3))
 
-    def newton_ik(self, targets: np.ndarray, q: np.ndarray, tol: float, max_iterations: int):
-        """(q, remaining distances) of ``_newton_ik``, or None when the fingers are not all of
-        3 independent joints or a Jacobian was singular (then HandKinematics' NumPy Newton)."""
-        if not self.square:
-            return None
+    def newton_ik(self, targets: np.ndarray, q: np.ndarray, tol: float, max_iterations: int,
+                  q_ref: np.ndarray):
+        """(q, remaining distances) of ``_newton_ik`` (redundant fingers pulled to ``q_ref``,
+        4 × ``max_iterations`` when there are any, as HandKinematics' NumPy Newton), or None
+        when a Jacobian was singular or nearly so (then the NumPy Newton)."""
+        iterations = int(max_iterations) if self.square else 4 * int(max_iterations)
         q, err, ok = _newton_ik(self.fixed_R, self.fixed_p, self.axes, self.counts, self.p_DC, self._A,
                                 self._b, self.couplings, self.n_counts, self.starts,
-                                np.ascontiguousarray(targets, dtype=float), np.asarray(q, dtype=float),
-                                float(tol), int(max_iterations))
+                                np.asarray(q_ref, dtype=float), np.ascontiguousarray(targets, dtype=float),
+                                np.asarray(q, dtype=float), float(tol), iterations)
         return (q, err) if ok else None
 
     def ik_derivative(self, J_center: list, dt: np.ndarray) -> np.ndarray:

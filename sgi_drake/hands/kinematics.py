@@ -267,12 +267,13 @@ class HandKinematics:
         return q
 
     def newton_ik(self, targets: np.ndarray, q: np.ndarray, tol: float = 1e-13,
-                  max_iterations: int = 40) -> tuple[np.ndarray, np.ndarray]:
+                  max_iterations: int = 40, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Newton on each finger from q; returns q and each finger's remaining distance
         (a redundant finger's counts its distance from optimality too, in m·rad⁻¹ units of
-        its null-space residual times 0.1 m)."""
-        if self.chains is not None:  # compiled, when every finger is square
-            done = self.chains.newton_ik(targets, q, tol, max_iterations)
+        its null-space residual times 0.1 m). Compiled (``FingerChains.newton_ik``) where the
+        chains are, unless ``compiled=False``: the NumPy iteration below, its reference."""
+        if self.chains is not None and compiled:
+            done = self.chains.newton_ik(targets, q, tol, max_iterations, self.ik_start)
             if done is not None:
                 self.set(done[0])  # the plant's context at the answer, as below
                 return done
