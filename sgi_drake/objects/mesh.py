@@ -798,50 +798,59 @@ class MeshSurface(FittedCharts):
     def fit(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> tuple[HeightFieldChart, float]:
         """(chart, rms): the local chart around the surface point nearest ``p_O`` [m, frame
         O] and the fit's weighted RMS height residual [m] at the vertices."""
-        return self.fit_many([p_O], [e1_hint])[0]
+        p, hint, has_hint = self._query(p_O, e1_hint)
+        dist, idx = self._neighbours(p)
+        face, foot, moved = self._start(p, dist, idx)
+        if moved:
+            dist, idx = self._neighbours(foot)
+        return self._chart(p, hint, has_hint, dist, idx, face, foot)
 
     def fit_many(self, points_O, e1_hints) -> list[tuple[HeightFieldChart, float]]:
-        """``fit`` at each of ``points_O`` with its hint (or None), the KD-tree asked once for
-        all of them (its call costs ~17 µs, the search itself a few) and once for their feet."""
+        """``fit`` at each of ``points_O`` with its hint (or None), the same charts, the KD-tree
+        asked once for all the points and once for their feet (a call costs ~17 µs, the search
+        itself a few)."""
         queries = [self._query(p, hint) for p, hint in zip(points_O, e1_hints, strict=True)]
-        P = np.array([q[0] for q in queries]).reshape(-1, 3)
-        dists, idxs = self._neighbours(P)
-        starts = []
-        for (p, _, _), dist, idx in zip(queries, dists, idxs, strict=True):
-            count = int(np.isfinite(dist).sum())
-            near, near_face, near_foot = _near_facet(p, idx, dist, count, self.vertices, self.faces,
-                                                     self.vertex_faces, self.face_normals, self._face_centres,
-                                                     self._face_bounds)
-            # A facet nearer than the nearest vertices' (by more than rounding): the fit starts
-            # there, with the vertices nearest that point.
-            known = math.sqrt(near) * (1.0 - 1e-9)
-            _, face, foot, sure = _nearer_facet(p, idx, dist, count, self.vertices, self.faces,
-                                                self.vertex_faces, self.face_normals, self._face_centres,
-                                                self._face_bounds, known, self._longest_edge)
-            if not sure:
-                face, foot, _ = self._closest_facet(p, known)
-            starts.append((face, foot) if face >= 0 else (near_face, near_foot))
-            if face < 0:
-                starts[-1] += (dist, idx)  # (the neighbours of p itself)
-        moved = [k for k, start in enumerate(starts) if len(start) == 2]
-        if moved:
-            dists_at, idxs_at = self._neighbours(np.array([starts[k][1] for k in moved]))
+        dists, idxs = self._neighbours(np.array([p for p, _, _ in queries]).reshape(-1, 3))
+        near = [(dist, idx, *self._start(p, dist, idx)) for (p, _, _), dist, idx in zip(queries, dists, idxs,
+                                                                                        strict=True)]
+        moved = [k for k, start in enumerate(near) if start[4]]
+        if moved:  # the fits that start at a nearer facet: with the vertices nearest its point
+            dists_at, idxs_at = self._neighbours(np.array([near[k][3] for k in moved]))
             for k, dist, idx in zip(moved, dists_at, idxs_at, strict=True):
-                starts[k] += (dist, idx)
-        out = []
-        for (p, hint, has_hint), (face, foot, dist, idx) in zip(queries, starts, strict=True):
-            origin, basis, coeffs, radius, rms = _local_chart(
-                p, hint, has_hint, idx, dist, self.vertices, self.normals, self.faces, self.vertex_faces,
-                self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
-                self.cos_feature, self.slope_weight, self.fits, face, foot)
-            out.append((HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)))
-        return out
+                near[k] = (dist, idx, *near[k][2:])
+        return [self._chart(p, hint, has_hint, dist, idx, face, foot)
+                for (p, hint, has_hint), (dist, idx, face, foot, _) in zip(queries, near, strict=True)]
 
     def _neighbours(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The k_max nearest vertices of each point (n, 3): distances (n, k) and indices (n, k)."""
+        """The k_max nearest vertices of a point (3,) or of each point (n, 3): distances and
+        indices, (k,) or (n, k)."""
         dist, idx = self.tree.query(P, k=self.k_max)
-        n = len(P)
-        return np.reshape(dist, (n, -1)), np.reshape(idx, (n, -1)).astype(np.int64, copy=False)
+        shape = (-1,) if P.ndim == 1 else (len(P), -1)
+        return np.reshape(dist, shape), np.reshape(idx, shape).astype(np.int64, copy=False)
+
+    def _start(self, p: np.ndarray, dist: np.ndarray, idx: np.ndarray) -> tuple[int, np.ndarray, bool]:
+        """(facet, point, moved): where the fit at ``p`` starts, given its nearest vertices; moved
+        when that is a facet nearer than theirs (the fit then takes the vertices nearest it)."""
+        count = int(np.isfinite(dist).sum())
+        near, near_face, near_foot = _near_facet(p, idx, dist, count, self.vertices, self.faces,
+                                                 self.vertex_faces, self.face_normals, self._face_centres,
+                                                 self._face_bounds)
+        # A facet nearer than the nearest vertices' (by more than rounding): the fit starts
+        # there, with the vertices nearest that point.
+        known = math.sqrt(near) * (1.0 - 1e-9)
+        _, face, foot, sure = _nearer_facet(p, idx, dist, count, self.vertices, self.faces, self.vertex_faces,
+                                            self.face_normals, self._face_centres, self._face_bounds, known,
+                                            self._longest_edge)
+        if not sure:
+            face, foot, _ = self._closest_facet(p, known)
+        return (face, foot, True) if face >= 0 else (near_face, near_foot, False)
+
+    def _chart(self, p, hint, has_hint, dist, idx, face, foot) -> tuple[HeightFieldChart, float]:
+        origin, basis, coeffs, radius, rms = _local_chart(
+            p, hint, has_hint, idx, dist, self.vertices, self.normals, self.faces, self.vertex_faces,
+            self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
+            self.cos_feature, self.slope_weight, self.fits, face, foot)
+        return HeightFieldChart(origin, basis, coeffs, float(radius)), float(rms)
 
 
 # ----------------------------------------------------------------------------- convex pieces
