@@ -107,8 +107,9 @@ def frame_derivatives(charts, uv) -> Frames:
     """The contact frames at ``uv`` (contact i in ``charts[i]``, or one surface for all) and
     their derivatives (contact i's frame depends on (u_i, v_i) only): from the charts'
     ``frame_derivatives`` where every chart has one (closed form: the cylinder's and sphere's
-    global charts, quadric patches, the analytic shapes' local charts), otherwise by
-    AutoDiffXd through the charts' own ``frame``."""
+    global charts, quadric patches, the analytic shapes' local charts; quadric patches all at
+    once, compiled: ``objects.height_fields``), otherwise by AutoDiffXd through the charts'
+    own ``frame``."""
     uv = np.asarray(uv, dtype=float)
     nc = len(uv)
     charts = as_charts(charts, nc)

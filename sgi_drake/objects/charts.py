@@ -246,7 +246,8 @@ def stacked_patches(charts) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
 
 def chart_frames(charts, uv) -> tuple[np.ndarray, np.ndarray]:
     """Contact positions (nc, 3) and frames (nc, 3, 3): contact i in ``charts[i]`` at uv[i]
-    (all at once where one global chart with ``frames_at`` serves every contact, in floats)."""
+    (in floats all at once where one global chart with ``frames_at`` serves every contact, or
+    every chart is a quadric patch: ``height_fields``)."""
     if getattr(uv, "dtype", None) == np.float64:
         shared = shared_chart(charts, "frames_at")
         if shared is not None:

@@ -811,15 +811,16 @@ class MeshSurface(FittedCharts):
         itself a few)."""
         queries = [self._query(p, hint) for p, hint in zip(points_O, e1_hints, strict=True)]
         dists, idxs = self._neighbours(np.array([p for p, _, _ in queries]).reshape(-1, 3))
-        near = [(dist, idx, *self._start(p, dist, idx)) for (p, _, _), dist, idx in zip(queries, dists, idxs,
-                                                                                        strict=True)]
-        moved = [k for k, start in enumerate(near) if start[4]]
+        neighbours = list(zip(dists, idxs, strict=True))
+        starts = [self._start(q[0], dist, idx) for q, (dist, idx) in zip(queries, neighbours, strict=True)]
+        moved = [k for k, (_, _, moved) in enumerate(starts) if moved]
         if moved:  # the fits that start at a nearer facet: with the vertices nearest its point
-            dists_at, idxs_at = self._neighbours(np.array([near[k][3] for k in moved]))
-            for k, dist, idx in zip(moved, dists_at, idxs_at, strict=True):
-                near[k] = (dist, idx, *near[k][2:])
+            dists, idxs = self._neighbours(np.array([starts[k][1] for k in moved]))
+            for k, dist, idx in zip(moved, dists, idxs, strict=True):
+                neighbours[k] = (dist, idx)
         return [self._chart(p, hint, has_hint, dist, idx, face, foot)
-                for (p, hint, has_hint), (dist, idx, face, foot, _) in zip(queries, near, strict=True)]
+                for (p, hint, has_hint), (dist, idx), (face, foot, _) in zip(queries, neighbours, starts,
+                                                                               strict=True)]
 
     def _neighbours(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The k_max nearest vertices of a point (3,) or of each point (n, 3): distances and
