@@ -121,6 +121,14 @@ class _Model:
     pads: np.ndarray
 
 
+def _inward_from(c_O, x, n_in) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """``ContactFit._inward`` of c_O from the surface's closest point x and inward normal there."""
+    offset = c_O - x
+    norm = float(np.linalg.norm(offset))
+    sd = norm if offset @ n_in <= 0 else -norm
+    return x, sd, (n_in if norm < 1e-12 else -offset / sd), n_in
+
+
 class ContactFit:
     """The fit for one hand (``HandKinematics`` ``kin``), surface and search bounds: ``q_lower``,
     ``q_upper`` the joints' bounds; ``palm_points`` (k, 3) in H; ``link_clearance`` (one per
@@ -174,20 +182,25 @@ class ContactFit:
         """The closest point x_O to c_O, the signed distance [m] (> 0 outside), the inward
         unit direction n_O (from c towards x outside; the outward normal's opposite inside) and
         the surface's inward normal at x (n_O's equal but on an edge or a crease)."""
-        x, n_in = self.surface.closest(c_O)
-        offset = c_O - x
-        norm = float(np.linalg.norm(offset))
-        sd = norm if offset @ n_in <= 0 else -norm
-        return x, sd, (n_in if norm < 1e-12 else -offset / sd), n_in
+        return _inward_from(c_O, *self.surface.closest(c_O))
 
-    def _shape_operator(self, c_O) -> np.ndarray:
-        """∂n_O/∂c_O (3, 3) by central differences of ``_inward``."""
-        D = np.empty((3, 3))
-        for k in range(3):
-            e = np.zeros(3)
-            e[k] = CURVATURE_STEP
-            D[:, k] = (self._inward(c_O + e)[2] - self._inward(c_O - e)[2]) / (2 * CURVATURE_STEP)
-        return D
+    def _inward_and_shape(self, C_O) -> list:
+        """(``_inward``, ∂n_O/∂c_O (3, 3) by central differences of ``_inward``) at each of the
+        points C_O (n, 3), the surface asked about all 7n points at once where it can
+        (``closest_many``: the same answers)."""
+        steps = CURVATURE_STEP * np.eye(3)
+        P = np.concatenate([np.vstack([c, c + steps, c - steps]) for c in C_O])  # (7n, 3)
+        closest_many = getattr(self.surface, "closest_many", None)
+        found = closest_many(P) if closest_many is not None else [self.surface.closest(p) for p in P]
+        inward = [_inward_from(p, x, n_in) for p, (x, n_in) in zip(P, found, strict=True)]
+        out = []
+        for i in range(len(C_O)):
+            at = inward[7 * i : 7 * i + 7]
+            D = np.empty((3, 3))
+            for k in range(3):
+                D[:, k] = (at[1 + k][2] - at[4 + k][2]) / (2 * CURVATURE_STEP)
+            out.append((at[0], D))
+        return out
 
     def _distance_row(self, p_H, R_HO, p_HO, J_q=None, cols=None) -> tuple[float, np.ndarray]:
         """A point's signed distance from the surface and its gradient in x (the point fixed in
@@ -216,17 +229,17 @@ class ContactFit:
         surface_normals = np.empty((nc, 3))
         cone, J_cone = np.empty(nc), np.zeros((nc, self.N))
         crease, J_crease = np.empty(nc), np.zeros((nc, self.N))
+        surface_at = self._inward_and_shape([(c - p_HO) @ R_HO for c in jac.centers])
         for f, s in enumerate(kin.slices):
             c = jac.centers[f]
             R_HD = kin.distal_frames[f].CalcPose(ctx, H).rotation().matrix()
             pads[f] = R_HD @ kin.fingers[f].pad_normal
-            c_O = (c - p_HO) @ R_HO
-            x, sd, n_O, surface_normals[f] = self._inward(c_O)
+            (x, sd, n_O, surface_normals[f]), D_O = surface_at[f]
             points[f], normals[f] = x, n_O
             n_H = R_HO @ n_O
             gaps[f] = sd - kin.radius[f]
             J_gap[f] = self._distance_gradient(c, n_H, p_HO, jac.J_center[f], s)
-            D_H = R_HO @ self._shape_operator(c_O) @ R_HO.T  # ∂n_H/∂c_H, the object fixed
+            D_H = R_HO @ D_O @ R_HO.T  # ∂n_H/∂c_H, the object fixed
             J_n = np.zeros((3, self.N))
             J_n[:, s] = D_H @ jac.J_center[f]
             J_n[:, n:n + 3] = -skew(n_H) + D_H @ skew(c - p_HO)

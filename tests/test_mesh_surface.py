@@ -169,7 +169,8 @@ def test_bottle_shoulder_charts_match_the_profile():
 
 def test_charts_fitted_all_at_once_are_those_fitted_one_by_one():
     """``local_charts`` (one KD-tree call for every contact, one for their feet) gives each
-    contact the chart ``local_chart`` fits alone, to the bit: on the bottle and on a coarse
+    contact the chart ``local_chart`` fits alone, and ``closest_many`` what ``closest`` gives, to
+    the bit: on the bottle and on a coarse
     box (whose large facets start some fits off the nearest vertices), points on and off the
     surface, with and without hints."""
     rng = np.random.default_rng(9)
@@ -181,6 +182,11 @@ def test_charts_fitted_all_at_once_are_those_fitted_one_by_one():
         for one, chart in zip(surface.local_charts(points, hints), alone, strict=True):
             for name in ("origin", "basis", "coeffs", "radius"):
                 np.testing.assert_array_equal(getattr(one, name), getattr(chart, name))
+        # ``closest_many`` (init's fit asks it for every fingertip and its curvature probes)
+        for (x, n), p in zip(surface.closest_many(points), points, strict=True):
+            x_alone, n_alone = surface.closest(p)
+            np.testing.assert_array_equal(x, x_alone)
+            np.testing.assert_array_equal(n, n_alone)
 
 
 def test_coarse_box_gives_flat_charts_ending_at_the_edges():

@@ -321,3 +321,12 @@ class FittedCharts:
         """(point (3,) [m], inward unit normal (3,)) in frame O: the local chart's frame at (0, 0)."""
         p, R = self.local_chart(p_O).frame(0.0, 0.0)
         return p, R[:, 2]
+
+    def closest_many(self, points_O: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``closest`` at each of ``points_O`` (n, 3), the charts fitted all at once
+        (``local_charts``): the same answers."""
+        out = []
+        for chart in self.local_charts(points_O, [None] * len(points_O)):
+            p, R = chart.frame(0.0, 0.0)
+            out.append((p, R[:, 2]))
+        return out
