@@ -109,12 +109,12 @@ def draw_here(jobs: list[tuple[str, dict]]) -> list[bytes]:
 def start_helper() -> None:
     """Start this process's figure helper (once; a failure to start leaves ``draw`` drawing
     here)."""
-    if _HELPER["process"] is not None:
+    if _HELPER["process"] is not None or not sys.executable:  # (an embedded interpreter: none)
         return
     try:
         _HELPER["process"] = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
                                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    except OSError:
+    except (OSError, ValueError):
         _HELPER["process"] = None
 
 
