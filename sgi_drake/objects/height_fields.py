@@ -1,4 +1,6 @@
-"""``HeightFieldChart.frame`` and ``frame_derivatives`` at every contact at once, compiled.
+"""The quadric patch's arithmetic, compiled: its height and slopes (``_height``), the frame
+of a normal (``_frame_from_normal``), and ``HeightFieldChart.frame`` and ``frame_derivatives``
+at every contact at once (the mesh's and the point cloud's fits use the first two).
 
 A mesh's or a point cloud's contacts each have their own quadric patch, so SGI asks for one
 frame per contact, thousands of times a run: in Python each costs ~35 µs of small-array
@@ -21,6 +23,27 @@ def _dot(a, b):
 
 
 @kernel
+def _frame_from_normal(n, e1):
+    """charts.frame_from_normal: columns [t1, n × t1, n], t1 = e1 ⟂ n, normalised."""
+    t = e1 - _dot(e1, n) * n
+    t = t / np.sqrt(_dot(t, t))
+    out = np.empty((3, 3))
+    out[:, 0] = t
+    out[0, 1] = n[1] * t[2] - n[2] * t[1]
+    out[1, 1] = n[2] * t[0] - n[0] * t[2]
+    out[2, 1] = n[0] * t[1] - n[1] * t[0]
+    out[:, 2] = n
+    return out
+
+
+@kernel
+def _height(c, u, v):
+    """(h, ∂h/∂u, ∂h/∂v) of the quadric h = c0 + c1 u + c2 v + c3 u² + c4 u v + c5 v² at (u, v)."""
+    h = c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v
+    return h, c[1] + 2 * c[3] * u + c[4] * v, c[2] + c[4] * u + 2 * c[5] * v
+
+
+@kernel
 def _cross(a, b):
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
@@ -29,22 +52,14 @@ def _cross(a, b):
 def _frame(origin, basis, c, u, v):
     """One patch's (p_OC, R_OC, a = ∂p/∂u, b = ∂p/∂v, t1, n) at (u, v)."""
     e1, e2, e3 = basis[:, 0].copy(), basis[:, 1].copy(), basis[:, 2].copy()
-    h = c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v
-    h_u = c[1] + 2 * c[3] * u + c[4] * v
-    h_v = c[2] + c[4] * u + 2 * c[5] * v
+    h, h_u, h_v = _height(c, u, v)
     p = origin + u * e1 + v * e2 + h * e3
     a = e1 + h_u * e3
     b = e2 + h_v * e3
     m = _cross(a, b)
     n = m / np.sqrt(_dot(m, m))
-    s = e1 - _dot(e1, n) * n
-    t1 = s / np.sqrt(_dot(s, s))
-    t2 = _cross(n, t1)
-    R = np.empty((3, 3))
-    R[:, 0] = t1
-    R[:, 1] = t2
-    R[:, 2] = n
-    return p, R, a, b, t1, n
+    R = _frame_from_normal(n, e1)
+    return p, R, a, b, R[:, 0].copy(), n
 
 
 @kernel

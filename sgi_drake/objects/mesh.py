@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 from ..jit import kernel
 from .cache import cache_roots, create_unique, usable_dir
 from .charts import FEATURE_EDGE_ANGLE, FittedCharts, HeightFieldChart
+from .height_fields import _dot, _frame_from_normal, _height
 from .mesh_file import (  # noqa: F401  (the reading's names, public here too)
     MAX_SCALE,
     MAX_TRIANGLES,
@@ -58,25 +59,6 @@ TIE = 1e-12  # relative: squared distances this close are a tie between facets (
 ROUGH_EXACT_BELOW = 0.02  # m: rough distances under this are computed exactly
 
 
-
-
-@kernel
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-@kernel
-def _frame_from_normal(n, e1):
-    """charts.frame_from_normal: columns [t1, n × t1, n], t1 = e1 ⟂ n, normalised."""
-    t = e1 - _dot(e1, n) * n
-    t = t / np.sqrt(_dot(t, t))
-    out = np.empty((3, 3))
-    out[:, 0] = t
-    out[0, 1] = n[1] * t[2] - n[2] * t[1]
-    out[1, 1] = n[2] * t[0] - n[0] * t[2]
-    out[2, 1] = n[0] * t[1] - n[1] * t[0]
-    out[:, 2] = n
-    return out
 
 
 @kernel
@@ -279,12 +261,6 @@ def _quadric_fit(o, B, sel, V, N, radius, cos_feature, fallback, slope_weight):
             sq += w * r * r
     rms = s * np.sqrt(sq / total) if used > 0 else 0.0
     return coeffs, rms, used, rejected, ok
-
-
-@kernel
-def _height(c, u, v):
-    h = c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v
-    return h, c[1] + 2 * c[3] * u + c[4] * v, c[2] + c[4] * u + 2 * c[5] * v
 
 
 @kernel

@@ -38,7 +38,8 @@ from scipy.spatial import cKDTree
 from ..jit import kernel
 from .cache import cache_roots, create_unique, usable_dir
 from .charts import FittedCharts, HeightFieldChart
-from .mesh import _basis, _distances, _dot, _height, _project, _quadric_fit
+from .height_fields import _dot, _height
+from .mesh import _basis, _distances, _project, _quadric_fit
 from .mesh_file import MeshError
 
 CLOUD_EXTENSIONS = (".ply", ".pcd", ".xyz", ".txt", ".npy")
