@@ -162,6 +162,18 @@ def _jacobian_derivative(axes, J_point, counts, C, n_counts, starts, radii, dire
 
 
 @kernel
+def _finger_jacobian(J_center, C, f, count, n, out):
+    """out[:, :n] = finger f's centre Jacobian in its n independent joints, Σ_k J_center[f, k]
+    C[f, k, :n] over its ``count`` plant joints (``_forward``'s columns, the couplings)."""
+    for i in range(3):
+        for j in range(n):
+            acc = 0.0
+            for k in range(count):
+                acc += J_center[f, k, i] * C[f, k, j]
+            out[i, j] = acc
+
+
+@kernel
 def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, q_ref, targets, q0, tol,
                max_iterations):
     """``HandKinematics.newton_ik`` compiled: Newton on every finger whose sphere centre is
@@ -199,12 +211,7 @@ def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, 
             n, s = n_counts[f], starts[f]
             if n == 3:
                 continue
-            for i in range(3):
-                for j in range(n):
-                    acc = 0.0
-                    for k in range(counts[f]):
-                        acc += J_center[f, k, i] * C[f, k, j]
-                    Jr[i, j] = acc
+            _finger_jacobian(J_center, C, f, counts[f], n, Jr)
             for i in range(3):
                 for j in range(3):
                     acc = 0.0
@@ -259,12 +266,7 @@ def _newton_ik(fixed_R, fixed_p, axes, counts, p_DC, A, b, C, n_counts, starts, 
                 continue
             n, s = n_counts[f], starts[f]
             if n == 3:
-                for i in range(3):
-                    for j in range(3):
-                        acc = 0.0
-                        for k in range(counts[f]):
-                            acc += J_center[f, k, i] * C[f, k, j]
-                        Jc[i, j] = acc
+                _finger_jacobian(J_center, C, f, counts[f], 3, Jc)
                 det = (Jc[0, 0] * (Jc[1, 1] * Jc[2, 2] - Jc[1, 2] * Jc[2, 1])
                        - Jc[0, 1] * (Jc[1, 0] * Jc[2, 2] - Jc[1, 2] * Jc[2, 0])
                        + Jc[0, 2] * (Jc[1, 0] * Jc[2, 1] - Jc[1, 1] * Jc[2, 0]))
