@@ -112,20 +112,10 @@ PALM, OBJECT = -2, -1
 
 
 @kernel
-def _motion_bounds(q0, X0, q, X, starts, finger_reach, lever):
-    """How far [m] any point of each mover went from (q0, X0) to (q, X) (X_HO, 3 × 4): the
-    used fingers, reach_finger·Σ|Δq_f| over each finger's joints (from ``starts``), then the
-    palm (0) and the object, ‖t‖ + θ·``lever`` for its motion p ↦ R p + t in H (R = R_X R_X0ᵀ),
-    θ from ‖R − I‖_F = 2√2 sin(θ/2), accurate for small θ (unlike the trace)."""
-    nf = starts.size
-    moved = np.empty(nf + 2)  # [fingers…, palm, object]
-    for f in range(nf):
-        end = starts[f + 1] if f + 1 < nf else q.size
-        total = 0.0
-        for j in range(starts[f], end):
-            total += abs(q[j] - q0[j])
-        moved[f] = finger_reach * total
-    moved[nf] = 0.0
+def _object_motion(X0, X, lever):
+    """How far [m] a point of the object within ``lever`` of H's origin went from X0 to X
+    (X_HO, 3 × 4): ‖t‖ + θ·lever for its motion p ↦ R p + t in H (R = R_X R_X0ᵀ), θ from
+    ‖R − I‖_F = 2√2 sin(θ/2), accurate for small θ (unlike the trace)."""
     frobenius = 0.0
     shift = 0.0
     for i in range(3):
@@ -136,31 +126,89 @@ def _motion_bounds(q0, X0, q, X, starts, finger_reach, lever):
             frobenius += (r_ij - (1.0 if i == j else 0.0)) ** 2
         shift += t_i * t_i
     angle = 2.0 * np.arcsin(min(1.0, np.sqrt(frobenius) / (2.0 * np.sqrt(2.0))))
-    moved[nf + 1] = np.sqrt(shift) + angle * lever
-    return moved
+    return np.sqrt(shift) + angle * lever
+
+
+@kernel
+def _geometry_motions(poses0, poses, rows, radii, levers, fixed, on_object, dq, moved_object):
+    """How far [m] any point of each geometry went between two configurations: the lesser of
+    two bounds. Its body's rigid motion, from its poses X_HB0 to X_HB (``poses0``, ``poses``
+    (nb, 3, 4), the geometry's body at ``rows``): p ↦ R R0ᵀ (p − p0) + p moves a point r from
+    the body's origin at most ‖p − p0‖ + 2 sin(θ/2)·r, θ the angle of R R0ᵀ (2 sin(θ/2) =
+    ‖R R0ᵀ − I‖_F / √2, the matrix's largest singular value), r ≤ ``radii`` (inf: unknown
+    shape). And its joint bound: Σ_k lever_k·|Δq_k| (a finger's ``levers`` row, |``dq``|), or
+    ``moved_object`` for the object's; 0 for the palm's and the resting fingers' (``fixed``).
+    (The rigid bound grows by 1e-12 of itself and 1e-15 m: rounding never makes it too small.)"""
+    ng = rows.size
+    out = np.empty(ng)
+    for g in range(ng):
+        if fixed[g]:
+            out[g] = 0.0
+            continue
+        if on_object[g]:
+            joint = moved_object
+        else:
+            joint = 0.0
+            for k in range(dq.size):
+                joint += levers[g, k] * abs(dq[k])
+        A, B = poses0[rows[g]], poses[rows[g]]
+        frobenius = 0.0
+        shift = 0.0
+        for i in range(3):
+            shift += (B[i, 3] - A[i, 3]) ** 2
+            for j in range(3):
+                r_ij = B[i, 0] * A[j, 0] + B[i, 1] * A[j, 1] + B[i, 2] * A[j, 2]
+                frobenius += (r_ij - (1.0 if i == j else 0.0)) ** 2
+        rigid = (np.sqrt(shift) + np.sqrt(frobenius / 2.0) * radii[g]) * (1.0 + 1e-12) + 1e-15
+        out[g] = min(joint, rigid)
+    return out
 
 
 @dataclass
 class _NearPairs:
-    """check_near's state: the joints q and object pose X_HO (3×4) it last saw, the weighed pairs of
-    its last full query (finger or None, id_A, id_B, distance), each pair's summed geometry levers
-    (n, len(q)) and how many of its two are the object's (n,), lower bounds of their distances at
-    (q, X_HO) (n,) [m]; the full query's configuration
-    (``q_full``, ``X_full``: every other pair was at least NEAR_LIST_FACTOR query distances away
-    there);
-    each pair's index among the capsule pairs (−1: not one), and whether it is a touching
-    fingertip's (n,)."""
+    """check_near's state: the joints q, object pose X_HO (3×4) and the bodies' poses
+    (``_Movers.poses``) it last saw; the weighed pairs of its last full query (finger or None,
+    id_A, id_B, distance), their two geometries' rows in ``_Movers`` (n, 2), lower bounds of
+    their distances at (q, X_HO) (n,) [m]; the full query's configuration (``q_full``,
+    ``X_full``, ``poses_full``: every other pair was at least NEAR_LIST_FACTOR query distances
+    away there); each pair's index among the capsule pairs (−1: not one), and whether it is a
+    touching fingertip's (n,)."""
 
     q: np.ndarray
     X_HO: object
+    poses: np.ndarray
     pairs: list
-    levers: np.ndarray
-    on_object: np.ndarray
+    slots: np.ndarray
     distances: np.ndarray
     q_full: np.ndarray
     X_full: object
+    poses_full: np.ndarray
+    distances_full: np.ndarray
     capsule: np.ndarray
     tips: np.ndarray
+
+
+@dataclass
+class _Movers:
+    """check_near's table of every geometry's motion bounds (``_geometry_motions``): its row
+    ``slot`` {geometry: k}, its body's row among ``bodies`` (plant body indices), its farthest
+    point from its body's origin ``radii`` [m] (inf: unknown), its joint levers (ng, n) and
+    whether it is fixed in H (the palm, a resting finger) or the object's."""
+
+    slot: dict
+    bodies: list
+    rows: np.ndarray
+    radii: np.ndarray
+    levers: np.ndarray
+    fixed: np.ndarray
+    on_object: np.ndarray
+    plant: object
+    plant_context: object
+
+    def poses(self) -> np.ndarray:
+        """The bodies' poses X_HB (nb, 3, 4) at the plant context's state."""
+        X_WB = self.plant.get_body_poses_output_port().Eval(self.plant_context)
+        return np.array([X_WB[b].GetAsMatrix34() for b in self.bodies])
 
 
 class CollisionChecker:
@@ -222,6 +270,10 @@ class CollisionChecker:
         self._mover = {g: (OBJECT if b == self.object_body.name() else used.get(self._finger_of.get(b), PALM))
                        for g, b in self._body_of.items()}
         self._lever = self._geometry_levers() if reach is not None else {}
+        self._movers = self._movers_table() if reach is not None else None
+        if self._movers is not None:  # the capsules' bodies among the movers'
+            rows = [self._movers.bodies.index(int(b)) for b in self._capsules.body_list]
+            self._capsule_bodies = np.array(rows, dtype=np.int64)
         self._near = None  # check_near's state (_NearPairs)
         self.full_queries = self.pair_queries = 0  # check_near's counts of each kind of query
         self.fallbacks = 0  # pairs FCL could not measure (``_pair_distance``)
@@ -234,8 +286,6 @@ class CollisionChecker:
         up the chain to the link's own joint plus that point's distance from it, the same in
         every configuration; θ = C q + c gives lever_k = Σ_j |C_jk|·r_j. Never above the
         finger's reach (``reach``); shapes without a known extent keep it."""
-        from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
-
         plant, ctx = self.plant, self.plant_context
         inspector = self.scene_graph.model_inspector()
         joint_of_child = {plant.get_joint(j).child_body().name(): plant.get_joint(j)
@@ -259,19 +309,11 @@ class CollisionChecker:
             if walk not in joint_of_child:
                 continue
             last = finger.joints.index(joint_of_child[walk].name())
-            shape = inspector.GetShape(g)
-            X_WG = plant.GetBodyByName(body_name).EvalPoseInWorld(ctx).multiply(inspector.GetPoseInFrame(g))
-            if isinstance(shape, Box):
-                half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
-                points, pad = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T * half, 0.0
-            elif isinstance(shape, (Capsule, Cylinder)):
-                points, pad = np.array([[0, 0, -1.0], [0, 0, 1.0]]) * shape.length() / 2, shape.radius()
-            elif isinstance(shape, Sphere):
-                points, pad = np.zeros((1, 3)), shape.radius()
-            elif isinstance(shape, Ellipsoid):
-                points, pad = np.zeros((1, 3)), max(shape.a(), shape.b(), shape.c())
-            else:
+            extent = _shape_extent(inspector.GetShape(g))
+            if extent is None:
                 continue
+            points, pad = extent
+            X_WG = plant.GetBodyByName(body_name).EvalPoseInWorld(ctx).multiply(inspector.GetPoseInFrame(g))
             origins = np.array([plant.GetJointByName(j).frame_on_child().CalcPoseInWorld(ctx).translation()
                                 for j in finger.joints[: last + 1]])
             farthest = np.linalg.norm(points @ X_WG.rotation().matrix().T + X_WG.translation() - origins[-1],
@@ -281,6 +323,35 @@ class CollisionChecker:
             r[: last + 1] = farthest + np.concatenate([np.cumsum(spacing[::-1])[::-1], [0.0]])
             lever[own] = np.minimum(np.abs(finger.coupling).T @ r, finger_reach)
         return out
+
+    def _movers_table(self) -> _Movers:
+        """check_near's ``_Movers``: every geometry's body, extent and levers."""
+        inspector = self.scene_graph.model_inspector()
+        plant = self.plant
+        slot, bodies, rows, radii, levers, fixed, on_object = {}, [], [], [], [], [], []
+        n = sum(f.num_joints for f in self.fingers)
+        for g, body_name in self._body_of.items():
+            if inspector.GetProximityProperties(g) is None:
+                continue  # (no pair has it)
+            body = int(plant.GetBodyByName(body_name).index())
+            if body not in bodies:
+                bodies.append(body)
+            slot[g] = len(rows)
+            rows.append(bodies.index(body))
+            extent = _shape_extent(inspector.GetShape(g))
+            if extent is None:
+                radii.append(np.inf)
+            else:
+                points, pad = extent
+                p_BP = points @ inspector.GetPoseInFrame(g).rotation().matrix().T + \
+                    inspector.GetPoseInFrame(g).translation()
+                radii.append(float(np.linalg.norm(p_BP, axis=1).max()) + pad)
+            levers.append(self._lever.get(g, np.zeros(n)))
+            fixed.append(self._mover[g] == PALM)
+            on_object.append(self._mover[g] == OBJECT)
+        return _Movers(slot, bodies, np.array(rows, dtype=np.int64), np.array(radii),
+                       np.array(levers).reshape(-1, n), np.array(fixed), np.array(on_object), plant,
+                       self.plant_context)
 
     def _weighed(self, id_A, id_B) -> bool:
         """Whether the checks weigh the pair: hand–object, or links of different fingers (or a
@@ -317,20 +388,22 @@ class CollisionChecker:
     def check_near(self, q: np.ndarray, X_HO) -> CollisionReport:
         """``check(q, X_HO)``, the same report, from a few pair queries instead of all pairs.
 
-        It keeps a lower bound of every weighed pair's distance at the configuration it last
-        saw (exact at a full query, which lists the pairs within NEAR_LIST_FACTOR query
-        distances), and of all other pairs' (that distance). Since then
-        no point of finger f moved more than m_f = reach_finger·Σ|Δq_f|, no point of one of its
-        geometries more than Σ_k lever_k·|Δq_k| (``_geometry_levers``: ≤ m_f, far less for the
-        links near the palm), and no point of the object within reach of the hand
-        (‖p_HP‖ ≤ reach_hand + query distance) more than m_O = ‖t‖ + θ·(reach_hand + query
-        distance), (θ, t) the rotation and translation that take the object's old pose to its
-        new one in H; so a pair's distance fell by at most its two geometries' motions
-        (the listed pairs), or m_A + m_B (the others). Pairs are queried in the order of their
-        bounds until the next bound is above the least distance found: that least distance, its
-        pair and the fingertips' penetration are a full query's. The queried pairs' bounds
-        become their distances. When the pairs left out could come closer than the least found,
-        it queries all pairs."""
+        It keeps lower bounds of every weighed pair's distance at the configuration it last
+        saw and at its last full query (exact there; the full query lists the pairs within
+        NEAR_LIST_FACTOR query distances, and all other pairs are at least that far). Between
+        two configurations no point of a geometry moved more than the lesser of two bounds
+        (``_geometry_motions``): its body's rigid motion, ‖Δp_HB‖ + 2 sin(θ/2)·r with θ the
+        body's turn and r the geometry's farthest point from the body's origin; and its joint
+        bound, Σ_k lever_k·|Δq_k| for a finger's (``_geometry_levers``) or, for the object's
+        points within reach of the hand (‖p_HP‖ ≤ reach_hand + query distance),
+        ‖t‖ + θ·(reach_hand + query distance), (θ, t) the object's motion in H. So a pair's
+        distance fell by at most its two geometries' motions (the listed pairs: the greater of
+        the bounds from the last call and from the full query), or by the two largest motions
+        since the full query (the others). Pairs are queried in the order of their bounds until
+        the next bound is above the least distance found: that least distance, its pair and
+        the fingertips' penetration are a full query's. The queried pairs' bounds become their
+        distances. When the pairs left out could come closer than the least found, it queries
+        all pairs."""
         if self.reach is None:
             return self.check(q, X_HO)
         q = np.asarray(q, float)
@@ -343,41 +416,47 @@ class CollisionChecker:
         # (The report weighs only the pairs within the query distance; the farther ones in
         # the list let later calls vouch for more motion.)
         query, pairs = self._weighed_pairs(q, X_HO, self._list_distance)
-        none = np.zeros(q.size)
-        levers = np.array([self._lever.get(a, none) + self._lever.get(b, none) for _, a, b, _ in pairs])
-        on_object = np.array([(self._mover[a] == OBJECT) + (self._mover[b] == OBJECT)
-                              for _, a, b, _ in pairs], dtype=float)
+        slot = self._movers.slot
+        slots = np.array([(slot[a], slot[b]) for _, a, b, _ in pairs], dtype=np.int64).reshape(-1, 2)
         capsule = np.array([self._capsules.index.get((a, b), -1) for _, a, b, _ in pairs], dtype=np.int64)
         distances = np.array([d for *_, d in pairs])
         tips = np.array([tip is not None for tip, *_ in pairs], dtype=bool)
         X = X_HO.GetAsMatrix34()
-        self._near = _NearPairs(q.copy(), X, pairs, levers.reshape(-1, q.size), on_object, distances,
-                                q.copy(), X, capsule, tips)
+        poses = self._movers.poses()
+        self._near = _NearPairs(q.copy(), X, poses, pairs, slots, distances, q.copy(), X, poses,
+                                distances.copy(), capsule, tips)
         return self._report(query, pairs)
 
-    def _moved(self, q0: np.ndarray, X0: np.ndarray, q: np.ndarray, X: np.ndarray) -> np.ndarray:
-        """How far [m] any point of each mover went from (q0, X0) to (q, X) (X_HO as 3×4
-        matrices): the used fingers in order, then the palm (0) and the object (check_near's
-        bounds, ``_motion_bounds``)."""
-        hand_reach, finger_reach = self.reach
-        lever = hand_reach + self.query_distance
-        return _motion_bounds(q0, X0, q, X, self._finger_starts, finger_reach, lever)
+    def _motions(self, q0: np.ndarray, X0: np.ndarray, poses0: np.ndarray, q: np.ndarray, X: np.ndarray,
+                 poses: np.ndarray) -> np.ndarray:
+        """How far [m] any point of each geometry (``_Movers`` rows) went from (q0, X_HO = X0,
+        body poses ``poses0``) to (q, X, ``poses``): ``_geometry_motions``, the object's joint
+        bound with the hand's reach plus the query distance as its lever."""
+        moved_object = _object_motion(X0, X, self.reach[0] + self.query_distance)
+        m = self._movers
+        return _geometry_motions(poses0, poses, m.rows, m.radii, m.levers, m.fixed, m.on_object, q - q0,
+                                 moved_object)
 
     def _check_from(self, near: _NearPairs, q: np.ndarray, X_HO) -> CollisionReport | None:
         """check_near from its state ``near``, or None when a full query is needed."""
         X = X_HO.GetAsMatrix34()
-        order = np.sort(self._moved(near.q_full, near.X_full, q, X))
-        farthest = self._list_distance - (order[-1] + order[-2])  # any pair not in the list
+        self.set_state(q, X_HO)
+        poses = self._movers.poses()
+        since_full = self._motions(near.q_full, near.X_full, near.poses_full, q, X, poses)
+        two = np.partition(since_full, since_full.size - 2)[-2:] if since_full.size > 1 else since_full
+        farthest = self._list_distance - float(two.sum())  # any pair not in the list
         if farthest <= 0.0:
             return None
-        moved_object = self._moved(near.q, near.X_HO, q, X)[OBJECT]
-        bounds = near.distances - (near.levers @ np.abs(q - near.q) + near.on_object * moved_object)
-        self.set_state(q, X_HO)
+        since = self._motions(near.q, near.X_HO, near.poses, q, X, poses)
+        a, b = near.slots[:, 0], near.slots[:, 1]
+        # Two lower bounds: from the last call's, and from the full query's distances.
+        bounds = np.maximum(near.distances - (since[a] + since[b]),
+                            near.distances_full - (since_full[a] + since_full[b]))
         query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         # The capsule pairs that could matter, in one batch (closed form).
         exact = (near.capsule >= 0) & (bounds < self.query_distance)
         if exact.any():
-            bounds[exact] = self._capsules.distances(query, near.capsule[exact])
+            bounds[exact] = self._capsules.distances(query, near.capsule[exact], poses[self._capsule_bodies])
             self.pair_queries += int(exact.sum())
         tips = near.tips & ~exact & (bounds < 0.0)  # a touching fingertip's overlap, where it can be > 0
         for k in np.flatnonzero(tips):
@@ -394,7 +473,7 @@ class CollisionChecker:
                 least = min(least, bounds[k])
         if farthest < least:
             return None  # a pair not in the list could be the closest
-        near.q, near.X_HO, near.distances = q.copy(), X, bounds
+        near.q, near.X_HO, near.poses, near.distances = q.copy(), X, poses, bounds
         return self._least(query, near.pairs, bounds, weighed, exact & near.tips)
 
     def _least(self, query, pairs: list, distances: np.ndarray, weighed: np.ndarray, tips: np.ndarray):
@@ -551,14 +630,16 @@ class _Capsules:
         X_WB = self.plant.get_body_poses_output_port().Eval(self.plant_context)
         return np.array([X_WB[b].GetAsMatrix34() for b in self.body_list])
 
-    def distances(self, query, pairs: np.ndarray | None = None) -> np.ndarray:
+    def distances(self, query, pairs: np.ndarray | None = None,
+                  poses: np.ndarray | None = None) -> np.ndarray:
         """The signed distances [m] of every pair (or of the pairs with indices ``pairs``) at
-        ``query`` (this checker's: its plant context holds the same state)."""
+        ``query`` (this checker's: its plant context holds the same state), from the bodies'
+        ``poses`` (``body_list``'s, 3 × 4) when the caller has them."""
         members = self.members if pairs is None else self.members[pairs]
         if not len(members):
             return np.zeros(0)
-        return _capsule_distances(self._body_poses(), self.rows, self.p_BC, self.z_B, self.halves, self.radii,
-                                  members)[0]
+        poses = self._body_poses() if poses is None else poses
+        return _capsule_distances(poses, self.rows, self.p_BC, self.z_B, self.halves, self.radii, members)[0]
 
     def _closest(self, query, members: np.ndarray):
         """(distances, parameters (n, 2), every capsule's centre and unit axis (k, 3)) of the pairs
@@ -662,6 +743,27 @@ def swept_distance(query, id_A, id_B) -> float | None:
     if not np.isfinite(value):
         return None
     return value - shape.radius()
+
+
+def _shape_extent(shape):
+    """(points (k, 3), pad [m]) in the shape's frame whose every point lies within pad of one
+    of them (a box's corners, a capsule's or cylinder's axis ends, a sphere's or ellipsoid's
+    centre, a convex piece's or mesh's hull vertices), or None for other shapes."""
+    from pydrake.geometry import Box, Capsule, Convex, Cylinder, Ellipsoid, Mesh, Sphere
+
+    if isinstance(shape, Box):
+        half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
+        return np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T * half, 0.0
+    if isinstance(shape, (Capsule, Cylinder)):
+        return np.array([[0, 0, -1.0], [0, 0, 1.0]]) * shape.length() / 2, shape.radius()
+    if isinstance(shape, Sphere):
+        return np.zeros((1, 3)), shape.radius()
+    if isinstance(shape, Ellipsoid):
+        return np.zeros((1, 3)), max(shape.a(), shape.b(), shape.c())
+    if isinstance(shape, (Convex, Mesh)):
+        hull = shape.GetConvexHull()  # (in the shape's frame, scaled)
+        return np.array([hull.vertex(i) for i in range(hull.num_vertices())]).reshape(-1, 3), 0.0
+    return None
 
 
 def _shape_grid(shape, n: int):

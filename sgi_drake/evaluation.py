@@ -74,6 +74,8 @@ def fingertip_targets(charts, p, radius: float, frames=None):
 
 def tip_radii(radius, count: int) -> np.ndarray:
     """(count, 1) fingertip radii from one radius or one per contact."""
+    if isinstance(radius, np.ndarray) and radius.shape == (count,) and radius.dtype == float:
+        return radius[:, None]  # (the hands' own radii: a view, without broadcast_to's ~3 µs)
     return np.broadcast_to(np.asarray(radius, dtype=float), (count,))[:, None]
 
 

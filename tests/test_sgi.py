@@ -238,7 +238,7 @@ def test_check_near_gives_the_full_querys_report(name):
     rng = np.random.default_rng(3)
     q, X = ev.q.copy(), object_pose_in_hand(ev.p)
     for k in range(120):
-        scale = 5.0 if k % 25 == 24 else 1.0  # now and then a jump past the bounds
+        scale = 10.0 if k % 25 == 24 else 1.0  # now and then a jump past the bounds
         q = q + rng.normal(0, 0.004 * scale, q.size)
         X = RigidTransform(RollPitchYaw(rng.normal(0, 0.003 * scale, 3)), rng.normal(0, 4e-4 * scale, 3)) @ X
         near, whole = checker.check_near(q, X), checker.check(q, X)
@@ -280,6 +280,69 @@ def test_a_fingers_motion_bound_holds_for_its_collision_geometry():
             assert moved <= own, (inspector.GetName(g), moved, own)
             tightest = max(tightest, moved / own)
     assert tightest > 0.9, tightest
+
+
+def test_check_near_bounds_each_geometrys_motion_by_its_bodys_and_its_joints():
+    """check_near's bound of how far each geometry moved (``CollisionChecker._motions``: the
+    lesser of its body's rigid motion with its farthest point, and its joint levers or the
+    object's motion): between random pairs of configurations of the bottle's grasp, no point
+    of a hand link's collision geometry (its surface grid) nor a vertex of the bottle's convex
+    pieces moved farther, fixed geometry not at all; and the bounds are tight (some geometry
+    moves 90 % of its bound)."""
+    from pydrake.geometry import Convex
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from sgi_drake.collision import _shape_grid
+    from sgi_drake.evaluation import evaluate
+    from sgi_drake.sgi import object_pose_in_hand
+
+    s = _scenario("bottle")
+    checker = s.problem().collision_checker()
+    inspector = checker.scene_graph.model_inspector()
+    movers = checker._movers
+    ev = evaluate(s)
+
+    def points_H(g):
+        """The points (k, 3) of geometry g in H at the checker's state, or None (no grid)."""
+        shape = inspector.GetShape(g)
+        if isinstance(shape, Convex):
+            hull = shape.GetConvexHull()
+            P = np.array([hull.vertex(i) for i in range(hull.num_vertices())])
+        else:
+            grid = _shape_grid(shape, 6)
+            if grid is None:
+                return None
+            P = grid.reshape(3, -1).T
+        body = checker.plant.GetBodyFromFrameId(inspector.GetFrameId(g))
+        X_HG = body.EvalPoseInWorld(checker.plant_context) @ inspector.GetPoseInFrame(g)
+        return P @ X_HG.rotation().matrix().T + X_HG.translation()
+
+    def state(q, X):
+        checker.set_state(q, X)
+        return movers.poses(), {g: points_H(g) for g in movers.slot}
+
+    rng = np.random.default_rng(8)
+    X_HO = object_pose_in_hand(ev.p)
+    tightest, objects = 0.0, 0
+    for trial in range(20):
+        scale = 0.1 if trial % 2 else 1.0  # SGI's small steps, and larger ones
+        q0 = ev.q + rng.normal(0, 0.05, ev.q.size)
+        X0 = RigidTransform(RollPitchYaw(rng.normal(0, 0.02, 3)), rng.normal(0, 3e-3, 3)) @ X_HO
+        q1 = q0 + rng.normal(0, 0.03 * scale, q0.size)
+        X1 = RigidTransform(RollPitchYaw(rng.normal(0, 0.01 * scale, 3)), rng.normal(0, 2e-3 * scale, 3)) @ X0
+        (poses0, before), (poses1, after) = state(q0, X0), state(q1, X1)
+        bound = checker._motions(q0, X0.GetAsMatrix34(), poses0, q1, X1.GetAsMatrix34(), poses1)
+        for g, k in movers.slot.items():
+            if before[g] is None:
+                continue
+            moved = float(np.linalg.norm(after[g] - before[g], axis=1).max())
+            assert moved <= bound[k], (inspector.GetName(g), moved, bound[k])
+            if movers.fixed[k]:
+                assert bound[k] == 0.0 and moved == 0.0
+            else:
+                tightest = max(tightest, moved / bound[k])
+            objects += bool(movers.on_object[k])
+    assert objects >= 20 and tightest > 0.9, (objects, tightest)
 
 
 def _segment_gap(a0, a1, b0, b1) -> float:
