@@ -187,6 +187,15 @@ def test_charts_fitted_all_at_once_are_those_fitted_one_by_one():
             x_alone, n_alone = surface.closest(p)
             np.testing.assert_array_equal(x, x_alone)
             np.testing.assert_array_equal(n, n_alone)
+        # A point that is not finite among them is refused as ``local_chart`` refuses it.
+        bad = points.copy()
+        bad[5, 1] = np.nan
+        with pytest.raises(ValueError) as alone_error:
+            surface.local_chart(bad[5])
+        with pytest.raises(ValueError) as many_error:
+            surface.local_charts(bad, hints)
+        assert str(many_error.value) == str(alone_error.value)
+        assert surface.local_charts(np.zeros((0, 3)), []) == ()
 
 
 def test_coarse_box_gives_flat_charts_ending_at_the_edges():

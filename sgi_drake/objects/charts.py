@@ -305,6 +305,28 @@ class FittedCharts:
             return p, np.zeros(3), False
         return p, np.asarray(e1_hint, dtype=float).reshape(3), True
 
+    @classmethod
+    def _queries(cls, points_O, e1_hints) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``_query`` of many: (P (n, 3), hints (n, 3), has_hint (n,)), checked at once (the
+        same ValueError, for the first point that is not finite)."""
+        try:
+            P = np.asarray(points_O, dtype=float).reshape(-1, 3)
+        except (TypeError, ValueError):
+            P = None
+        if P is None or len(P) != len(e1_hints) or not np.isfinite(P).all():
+            queries = [cls._query(p, hint) for p, hint in zip(points_O, e1_hints, strict=True)]
+            if not queries:
+                return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool)
+            return (np.array([q[0] for q in queries]), np.array([q[1] for q in queries]),
+                    np.array([q[2] for q in queries]))
+        has = np.array([hint is not None for hint in e1_hints], dtype=bool)
+        if has.all():
+            hints = np.asarray(e1_hints, dtype=float).reshape(-1, 3)
+        else:
+            hints = np.array([np.zeros(3) if hint is None else np.asarray(hint, dtype=float).reshape(3)
+                              for hint in e1_hints]).reshape(-1, 3)
+        return P, hints, has
+
     def local_chart(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> HeightFieldChart:
         """The local chart around the surface point nearest ``p_O`` [m, frame O]; see ``fit``."""
         return self.fit(p_O, e1_hint)[0]

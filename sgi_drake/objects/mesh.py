@@ -550,6 +550,51 @@ def _local_chart(p, hint, has_hint, idx, dist, V, N, F, VF, FN, k_min, k_floor, 
 
 
 @kernel
+def _starts(P, idxs, dists, V, F, VF, FN, FC, FB, longest_edge):
+    """``MeshSurface._start``'s compiled part at every point of P (n, 3) with its nearest
+    vertices (rows of ``idxs``, ``dists``), in one call: (the facet and point near its nearest
+    vertices (n,), (n, 3); a nearer facet and point, facet −1 if none; whether that is sure;
+    the distance it had to beat (n,))."""
+    n = P.shape[0]
+    near_face = np.empty(n, dtype=np.int64)
+    near_foot = np.empty((n, 3))
+    face = np.empty(n, dtype=np.int64)
+    foot = np.empty((n, 3))
+    sure = np.empty(n, dtype=np.bool_)
+    known = np.empty(n)
+    for k in range(n):
+        dist = dists[k]
+        count = 0
+        for j in range(dist.size):
+            if np.isfinite(dist[j]):
+                count += 1
+        near, near_face[k], near_foot[k] = _near_facet(P[k], idxs[k], dist, count, V, F, VF, FN, FC, FB)
+        # A facet nearer than the nearest vertices' (by more than rounding).
+        known[k] = np.sqrt(near) * (1.0 - 1e-9)
+        _, face[k], foot[k], sure[k] = _nearer_facet(P[k], idxs[k], dist, count, V, F, VF, FN, FC, FB,
+                                                     known[k], longest_edge)
+    return near_face, near_foot, face, foot, sure, known
+
+
+@kernel
+def _local_charts(P, hints, has_hints, idxs, dists, V, N, F, VF, FN, k_min, k_floor, r_min, max_turn,
+                  max_rms, cos_feature, slope_weight, n_fits, faces, feet):
+    """``_local_chart`` at every point of P (n, 3), in one call: origins (n, 3), bases
+    (n, 3, 3), coefficients (n, 6), radii and RMS residuals (n,)."""
+    n = P.shape[0]
+    origins = np.empty((n, 3))
+    bases = np.empty((n, 3, 3))
+    coeffs = np.empty((n, 6))
+    radii = np.empty(n)
+    rms = np.empty(n)
+    for k in range(n):
+        origins[k], bases[k], coeffs[k], radii[k], rms[k] = _local_chart(
+            P[k], hints[k], has_hints[k], idxs[k], dists[k], V, N, F, VF, FN, k_min, k_floor, r_min, max_turn,
+            max_rms, cos_feature, slope_weight, n_fits, faces[k], feet[k])
+    return origins, bases, coeffs, radii, rms
+
+
+@kernel
 def _facet_reach(fallback, origin) -> float:
     """How far [m] from ``origin`` the facet (``fallback``'s corners) reaches: the largest
     distance to its edges' nearest points (at least 1e-12)."""
@@ -782,21 +827,31 @@ class MeshSurface(FittedCharts):
         return self._chart(p, hint, has_hint, dist, idx, face, foot)
 
     def fit_many(self, points_O, e1_hints) -> list[tuple[HeightFieldChart, float]]:
-        """``fit`` at each of ``points_O`` with its hint (or None), the same charts, the KD-tree
+        """``fit`` at each of ``points_O`` with its hint (or None), the same charts: the KD-tree
         asked once for all the points and once for their feet (a call costs ~17 µs, the search
-        itself a few)."""
-        queries = [self._query(p, hint) for p, hint in zip(points_O, e1_hints, strict=True)]
-        dists, idxs = self._neighbours(np.array([p for p, _, _ in queries]).reshape(-1, 3))
-        neighbours = list(zip(dists, idxs, strict=True))
-        starts = [self._start(q[0], dist, idx) for q, (dist, idx) in zip(queries, neighbours, strict=True)]
-        moved = [k for k, (_, _, moved) in enumerate(starts) if moved]
-        if moved:  # the fits that start at a nearer facet: with the vertices nearest its point
-            dists, idxs = self._neighbours(np.array([starts[k][1] for k in moved]))
-            for k, dist, idx in zip(moved, dists, idxs, strict=True):
-                neighbours[k] = (dist, idx)
-        return [self._chart(p, hint, has_hint, dist, idx, face, foot)
-                for (p, hint, has_hint), (dist, idx), (face, foot, _) in zip(queries, neighbours, starts,
-                                                                               strict=True)]
+        itself a few), and each compiled step once for all of them (``_starts``,
+        ``_local_charts``: a call costs a few µs of argument passing)."""
+        P, hints, has_hints = self._queries(points_O, e1_hints)
+        if not len(P):
+            return []
+        dists, idxs = self._neighbours(P)
+        near_face, near_foot, face, foot, sure, known = _starts(
+            P, idxs, dists, self.vertices, self.faces, self.vertex_faces, self.face_normals,
+            self._face_centres, self._face_bounds, self._longest_edge)
+        for k in np.flatnonzero(~sure):  # (as _start: the pieces' tree decides)
+            face[k], foot[k], _ = self._closest_facet(P[k], float(known[k]))
+        moved = face >= 0
+        face = np.where(moved, face, near_face)
+        foot = np.where(moved[:, None], foot, near_foot)
+        if moved.any():  # the fits that start at a nearer facet: with the vertices nearest its point
+            dists, idxs = dists.copy(), idxs.copy()
+            dists[moved], idxs[moved] = self._neighbours(foot[moved])
+        origins, bases, coeffs, radii, rms = _local_charts(
+            P, hints, has_hints, idxs, dists, self.vertices, self.normals, self.faces, self.vertex_faces,
+            self.face_normals, self.k_min, self.k_floor, self.r_min, self.max_turn, self.max_rms,
+            self.cos_feature, self.slope_weight, self.fits, face, foot)
+        return [(HeightFieldChart(origins[k], bases[k], coeffs[k], float(radii[k])), float(rms[k]))
+                for k in range(len(P))]
 
     def _neighbours(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The k_max nearest vertices of a point (3,) or of each point (n, 3): distances and
