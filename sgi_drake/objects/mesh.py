@@ -412,6 +412,19 @@ def _exact_facet(p, candidates, T, centres, bounds, normals, best):
 
 
 @kernel
+def _exact_facets(P, candidates, best, T, centres, bounds, normals):
+    """``_exact_facet`` of each point of P (m, 3) with its row of ``candidates`` (m, k) and its
+    ``best`` (m,), in one call: (squared distances (m,), indices (m,), points (m, 3))."""
+    m = P.shape[0]
+    out = np.empty(m)
+    found = np.empty(m, dtype=np.int64)
+    points = np.empty((m, 3))
+    for j in range(m):
+        out[j], found[j], points[j] = _exact_facet(P[j], candidates[j], T, centres, bounds, normals, best[j])
+    return out, found, points
+
+
+@kernel
 def _signed_distances(P, idx, kth, T, centres, bounds, PN, reach, piece_face, V, F, FN, EN, VN, FE):
     """(distances, unsure): each point's exact signed distance [m] (> 0 outside) from the
     closest of its candidate pieces ``idx`` (k per point, the k-th ``kth`` away; one row:
@@ -816,6 +829,32 @@ class MeshSurface(FittedCharts):
                 return found, point, math.sqrt(best)
             k = min(4 * k, total)
 
+    def _closest_facets(self, P: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``_closest_facet`` of each point of P (m, 3) with its ``known`` (m,): (facets (m,),
+        points (m, 3)), the same answers, each KD-tree round asked once for all the points
+        still open and their candidates searched in one compiled call."""
+        total = len(self._pieces)
+        m = len(P)
+        if total <= BRUTE_FORCE_PIECES:
+            _, found, points = _exact_facets(P, np.broadcast_to(self._all_pieces, (m, total)), known * known,
+                                             self._pieces, self._piece_centres, self._piece_bounds,
+                                             self._piece_normals)
+            return np.where(found >= 0, self._piece_face[np.maximum(found, 0)], -1), points
+        best, faces, points = known * known, np.full(m, -1, dtype=np.int64), np.zeros((m, 3))
+        todo, k = np.arange(m), min(16, total)
+        while todo.size:
+            dist, idx = self._piece_tree.query(P[todo], k=k)
+            dist, idx = dist.reshape(todo.size, -1), idx.reshape(todo.size, -1).astype(np.int64, copy=False)
+            best[todo], found, x = _exact_facets(P[todo], idx, best[todo], self._pieces, self._piece_centres,
+                                                 self._piece_bounds, self._piece_normals)
+            hit = found >= 0
+            faces[todo[hit]], points[todo[hit]] = self._piece_face[found[hit]], x[hit]
+            if k == total:
+                break
+            todo = todo[dist[:, -1] - self._piece_reach < np.sqrt(best[todo])]
+            k = min(4 * k, total)
+        return faces, points
+
     def fit(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> tuple[HeightFieldChart, float]:
         """(chart, rms): the local chart around the surface point nearest ``p_O`` [m, frame
         O] and the fit's weighted RMS height residual [m] at the vertices."""
@@ -838,8 +877,8 @@ class MeshSurface(FittedCharts):
         near_face, near_foot, face, foot, sure, known = _starts(
             P, idxs, dists, self.vertices, self.faces, self.vertex_faces, self.face_normals,
             self._face_centres, self._face_bounds, self._longest_edge)
-        for k in np.flatnonzero(~sure):  # (as _start: the pieces' tree decides)
-            face[k], foot[k], _ = self._closest_facet(P[k], float(known[k]))
+        if not sure.all():  # (as _start: the pieces' tree decides)
+            face[~sure], foot[~sure] = self._closest_facets(P[~sure], known[~sure])
         moved = face >= 0
         face = np.where(moved, face, near_face)
         foot = np.where(moved[:, None], foot, near_foot)
