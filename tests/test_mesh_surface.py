@@ -182,8 +182,13 @@ def test_charts_fitted_all_at_once_are_those_fitted_one_by_one():
         for one, chart in zip(surface.local_charts(points, hints), alone, strict=True):
             for name in ("origin", "basis", "coeffs", "radius"):
                 np.testing.assert_array_equal(getattr(one, name), getattr(chart, name))
-        # ``closest_many`` (init's fit asks it for every fingertip and its curvature probes)
-        for (x, n), p in zip(surface.closest_many(points), points, strict=True):
+        # ``closest_many`` (init's fit asks it for every fingertip and its curvature probes),
+        # also from inside and far outside, where the nearest vertices cannot vouch for the
+        # closest facet and the pieces' tree is asked for several points at once
+        centre = mesh.bounds.mean(axis=0)
+        far = centre + (mesh.sample(10, seed=4) - centre) * np.linspace(0.5, 1.6, 10)[:, None]
+        for (x, n), p in zip(surface.closest_many(np.vstack([points, far])), np.vstack([points, far]),
+                             strict=True):
             x_alone, n_alone = surface.closest(p)
             np.testing.assert_array_equal(x, x_alone)
             np.testing.assert_array_equal(n, n_alone)
@@ -196,6 +201,14 @@ def test_charts_fitted_all_at_once_are_those_fitted_one_by_one():
             surface.local_charts(bad, hints)
         assert str(many_error.value) == str(alone_error.value)
         assert surface.local_charts(np.zeros((0, 3)), []) == ()
+    # Near the centre of a fine sphere every facet is about as near: the pieces' tree is asked
+    # in rounds of growing size for all the points still open.
+    sphere = MeshSurface(trimesh.creation.icosphere(subdivisions=4, radius=0.03))
+    points = rng.normal(scale=0.002, size=(6, 3))
+    for (x, n), p in zip(sphere.closest_many(points), points, strict=True):
+        x_alone, n_alone = sphere.closest(p)
+        np.testing.assert_array_equal(x, x_alone)
+        np.testing.assert_array_equal(n, n_alone)
 
 
 def test_coarse_box_gives_flat_charts_ending_at_the_edges():
