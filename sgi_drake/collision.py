@@ -761,7 +761,10 @@ def _shape_extent(shape):
     if isinstance(shape, Ellipsoid):
         return np.zeros((1, 3)), max(shape.a(), shape.b(), shape.c())
     if isinstance(shape, (Convex, Mesh)):
-        hull = shape.GetConvexHull()  # (in the shape's frame, scaled)
+        try:
+            hull = shape.GetConvexHull()  # (in the shape's frame, scaled)
+        except RuntimeError:  # (a file Drake cannot hull: the bounds that need no extent hold)
+            return None
         return np.array([hull.vertex(i) for i in range(hull.num_vertices())]).reshape(-1, 3), 0.0
     return None
 
