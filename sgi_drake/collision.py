@@ -343,8 +343,8 @@ class CollisionChecker:
                 radii.append(np.inf)
             else:
                 points, pad = extent
-                p_BP = points @ inspector.GetPoseInFrame(g).rotation().matrix().T + \
-                    inspector.GetPoseInFrame(g).translation()
+                X_BG = inspector.GetPoseInFrame(g)
+                p_BP = points @ X_BG.rotation().matrix().T + X_BG.translation()
                 radii.append(float(np.linalg.norm(p_BP, axis=1).max()) + pad)
             levers.append(self._lever.get(g, np.zeros(n)))
             fixed.append(self._mover[g] == PALM)

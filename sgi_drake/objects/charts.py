@@ -309,6 +309,7 @@ class FittedCharts:
     def _queries(cls, points_O, e1_hints) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``_query`` of many: (P (n, 3), hints (n, 3), has_hint (n,)), checked at once (the
         same ValueError, for the first point that is not finite)."""
+        e1_hints = list(e1_hints)
         try:
             P = np.asarray(points_O, dtype=float).reshape(-1, 3)
         except (TypeError, ValueError):
