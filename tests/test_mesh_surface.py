@@ -15,7 +15,7 @@ from scipy.spatial import ConvexHull
 
 from sgi_drake.objects import mesh as mesh_module
 from sgi_drake.objects import mesh_file
-from sgi_drake.objects.charts import basis_from_normal
+from sgi_drake.objects.charts import basis_from_normal, stacked_patches
 from sgi_drake.objects.mesh import (
     MAX_TRIANGLES,
     MeshError,
@@ -179,9 +179,13 @@ def test_charts_fitted_all_at_once_are_those_fitted_one_by_one():
         points = mesh.sample(12, seed=3) + rng.normal(scale=0.002, size=(12, 3))
         hints = [rng.normal(size=3) if k % 3 else None for k in range(12)]
         alone = [surface.local_chart(p, hint) for p, hint in zip(points, hints, strict=True)]
-        for one, chart in zip(surface.local_charts(points, hints), alone, strict=True):
+        together = surface.local_charts(points, hints)
+        for one, chart in zip(together, alone, strict=True):
             for name in ("origin", "basis", "coeffs", "radius"):
                 np.testing.assert_array_equal(getattr(one, name), getattr(chart, name))
+        # (They come stacked, as the compiled frames take them: the same arrays.)
+        for kept, stacked in zip(together.stacked, stacked_patches(tuple(alone)), strict=True):
+            np.testing.assert_array_equal(kept, stacked)
         # ``closest_many`` (init's fit asks it for every fingertip and its curvature probes),
         # also from inside and far outside, where the nearest vertices cannot vouch for the
         # closest facet and the pieces' tree is asked for several points at once

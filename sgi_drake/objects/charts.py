@@ -237,11 +237,26 @@ def shared_chart(charts, method: str):
 
 def stacked_patches(charts) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(origins (n, 3), bases (n, 3, 3), coeffs (n, 6)) of ``charts`` when every one is a
-    ``HeightFieldChart`` (the compiled ``height_fields`` take them so), else None."""
+    ``HeightFieldChart`` (the compiled ``height_fields`` take them so), else None; a
+    ``PatchCharts`` has them stacked already."""
+    stacked = getattr(charts, "stacked", None)
+    if stacked is not None:
+        return stacked
     if not len(charts) or not all(type(chart) is HeightFieldChart for chart in charts):
         return None
     return tuple(np.array([getattr(c, name) for c in charts], dtype=float)
                  for name in ("origin", "basis", "coeffs"))
+
+
+class PatchCharts(tuple):
+    """A tuple of ``HeightFieldChart``s (one per contact) that keeps their arrays stacked
+    (``stacked_patches``' answer, made once: SGI's frames and their derivatives read it a few
+    times an iteration, the charts change only when re-centred)."""
+
+    def __new__(cls, charts):
+        self = super().__new__(cls, charts)
+        self.stacked = stacked_patches(tuple(self))
+        return self
 
 
 def chart_frames(charts, uv) -> tuple[np.ndarray, np.ndarray]:
@@ -337,8 +352,8 @@ class FittedCharts:
         has it: the same charts)."""
         fit_many = getattr(self, "fit_many", None)
         if fit_many is not None:
-            return tuple(chart for chart, _ in fit_many(points_O, e1_hints))
-        return tuple(self.local_chart(p, hint) for p, hint in zip(points_O, e1_hints, strict=True))
+            return PatchCharts(chart for chart, _ in fit_many(points_O, e1_hints))
+        return PatchCharts(self.local_chart(p, hint) for p, hint in zip(points_O, e1_hints, strict=True))
 
     def closest(self, p_O: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(point (3,) [m], inward unit normal (3,)) in frame O: the local chart's frame at (0, 0)."""
