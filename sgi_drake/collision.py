@@ -25,9 +25,9 @@ from .objects.spec import MESH_TIP_TOLERANCE, TIP_TOLERANCE, build_object  # noq
 # SGI's clearance checks: signed-distance pairs farther apart than 1 cm do not matter to a
 # millimetre margin [m] (``sgi.QUERY_DISTANCE``).
 SGI_QUERY_DISTANCE = 0.01
-# check_near's full query keeps the pairs within this many query distances in its list: a
-# farther reach costs SceneGraph little (the bottle: 0.65 against 0.59 ms at 2 against 1 cm),
-# and the list then vouches for more of the steps that follow.
+# check_near's first (full) query measures the pairs within this many query distances; every
+# other pair starts bounded by it: a farther reach costs SceneGraph little (the bottle: 0.65
+# against 0.59 ms at 2 against 1 cm), and vouches for more of the steps that follow.
 NEAR_LIST_FACTOR = 2.5
 
 
@@ -167,12 +167,12 @@ def _geometry_motions(poses0, poses, rows, radii, levers, fixed, on_object, dq, 
 @dataclass
 class _NearPairs:
     """check_near's state: the joints q, object pose X_HO (3×4) and the bodies' poses
-    (``_Movers.poses``) it last saw; the weighed pairs of its last full query (finger or None,
-    id_A, id_B, distance), their two geometries' rows in ``_Movers`` (n, 2), lower bounds of
-    their distances at (q, X_HO) (n,) [m]; the full query's configuration (``q_full``,
-    ``X_full``, ``poses_full``: every other pair was at least NEAR_LIST_FACTOR query distances
-    away there); each pair's index among the capsule pairs (−1: not one), and whether it is a
-    touching fingertip's (n,)."""
+    (``_Movers.poses``) it last saw; every weighed pair (finger or None, id_A, id_B, _:
+    ``_EveryPair``), their two geometries' rows in ``_Movers`` (n, 2), lower bounds of their
+    distances at (q, X_HO) (n,) [m]; the full query's configuration (``q_full``, ``X_full``,
+    ``poses_full``) and the bounds there (``distances_full``: the distances it measured, within
+    NEAR_LIST_FACTOR query distances, and that distance for the others); each pair's index
+    among the capsule pairs (−1: not one), and whether it is a touching fingertip's (n,)."""
 
     q: np.ndarray
     X_HO: object
@@ -184,6 +184,20 @@ class _NearPairs:
     X_full: object
     poses_full: np.ndarray
     distances_full: np.ndarray
+    capsule: np.ndarray
+    tips: np.ndarray
+
+
+@dataclass
+class _EveryPair:
+    """check_near's list of every weighed pair (``CollisionChecker._every_pair``): (finger or
+    None, id_A, id_B) in ``check``'s order, the same with a distance slot (``_NearPairs.pairs``),
+    their geometries' rows in ``_Movers`` (n, 2), capsule-pair indices (−1: none) and whether
+    each is a touching fingertip's (n,)."""
+
+    pairs: list
+    entries: list
+    slots: np.ndarray
     capsule: np.ndarray
     tips: np.ndarray
 
@@ -275,6 +289,7 @@ class CollisionChecker:
             rows = [self._movers.bodies.index(int(b)) for b in self._capsules.body_list]
             self._capsule_bodies = np.array(rows, dtype=np.int64)
         self._near = None  # check_near's state (_NearPairs)
+        self._pairs_table = None  # check_near's list of every weighed pair (_EveryPair)
         self.full_queries = self.pair_queries = 0  # check_near's counts of each kind of query
         self.fallbacks = 0  # pairs FCL could not measure (``_pair_distance``)
 
@@ -389,43 +404,61 @@ class CollisionChecker:
         """``check(q, X_HO)``, the same report, from a few pair queries instead of all pairs.
 
         It keeps lower bounds of every weighed pair's distance at the configuration it last
-        saw and at its last full query (exact there; the full query lists the pairs within
-        NEAR_LIST_FACTOR query distances, and all other pairs are at least that far). Between
+        saw and at its first call's full query (which measures the pairs within
+        NEAR_LIST_FACTOR query distances; the others are at least that far). Between
         two configurations no point of a geometry moved more than the lesser of two bounds
         (``_geometry_motions``): its body's rigid motion, ‖Δp_HB‖ + 2 sin(θ/2)·r with θ the
         body's turn and r the geometry's farthest point from the body's origin; and its joint
         bound, Σ_k lever_k·|Δq_k| for a finger's (``_geometry_levers``) or, for the object's
         points within reach of the hand (‖p_HP‖ ≤ reach_hand + query distance),
         ‖t‖ + θ·(reach_hand + query distance), (θ, t) the object's motion in H. So a pair's
-        distance fell by at most its two geometries' motions (the listed pairs: the greater of
-        the bounds from the last call and from the full query), or by the two largest motions
-        since the full query (the others). Pairs are queried in the order of their bounds until
-        the next bound is above the least distance found: that least distance, its pair and
-        the fingertips' penetration are a full query's. The queried pairs' bounds become their
-        distances. When the pairs left out could come closer than the least found, it queries
-        all pairs."""
+        distance fell by at most its two geometries' motions: its bound is the greater of those
+        from the last call and from the full query. Pairs are queried in the order of their
+        bounds until the next bound is above the least distance found: that least distance, its
+        pair and the fingertips' penetration are a full query's (pairs in ``check``'s order,
+        so that ties go the same way). The queried pairs' bounds become their distances."""
         if self.reach is None:
             return self.check(q, X_HO)
         q = np.asarray(q, float)
-        near = self._near
-        if near is not None:
-            report = self._check_from(near, q, X_HO)
-            if report is not None:
-                return report
+        if self._near is not None:
+            return self._check_from(self._near, q, X_HO)
         self.full_queries += 1
         # (The report weighs only the pairs within the query distance; the farther ones in
         # the list let later calls vouch for more motion.)
         query, pairs = self._weighed_pairs(q, X_HO, self._list_distance)
-        slot = self._movers.slot
-        slots = np.array([(slot[a], slot[b]) for _, a, b, _ in pairs], dtype=np.int64).reshape(-1, 2)
-        capsule = np.array([self._capsules.index.get((a, b), -1) for _, a, b, _ in pairs], dtype=np.int64)
-        distances = np.array([d for *_, d in pairs])
-        tips = np.array([tip is not None for tip, *_ in pairs], dtype=bool)
+        table = self._every_pair(query)
+        measured = {(a, b): d for _, a, b, d in pairs}
+        # The pairs farther than the list distance: at least that far.
+        distances = np.array([measured.get((a, b), self._list_distance) for _, a, b in table.pairs])
         X = X_HO.GetAsMatrix34()
         poses = self._movers.poses()
-        self._near = _NearPairs(q.copy(), X, poses, pairs, slots, distances, q.copy(), X, poses,
-                                distances.copy(), capsule, tips)
+        self._near = _NearPairs(q.copy(), X, poses, table.entries, table.slots, distances, q.copy(), X, poses,
+                                distances.copy(), table.capsule, table.tips)
         return self._report(query, pairs)
+
+    def _every_pair(self, query) -> _EveryPair:
+        """check_near's list of every weighed pair, in the order ``check`` reports them
+        (SceneGraph's pairs by their ids, then the capsule pairs), built once."""
+        if self._pairs_table is None:
+            capsules = self._capsules
+            obj = self.object_body.name()
+            scene = sorted(((a, b) if a.get_value() < b.get_value() else (b, a)
+                            for a, b in query.inspector().GetCollisionCandidates()
+                            if self._weighed(a, b) and (a, b) not in capsules.index),
+                           key=lambda pair: (pair[0].get_value(), pair[1].get_value()))
+            pairs = scene + list(capsules.pairs)
+            entries = []
+            for a, b in pairs:
+                A, B = self._body_of[a], self._body_of[b]
+                tip = self._tip_of.get(B if A == obj else A) if obj in (A, B) else None
+                entries.append((tip, a, b, np.nan))
+            slot = self._movers.slot
+            self._pairs_table = _EveryPair(
+                [(tip, a, b) for tip, a, b, _ in entries], entries,
+                np.array([(slot[a], slot[b]) for a, b in pairs], dtype=np.int64).reshape(-1, 2),
+                np.array([capsules.index.get(pair, -1) for pair in pairs], dtype=np.int64),
+                np.array([tip is not None for tip, *_ in entries], dtype=bool))
+        return self._pairs_table
 
     def _motions(self, q0: np.ndarray, X0: np.ndarray, poses0: np.ndarray, q: np.ndarray, X: np.ndarray,
                  poses: np.ndarray) -> np.ndarray:
@@ -437,16 +470,12 @@ class CollisionChecker:
         return _geometry_motions(poses0, poses, m.rows, m.radii, m.levers, m.fixed, m.on_object, q - q0,
                                  moved_object)
 
-    def _check_from(self, near: _NearPairs, q: np.ndarray, X_HO) -> CollisionReport | None:
-        """check_near from its state ``near``, or None when a full query is needed."""
+    def _check_from(self, near: _NearPairs, q: np.ndarray, X_HO) -> CollisionReport:
+        """check_near from its state ``near``."""
         X = X_HO.GetAsMatrix34()
         self.set_state(q, X_HO)
         poses = self._movers.poses()
         since_full = self._motions(near.q_full, near.X_full, near.poses_full, q, X, poses)
-        two = np.partition(since_full, since_full.size - 2)[-2:] if since_full.size > 1 else since_full
-        farthest = self._list_distance - float(two.sum())  # any pair not in the list
-        if farthest <= 0.0:
-            return None
         since = self._motions(near.q, near.X_HO, near.poses, q, X, poses)
         a, b = near.slots[:, 0], near.slots[:, 1]
         # Two lower bounds: from the last call's, and from the full query's distances.
@@ -471,8 +500,6 @@ class CollisionChecker:
                 bounds[k] = self._pair(query, near.pairs[k])[3]
                 exact[k] = weighed[k] = True
                 least = min(least, bounds[k])
-        if farthest < least:
-            return None  # a pair not in the list could be the closest
         near.q, near.X_HO, near.poses, near.distances = q.copy(), X, poses, bounds
         return self._least(query, near.pairs, bounds, weighed, exact & near.tips)
 

@@ -222,11 +222,11 @@ def test_cost_figure_shows_true_z_in_paper_mode_and_says_when_nothing_ran():
 
 @pytest.mark.parametrize("name", ["cylinder", "bottle"])
 def test_check_near_gives_the_full_querys_report(name):
-    """``CollisionChecker.check_near`` (a few pair queries, bounded by the motion since its last
-    full query) against ``check`` (SceneGraph's query of all pairs), the oracle: along a random
-    walk of the joints and the object pose from the scenario's grasp, small steps and jumps
-    that force new full queries, the least distance, its pair and the fingertips' penetration
-    are the same, to the last bit; most reports come from a few pairs."""
+    """``CollisionChecker.check_near`` (a few pair queries, bounded by the motion since the
+    last call and since its one full query) against ``check`` (SceneGraph's query of all pairs),
+    the oracle: along a random walk of the joints and the object pose from the scenario's
+    grasp, small steps and jumps past the bounds, the least distance, its pair and the
+    fingertips' penetration are the same, to the last bit."""
     from pydrake.math import RigidTransform, RollPitchYaw
 
     from sgi_drake.evaluation import evaluate
@@ -244,7 +244,10 @@ def test_check_near_gives_the_full_querys_report(name):
         near, whole = checker.check_near(q, X), checker.check(q, X)
         assert (near.min_distance, near.pair, near.tip_penetration) == (
             whole.min_distance, whole.pair, whole.tip_penetration), k
-    assert 5 <= checker.full_queries <= 60, checker.full_queries
+    # One full query, the first: afterwards every pair is bounded, the far ones too, and a
+    # call measures a few of them (the capsule pairs' closed form counted).
+    assert checker.full_queries == 1
+    assert checker.pair_queries < 0.3 * 120 * len(checker._pairs_table.pairs), checker.pair_queries
 
 
 def test_a_fingers_motion_bound_holds_for_its_collision_geometry():
