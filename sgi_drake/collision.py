@@ -164,6 +164,22 @@ def _geometry_motions(poses0, poses, rows, radii, levers, fixed, on_object, dq, 
     return out
 
 
+@kernel
+def _near_bounds(poses_last, poses_full, poses, dq_last, dq_full, moved_last, moved_full, rows, radii, levers,
+                 fixed, on_object, slots, distances, distances_full):
+    """check_near's lower bounds of every pair's distance now (n,) [m]: the greater of its
+    bound at the last call and at the full query, each less its two geometries' motions
+    since (``_geometry_motions``)."""
+    last = _geometry_motions(poses_last, poses, rows, radii, levers, fixed, on_object, dq_last, moved_last)
+    full = _geometry_motions(poses_full, poses, rows, radii, levers, fixed, on_object, dq_full, moved_full)
+    n = slots.shape[0]
+    out = np.empty(n)
+    for k in range(n):
+        a, b = slots[k, 0], slots[k, 1]
+        out[k] = max(distances[k] - (last[a] + last[b]), distances_full[k] - (full[a] + full[b]))
+    return out
+
+
 @dataclass
 class _NearPairs:
     """check_near's state: the joints q, object pose X_HO (3×4) and the bodies' poses
@@ -475,12 +491,12 @@ class CollisionChecker:
         X = X_HO.GetAsMatrix34()
         self.set_state(q, X_HO)
         poses = self._movers.poses()
-        since_full = self._motions(near.q_full, near.X_full, near.poses_full, q, X, poses)
-        since = self._motions(near.q, near.X_HO, near.poses, q, X, poses)
-        a, b = near.slots[:, 0], near.slots[:, 1]
-        # Two lower bounds: from the last call's, and from the full query's distances.
-        bounds = np.maximum(near.distances - (since[a] + since[b]),
-                            near.distances_full - (since_full[a] + since_full[b]))
+        lever = self.reach[0] + self.query_distance
+        m = self._movers
+        bounds = _near_bounds(near.poses, near.poses_full, poses, q - near.q, q - near.q_full,
+                              _object_motion(near.X_HO, X, lever), _object_motion(near.X_full, X, lever),
+                              m.rows, m.radii, m.levers, m.fixed, m.on_object, near.slots, near.distances,
+                              near.distances_full)
         query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
         # The capsule pairs that could matter, in one batch (closed form).
         exact = (near.capsule >= 0) & (bounds < self.query_distance)
