@@ -443,7 +443,7 @@ class CollisionChecker:
         # the list let later calls vouch for more motion.)
         query, pairs = self._weighed_pairs(q, X_HO, self._list_distance)
         table = self._every_pair(query)
-        measured = {(a, b): d for _, a, b, d in pairs}
+        measured = {(a, b): d for _, a, b, d in pairs} | {(b, a): d for _, a, b, d in pairs}
         # The pairs farther than the list distance: at least that far.
         distances = np.array([measured.get((a, b), self._list_distance) for _, a, b in table.pairs])
         X = X_HO.GetAsMatrix34()
