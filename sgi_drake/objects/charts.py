@@ -330,11 +330,9 @@ class FittedCharts:
         except (TypeError, ValueError):
             P = None
         if P is None or len(P) != len(e1_hints) or not np.isfinite(P).all():
-            queries = [cls._query(p, hint) for p, hint in zip(points_O, e1_hints, strict=True)]
-            if not queries:
-                return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool)
-            return (np.array([q[0] for q in queries]), np.array([q[1] for q in queries]),
-                    np.array([q[2] for q in queries]))
+            for p, hint in zip(points_O, e1_hints, strict=True):
+                cls._query(p, hint)  # (raises at the first point it refuses)
+            raise ValueError(f"the query points are not an (n, 3) array of {len(e1_hints)} points")
         has = np.array([hint is not None for hint in e1_hints], dtype=bool)
         if has.all():
             hints = np.asarray(e1_hints, dtype=float).reshape(-1, 3)

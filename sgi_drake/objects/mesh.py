@@ -809,37 +809,24 @@ class MeshSurface(FittedCharts):
         return self._closest_facet(p, np.inf)
 
     def _closest_facet(self, p: np.ndarray, known: float) -> tuple[int, np.ndarray, float]:
-        """closest_facet, or facet −1 when nothing is nearer than ``known`` [m]: one pass over
-        every piece of a mesh of up to BRUTE_FORCE_PIECES, else KD-tree rounds of growing size
-        until no piece left out can be nearer."""
-        total = len(self._pieces)
-        if total <= BRUTE_FORCE_PIECES:  # one pass over every piece: cheaper than tree rounds
-            best, i, x = _exact_facet(p, self._all_pieces, self._pieces, self._piece_centres,
-                                      self._piece_bounds, self._piece_normals, known * known)
-            return (int(self._piece_face[i]) if i >= 0 else -1), x, math.sqrt(best)
-        k, best, found, point = min(16, total), known * known, -1, np.zeros(3)
-        while True:
-            dist, idx = self._piece_tree.query(p, k=k)
-            dist, idx = np.atleast_1d(dist), np.atleast_1d(idx).astype(np.int64, copy=False)
-            best, i, x = _exact_facet(p, idx, self._pieces, self._piece_centres, self._piece_bounds,
-                                      self._piece_normals, best)
-            if i >= 0:
-                found, point = int(self._piece_face[i]), x
-            if k == total or dist[-1] - self._piece_reach >= math.sqrt(best):
-                return found, point, math.sqrt(best)
-            k = min(4 * k, total)
+        """closest_facet, or facet −1 when nothing is nearer than ``known`` [m]
+        (``_closest_facets`` of the one point)."""
+        faces, points, distances = self._closest_facets(p[None], np.array([known], dtype=float))
+        return int(faces[0]), points[0], float(distances[0])
 
-    def _closest_facets(self, P: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``_closest_facet`` of each point of P (m, 3) with its ``known`` (m,): (facets (m,),
-        points (m, 3)), the same answers, each KD-tree round asked once for all the points
-        still open and their candidates searched in one compiled call."""
+    def _closest_facets(self, P: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(facets (m,), points (m, 3), distances (m,) [m]): each point of P (m, 3)'s closest
+        facet, or facet −1 when nothing is nearer than its ``known``: one pass over every piece
+        of a mesh of up to BRUTE_FORCE_PIECES, else KD-tree rounds of growing size until no
+        piece left out can be nearer, each round asked once for all the points still open and
+        their candidates searched in one compiled call."""
         total = len(self._pieces)
         m = len(P)
-        if total <= BRUTE_FORCE_PIECES:
-            _, found, points = _exact_facets(P, np.broadcast_to(self._all_pieces, (m, total)), known * known,
-                                             self._pieces, self._piece_centres, self._piece_bounds,
-                                             self._piece_normals)
-            return np.where(found >= 0, self._piece_face[np.maximum(found, 0)], -1), points
+        if total <= BRUTE_FORCE_PIECES:  # one pass over every piece: cheaper than tree rounds
+            every = np.broadcast_to(self._all_pieces, (m, total))
+            best, found, points = _exact_facets(P, every, known * known, self._pieces, self._piece_centres,
+                                                self._piece_bounds, self._piece_normals)
+            return np.where(found >= 0, self._piece_face[np.maximum(found, 0)], -1), points, np.sqrt(best)
         best, faces, points = known * known, np.full(m, -1, dtype=np.int64), np.zeros((m, 3))
         todo, k = np.arange(m), min(16, total)
         while todo.size:
@@ -853,7 +840,7 @@ class MeshSurface(FittedCharts):
                 break
             todo = todo[dist[:, -1] - self._piece_reach < np.sqrt(best[todo])]
             k = min(4 * k, total)
-        return faces, points
+        return faces, points, np.sqrt(best)
 
     def fit(self, p_O: np.ndarray, e1_hint: np.ndarray | None = None) -> tuple[HeightFieldChart, float]:
         """(chart, rms): the local chart around the surface point nearest ``p_O`` [m, frame
@@ -878,7 +865,7 @@ class MeshSurface(FittedCharts):
             P, idxs, dists, self.vertices, self.faces, self.vertex_faces, self.face_normals,
             self._face_centres, self._face_bounds, self._longest_edge)
         if not sure.all():  # (as _start: the pieces' tree decides)
-            face[~sure], foot[~sure] = self._closest_facets(P[~sure], known[~sure])
+            face[~sure], foot[~sure], _ = self._closest_facets(P[~sure], known[~sure])
         moved = face >= 0
         face = np.where(moved, face, near_face)
         foot = np.where(moved[:, None], foot, near_foot)
